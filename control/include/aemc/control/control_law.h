@@ -1,0 +1,66 @@
+// Disturbance-rejecting control law, eqs. 15-18, with K(T_i) placed per interval.
+#pragma once
+
+#include "aemc/control/discretize.h"
+#include "aemc/control/model.h"
+#include "aemc/control/poles.h"
+
+namespace aemc::control {
+
+/// Solution of eq. 18: H_c + Q A_d = A_c Q + B_c M, F_c Q = 0.
+struct DisturbanceRejection {
+  MatX Q;                ///< nc x nd
+  MatUX M;               ///< nu x nd
+  double residual = 0;   ///< max-abs residual of the defining equations
+};
+
+/// Solves eq. 18 in Kronecker form: [I (x) A_c - A_d^T (x) I, I (x) B_c; I (x) F_c, 0]
+/// [vec Q; vec M] = [vec H_c; 0], by a rank-revealing least-squares solve.
+/// Eq. 18 is T-independent under Euler (T cancels) and is solved once from the continuous
+/// matrices. @throws std::invalid_argument if the system has no exact solution (residual
+/// above 1e-9 relative), i.e. the disturbance cannot be rejected at the performance output.
+DisturbanceRejection SolveDisturbanceRejection(const EmbeddedModel& model);
+
+struct ControlLawConfig {
+  Discretization discretization = Discretization::kZoh;
+  EigenMapConfig mapping;
+  /// Continuous control eigenvalues [rad/s], nc of them.
+  ContinuousEigenvalues eigenvalues_rad_s;
+  /// Command limits, per input [command units]; the saturated command is what the observer sees.
+  VecU u_min;
+  VecU u_max;
+};
+
+struct ControlGains {
+  double T_s = 0.0;
+  RowVecX K;        ///< 1 x nc (single input)
+  CVecX gamma;      ///< complementary discrete control eigenvalues
+  int clamped = 0;
+  bool ok = false;
+};
+
+class ControlLaw {
+ public:
+  /// @throws std::invalid_argument for multi-input models (Ackermann is single-input), wrong
+  ///         eigenvalue counts, or u_min/u_max of the wrong size or with u_min > u_max.
+  ControlLaw(const EmbeddedModel& model, const ControlLawConfig& config);
+
+  /// K(T_s) by pole placement of (A_c, B_c) discretised over T_s. No heap allocation.
+  void ComputeGains(double T_s, ControlGains* g) const;
+
+  /// u = u_ref + K e_c - M x_d with e_c = x_ref - (x_c + Q x_d), then saturation.
+  /// Returns true if the command was saturated.
+  bool Command(const ControlGains& g, const VecX& x_hat, const VecX& x_ref, const VecU& u_ref,
+               VecU* u) const;
+
+  const DisturbanceRejection& rejection() const { return dr_; }
+  const ControlLawConfig& config() const { return config_; }
+
+ private:
+  EmbeddedModel model_;
+  ControlLawConfig config_;
+  DisturbanceRejection dr_;
+  CVecX s_;
+};
+
+}  // namespace aemc::control

@@ -1,0 +1,144 @@
+// The asynchronous EMC unit of one plant: the facade the daemon and the simulator share.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "aemc/control/control_law.h"
+#include "aemc/control/eso.h"
+#include "aemc/control/history.h"
+#include "aemc/control/reference.h"
+#include "aemc/control/timing.h"
+
+namespace aemc::control {
+
+/// Everything that defines a unit. Set-up only: validated by the constructor.
+struct ControllerConfig {
+  EmbeddedModel model = MakeMassModel(50.0);
+  EsoConfig eso;
+  ControlLawConfig law;
+  ReferenceLimits reference;
+  IntervalLimits interval;
+  /// Row of C measured by each sensor channel (multi-rate plants have several).
+  std::vector<int> channel_rows = {0};
+  std::size_t history_capacity = 64;
+  std::size_t command_capacity = 256;
+  /// Predict the estimate from the measurement stamp to the command's apply time through the
+  /// commands already sent (architecture.md section 4). Off = async-emc-nocomp.
+  bool predict_to_apply = true;
+  /// After this many consecutive too-old or too-long-interval rejections the unit concludes
+  /// the plant clock was reset and re-initialises from the next measurement (0 = never).
+  int resync_after_rejects = 5;
+};
+
+/// Counters; every rejection leaves the state untouched and increments exactly one counter.
+struct Counters {
+  std::uint64_t accepted = 0;
+  std::uint64_t late_replayed = 0;       ///< accepted out of order, history replayed
+  std::uint64_t rejected_non_finite = 0;
+  std::uint64_t rejected_wrong_size = 0;
+  std::uint64_t rejected_unknown_channel = 0;
+  std::uint64_t rejected_stamp = 0;      ///< T_i <= min (incl. a late packet too close to one)
+  std::uint64_t rejected_interval_long = 0;
+  std::uint64_t too_old = 0;             ///< older than the replay buffer
+  std::uint64_t duplicates = 0;
+  std::uint64_t resyncs = 0;
+  std::uint64_t eso_clamped = 0;         ///< steps where the Euler clamp limited an ESO pole
+  std::uint64_t control_clamped = 0;
+  std::uint64_t eq14_violations = 0;     ///< T_i >= 1/(2 f_est)
+  std::uint64_t placement_failures = 0;  ///< previous gains kept
+  std::uint64_t commands = 0;
+  std::uint64_t saturated = 0;
+  std::uint64_t confirms_unknown = 0;    ///< echo of a command not in the history
+
+  /// Calls f(name, value) for every counter (stable snake_case names).
+  void ForEach(const std::function<void(const char*, std::uint64_t)>& f) const;
+};
+
+struct MeasurementIn {
+  std::int64_t t_us = 0;  ///< sample instant, plant clock
+  int channel = 0;
+  VecY y;                 ///< size 1 (one row of C per channel)
+};
+
+struct FeedResult {
+  Status status = Status::kOk;
+  double T_s = 0.0;       ///< interval to the previous measurement in stamp order
+  bool replayed = false;  ///< out-of-order packet folded in by replay
+  int replay_steps = 0;
+};
+
+struct CommandOut {
+  Status status = Status::kOk;
+  VecU u;                 ///< saturated command (what the plant should apply)
+  bool saturated = false;
+  VecX x_pred;            ///< estimate predicted to the apply time
+  ReferenceSample ref;    ///< reference at the apply time
+  double hold_s = 0.0;    ///< interval K was designed for
+};
+
+class ControllerUnit {
+ public:
+  /// @throws std::invalid_argument with the offending field and value.
+  explicit ControllerUnit(const ControllerConfig& config);
+
+  /// Feeds one measurement. Never throws; anything but kOk leaves every state untouched.
+  FeedResult Feed(const MeasurementIn& m);
+
+  /// Command to apply at plant time t_apply_us, held for about hold_s (the interval K is
+  /// designed for; <= 0 uses the newest T_i). Recorded under `seq` in the command history, so
+  /// the observer and later predictions use it. kNotInitialized before the first measurement.
+  CommandOut CommandAt(std::int64_t t_apply_us, double hold_s, std::uint64_t seq);
+
+  /// Records a command that someone else decided (an open-loop schedule, a fallback the plant
+  /// applies): the observer and predictions use it from t_us on. Returns false (untouched) for
+  /// a wrong size or a non-finite value.
+  bool RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u);
+
+  /// Plant echo: command `seq` took effect at t_us and was in force at sample_t_us.
+  /// Call before Feed() of the measurement that carried the echo.
+  void ConfirmApplied(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
+
+  /// New target at plant time t_us. False (untouched) if not finite or not initialised.
+  bool SetTarget(std::int64_t t_us, double target, TargetMode mode);
+  bool SetReferenceLimits(std::int64_t t_us, const ReferenceLimits& limits);
+
+  bool initialized() const { return !history_.empty(); }
+  /// Stamp of the newest measurement (plant clock).
+  std::int64_t last_stamp_us() const { return history_.empty() ? 0 : history_.back().t_us; }
+  /// Estimate at the newest stamp (controllable states then disturbance states).
+  VecX estimate() const;
+  /// Estimate propagated open loop through the command history to t_us.
+  VecX PredictTo(std::int64_t t_us) const;
+  double last_interval_s() const { return last_T_s_; }
+  /// Current discrete eigenvalues lambda = 1 + gamma of the ESO and of A_c - B_c K.
+  CVecX eso_eigenvalues() const;
+  CVecX control_eigenvalues() const;
+  const Counters& counters() const { return counters_; }
+  const ControllerConfig& config() const { return config_; }
+  const ReferenceGenerator& reference() const { return reference_; }
+
+ private:
+  void Initialize(const MeasurementIn& m);
+  // One ESO step from `prev` (at prev.t_us) to measurement (t_us, ch, y).
+  void Step(const HistoryEntry& prev, HistoryEntry* next);
+  // Command contribution over [ta, tb], consistent with the ESO's discretisation.
+  void InputResponse(std::int64_t ta_us, std::int64_t tb_us, Discretization method,
+                     VecX* du) const;
+
+  ControllerConfig config_;
+  Eso eso_;
+  ControlLaw law_;
+  ReferenceGenerator reference_;
+  MeasurementHistory history_;
+  CommandHistory commands_;
+  Counters counters_;
+  EsoGains eso_gains_;
+  ControlGains control_gains_;
+  double last_T_s_ = 0.0;
+  double eq14_limit_s_ = 0.0;
+  int consecutive_time_rejects_ = 0;
+};
+
+}  // namespace aemc::control

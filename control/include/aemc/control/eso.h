@@ -1,0 +1,75 @@
+// Time-adaptive extended state observer: static feedback (eq. 12) or dynamic noise feedback
+// (eqs. 13, 22-27), gains recomputed for every interval T_i.
+#pragma once
+
+#include "aemc/control/discretize.h"
+#include "aemc/control/model.h"
+#include "aemc/control/poles.h"
+
+namespace aemc::control {
+
+enum class EsoKind : std::uint8_t {
+  kStatic,   ///< x+ = Phi x + Gamma u + L e, eig(Phi - L c) placed (n eigenvalues)
+  kDynamic,  ///< 4-state (position, rate, disturbance, p) with noise-estimator state p
+};
+
+struct EsoConfig {
+  EsoKind kind = EsoKind::kStatic;
+  Discretization discretization = Discretization::kZoh;
+  EigenMapConfig mapping;
+  /// Continuous observer eigenvalues [rad/s]: n of them (static), n + 1 (dynamic).
+  ContinuousEigenvalues eigenvalues_rad_s;
+};
+
+/// Gains for one interval.
+struct EsoGains {
+  double T_s = 0.0;
+  VecX L;           ///< n, injection of the innovation e into x
+  VecX Lp;          ///< n, injection of p into x (dynamic only, else zero)
+  double beta = 0;  ///< p+ = (1 - beta) p + e (dynamic only)
+  CVecX gamma;      ///< complementary discrete eigenvalues used
+  int clamped = 0;  ///< how many of them the Euler clamp limited
+  bool ok = false;  ///< false if placement failed (pair numerically unobservable)
+};
+
+/// Observer state between measurements. `e` is the innovation of the last measurement, to be
+/// injected over the next interval (predictor form, as eqs. 22-25).
+struct EsoState {
+  VecX x;      ///< n, estimate at the last measurement stamp (a priori wrt that measurement)
+  double p = 0.0;
+  double e = 0.0;
+  int e_channel_row = 0;  ///< row of C that produced e
+};
+
+/// The ESO as a pure function of (config, model): state lives in EsoState so the history can
+/// snapshot and replay it.
+class Eso {
+ public:
+  /// @throws std::invalid_argument for wrong eigenvalue counts, unstable requests, or a
+  ///         dynamic ESO on a model that is not the 3-state chain.
+  Eso(const EmbeddedModel& model, const EsoConfig& config);
+
+  /// Order of the observer (n for static, n + 1 for dynamic).
+  int order() const { return order_; }
+  const EsoConfig& config() const { return config_; }
+
+  /// Gains for interval T_s and the sensor row `c_row` that produced the pending innovation.
+  /// No heap allocation. @pre T_s > 0.
+  void ComputeGains(double T_s, int c_row, EsoGains* g) const;
+
+  /// Propagates `s` over one interval: x = Phi x + du + L e + Lp p; p = (1-beta) p + e, where
+  /// du is the (already integrated) command contribution over the interval.
+  void Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du, EsoState* s) const;
+
+  /// Closed-loop error matrix of one interval in the observer's own coordinates (x, p):
+  /// what Propagate does to the error when the measurement is exact. For reports and tests.
+  MatX ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const;
+
+ private:
+  EmbeddedModel model_;
+  EsoConfig config_;
+  CVecX s_;
+  int order_ = 0;
+};
+
+}  // namespace aemc::control

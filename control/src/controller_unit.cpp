@@ -1,0 +1,331 @@
+// ControllerUnit: validation, ESO steps with replay, prediction and the command.
+#include "aemc/control/controller_unit.h"
+
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+namespace aemc::control {
+
+void Counters::ForEach(const std::function<void(const char*, std::uint64_t)>& f) const {
+  f("accepted", accepted);
+  f("late_replayed", late_replayed);
+  f("rejected_non_finite", rejected_non_finite);
+  f("rejected_wrong_size", rejected_wrong_size);
+  f("rejected_unknown_channel", rejected_unknown_channel);
+  f("rejected_stamp", rejected_stamp);
+  f("rejected_interval_long", rejected_interval_long);
+  f("too_old", too_old);
+  f("duplicates", duplicates);
+  f("resyncs", resyncs);
+  f("eso_clamped", eso_clamped);
+  f("control_clamped", control_clamped);
+  f("eq14_violations", eq14_violations);
+  f("placement_failures", placement_failures);
+  f("commands", commands);
+  f("saturated", saturated);
+  f("confirms_unknown", confirms_unknown);
+}
+
+namespace {
+
+const ControllerConfig& Validated(const ControllerConfig& c) {
+  auto fail = [](const std::string& s) { throw std::invalid_argument(s); };
+  const auto& lim = c.interval;
+  if (!(std::isfinite(lim.min_interval_s) && lim.min_interval_s >= 0.0)) {
+    std::ostringstream os;
+    os << "interval.min_interval_s = " << lim.min_interval_s << ": must be finite and >= 0";
+    fail(os.str());
+  }
+  if (!(std::isfinite(lim.max_interval_s) && lim.max_interval_s > lim.min_interval_s)) {
+    std::ostringstream os;
+    os << "interval.max_interval_s = " << lim.max_interval_s << ": must be finite and > "
+       << "min_interval_s = " << lim.min_interval_s;
+    fail(os.str());
+  }
+  if (c.channel_rows.empty()) fail("channel_rows: at least one sensor channel is needed");
+  for (std::size_t i = 0; i < c.channel_rows.size(); ++i) {
+    if (c.channel_rows[i] < 0 || c.channel_rows[i] >= c.model.ny) {
+      fail("channel_rows[" + std::to_string(i) + "] = " + std::to_string(c.channel_rows[i]) +
+           ": allowed 0.." + std::to_string(c.model.ny - 1));
+    }
+  }
+  if (c.history_capacity < 2 || c.history_capacity > 4096) {
+    fail("history_capacity = " + std::to_string(c.history_capacity) + ": allowed 2..4096");
+  }
+  if (c.command_capacity < 2 || c.command_capacity > 4096) {
+    fail("command_capacity = " + std::to_string(c.command_capacity) + ": allowed 2..4096");
+  }
+  if (c.resync_after_rejects < 0) {
+    fail("resync_after_rejects = " + std::to_string(c.resync_after_rejects) + ": must be >= 0");
+  }
+  if (c.eso.kind == EsoKind::kDynamic && c.channel_rows.size() != 1) {
+    fail("eso.kind = dynamic supports exactly one sensor channel");
+  }
+  return c;
+}
+
+}  // namespace
+
+ControllerUnit::ControllerUnit(const ControllerConfig& config)
+    : config_(Validated(config)),
+      eso_(config_.model, config_.eso),
+      law_(config_.model, config_.law),
+      reference_(config_.reference),
+      history_(config_.history_capacity),
+      commands_(config_.command_capacity, config_.model.nu) {
+  double smax = 0.0;
+  for (const auto& s : config_.eso.eigenvalues_rad_s) smax = std::max(smax, std::abs(s));
+  // Eq. 14: T_i < 1 / (2 f_est) with f_est = |s|_max / (2 pi).
+  eq14_limit_s_ = M_PI / smax;
+}
+
+void ControllerUnit::Initialize(const MeasurementIn& m) {
+  const int n = config_.model.n();
+  HistoryEntry e;
+  e.t_us = m.t_us;
+  e.channel = m.channel;
+  e.y = m.y(0);
+  e.state.x = VecX::Zero(n);
+  // Start the estimate on the measured output (the first row measured by the channel).
+  const int row = config_.channel_rows[static_cast<std::size_t>(m.channel)];
+  const RowVecX c = config_.model.C.row(row);
+  Eigen::Index j = 0;
+  c.cwiseAbs().maxCoeff(&j);
+  e.state.x(j) = m.y(0) / c(j);
+  e.state.p = 0.0;
+  e.state.e = 0.0;
+  e.state.e_channel_row = row;
+  history_.Clear();
+  commands_.Clear();
+  history_.Insert(0, e);
+  reference_.Reset(m.t_us, e.state.x(0));
+  last_T_s_ = 0.0;
+}
+
+void ControllerUnit::InputResponse(std::int64_t ta_us, std::int64_t tb_us, Discretization method,
+                                   VecX* du) const {
+  const int n = config_.model.n();
+  du->setZero(n);
+  std::int64_t t = ta_us;
+  std::size_t i = commands_.UpperBound(ta_us);
+  VecU u = commands_.At(ta_us);
+  DiscreteModel dm;
+  while (t < tb_us) {
+    const std::int64_t t_next =
+        (i < commands_.size() && commands_[i].t_us < tb_us) ? commands_[i].t_us : tb_us;
+    const double dt = static_cast<double>(t_next - t) * 1e-6;
+    if (dt > 0.0) {
+      Discretize(config_.model, dt, method, &dm);
+      if (method == Discretization::kEuler) {
+        *du += dm.Gamma * u;  // eq. 3: B_i = T B, summed over the pieces
+      } else {
+        const VecX prev = *du;
+        du->noalias() = dm.Phi * prev;
+        *du += dm.Gamma * u;
+      }
+    }
+    t = t_next;
+    if (i < commands_.size() && commands_[i].t_us <= t) {
+      u = commands_[i].u;
+      ++i;
+    }
+  }
+}
+
+void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
+  const double T = static_cast<double>(next->t_us - prev.t_us) * 1e-6;
+  next->T_s = T;
+  EsoGains g;
+  eso_.ComputeGains(T, prev.state.e_channel_row, &g);
+  if (!g.ok) {
+    ++counters_.placement_failures;
+    g = eso_gains_;  // keep the previous gains
+  } else {
+    eso_gains_ = g;
+  }
+  counters_.eso_clamped += g.clamped > 0 ? 1 : 0;
+  if (T >= eq14_limit_s_) ++counters_.eq14_violations;
+  DiscreteModel dm;
+  Discretize(config_.model, T, config_.eso.discretization, &dm);
+  VecX du;
+  InputResponse(prev.t_us, next->t_us, config_.eso.discretization, &du);
+  next->state = prev.state;
+  eso_.Propagate(dm, g, du, &next->state);
+  const int row = config_.channel_rows[static_cast<std::size_t>(next->channel)];
+  next->state.e = next->y - config_.model.C.row(row).dot(next->state.x);
+  next->state.e_channel_row = row;
+}
+
+FeedResult ControllerUnit::Feed(const MeasurementIn& m) {
+  FeedResult r;
+  auto reject = [&](Status s, std::uint64_t* counter) {
+    ++*counter;
+    r.status = s;
+    return r;
+  };
+  if (m.channel < 0 || m.channel >= static_cast<int>(config_.channel_rows.size())) {
+    return reject(Status::kUnknownChannel, &counters_.rejected_unknown_channel);
+  }
+  if (m.y.size() != 1) return reject(Status::kWrongSize, &counters_.rejected_wrong_size);
+  if (!m.y.allFinite()) return reject(Status::kNonFinite, &counters_.rejected_non_finite);
+
+  if (history_.empty()) {
+    Initialize(m);
+    ++counters_.accepted;
+    return r;
+  }
+  const auto resync_or = [&](Status s, std::uint64_t* counter) {
+    if (config_.resync_after_rejects > 0 &&
+        ++consecutive_time_rejects_ >= config_.resync_after_rejects) {
+      consecutive_time_rejects_ = 0;
+      ++counters_.resyncs;
+      ++counters_.accepted;
+      Initialize(m);
+      r.status = Status::kOk;
+      return r;
+    }
+    return reject(s, counter);
+  };
+
+  const std::int64_t newest = history_.back().t_us;
+  if (m.t_us > newest) {
+    const Status s = CheckInterval(newest, m.t_us, config_.interval);
+    if (s == Status::kIntervalTooLong) return resync_or(s, &counters_.rejected_interval_long);
+    if (s != Status::kOk) return reject(s, &counters_.rejected_stamp);
+    HistoryEntry e;
+    e.t_us = m.t_us;
+    e.channel = m.channel;
+    e.y = m.y(0);
+    Step(history_.back(), &e);
+    history_.Insert(history_.size(), e);
+    consecutive_time_rejects_ = 0;
+    last_T_s_ = e.T_s;
+    r.T_s = e.T_s;
+    ++counters_.accepted;
+    return r;
+  }
+
+  // Late or out of order: find its place, check it, replay everything after it.
+  const std::size_t i = history_.UpperBound(m.t_us);
+  for (std::size_t k = (i > 0 ? i - 1 : 0); k < history_.size() && k <= i; ++k) {
+    if (history_[k].t_us == m.t_us && history_[k].channel == m.channel) {
+      return reject(Status::kDuplicate, &counters_.duplicates);
+    }
+  }
+  if (i == 0) return resync_or(Status::kTooOld, &counters_.too_old);
+  if (CheckInterval(history_[i - 1].t_us, m.t_us, config_.interval) != Status::kOk ||
+      CheckInterval(m.t_us, history_[i].t_us, config_.interval) != Status::kOk) {
+    return reject(Status::kStampNotIncreasing, &counters_.rejected_stamp);
+  }
+  HistoryEntry e;
+  e.t_us = m.t_us;
+  e.channel = m.channel;
+  e.y = m.y(0);
+  Step(history_[i - 1], &e);
+  std::size_t j = history_.Insert(i, e);
+  for (std::size_t k = j + 1; k < history_.size(); ++k) {
+    Step(history_[k - 1], &history_[k]);
+    ++r.replay_steps;
+  }
+  consecutive_time_rejects_ = 0;
+  last_T_s_ = history_.back().T_s;
+  r.T_s = history_[j].T_s;
+  r.replayed = true;
+  ++counters_.accepted;
+  ++counters_.late_replayed;
+  return r;
+}
+
+VecX ControllerUnit::estimate() const {
+  if (history_.empty()) return VecX::Zero(config_.model.n());
+  return history_.back().state.x;
+}
+
+VecX ControllerUnit::PredictTo(std::int64_t t_us) const {
+  const VecX x = estimate();
+  if (history_.empty() || t_us <= history_.back().t_us) return x;
+  // Prediction is always exact (ZOH): it is model propagation, not the observer.
+  const std::int64_t t0 = history_.back().t_us;
+  VecX du;
+  InputResponse(t0, t_us, Discretization::kZoh, &du);
+  DiscreteModel dm;
+  Discretize(config_.model, static_cast<double>(t_us - t0) * 1e-6, Discretization::kZoh, &dm);
+  VecX out = dm.Phi * x;
+  out += du;
+  return out;
+}
+
+CommandOut ControllerUnit::CommandAt(std::int64_t t_apply_us, double hold_s, std::uint64_t seq) {
+  CommandOut out;
+  if (history_.empty()) {
+    out.status = Status::kNotInitialized;
+    return out;
+  }
+  double T = hold_s > 0.0 ? hold_s : last_T_s_;
+  if (!(T > 0.0)) T = config_.interval.max_interval_s;  // only one measurement so far
+  out.hold_s = T;
+  ControlGains g;
+  law_.ComputeGains(T, &g);
+  if (!g.ok) {
+    ++counters_.placement_failures;
+    g = control_gains_;
+  } else {
+    control_gains_ = g;
+  }
+  counters_.control_clamped += g.clamped > 0 ? 1 : 0;
+  out.x_pred = config_.predict_to_apply ? PredictTo(t_apply_us) : estimate();
+  out.ref = reference_.At(t_apply_us);
+  const auto& model = config_.model;
+  VecX x_ref = VecX::Zero(model.n());
+  VecU u_ref = VecU::Zero(model.nu);
+  // The reference drives the first two controllable states as position and rate.
+  x_ref(0) = out.ref.p;
+  if (model.nc >= 2) {
+    x_ref(1) = out.ref.v;
+    if (model.B(1, 0) != 0.0) u_ref(0) = out.ref.a / model.B(1, 0);
+  }
+  if (g.K.size() == 0) {
+    out.status = Status::kNotInitialized;
+    return out;
+  }
+  out.saturated = law_.Command(g, out.x_pred, x_ref, u_ref, &out.u);
+  counters_.saturated += out.saturated ? 1 : 0;
+  ++counters_.commands;
+  commands_.Record(seq, t_apply_us, out.u);
+  return out;
+}
+
+bool ControllerUnit::RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u) {
+  if (u.size() != config_.model.nu || !u.allFinite()) return false;
+  commands_.Record(seq, t_us, u);
+  return true;
+}
+
+void ControllerUnit::ConfirmApplied(std::uint64_t seq, std::int64_t t_us,
+                                    std::int64_t sample_t_us) {
+  if (!commands_.Confirm(seq, t_us, sample_t_us)) ++counters_.confirms_unknown;
+}
+
+bool ControllerUnit::SetTarget(std::int64_t t_us, double target, TargetMode mode) {
+  if (history_.empty()) return false;
+  return reference_.SetTarget(t_us, target, mode);
+}
+
+bool ControllerUnit::SetReferenceLimits(std::int64_t t_us, const ReferenceLimits& limits) {
+  return reference_.SetLimits(t_us, limits);
+}
+
+CVecX ControllerUnit::eso_eigenvalues() const {
+  CVecX l = eso_gains_.gamma;
+  l.array() += 1.0;
+  return l;
+}
+
+CVecX ControllerUnit::control_eigenvalues() const {
+  CVecX l = control_gains_.gamma;
+  l.array() += 1.0;
+  return l;
+}
+
+}  // namespace aemc::control

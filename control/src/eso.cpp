@@ -1,0 +1,79 @@
+// Per-interval ESO gain design and propagation.
+#include "aemc/control/eso.h"
+
+#include <sstream>
+#include <stdexcept>
+
+namespace aemc::control {
+
+Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), config_(config) {
+  const int n = model.n();
+  order_ = config.kind == EsoKind::kStatic ? n : n + 1;
+  ValidateEigenvalues(config.eigenvalues_rad_s, order_, config.mapping, "eso.eigenvalues_rad_s");
+  if (config.kind == EsoKind::kDynamic && !model.chain3) {
+    throw std::invalid_argument(
+        "eso.kind = dynamic: the dynamic noise-feedback ESO (eqs. 22-27) needs the 3-state "
+        "(position, rate, disturbance) chain model");
+  }
+  s_.resize(order_);
+  for (int k = 0; k < order_; ++k) s_(k) = config.eigenvalues_rad_s[static_cast<size_t>(k)];
+}
+
+void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
+  const int n = model_.n();
+  g->T_s = T_s;
+  g->clamped = MapEigenvalues(s_, T_s, config_.mapping, &g->gamma);
+  g->Lp.setZero(n);
+  g->beta = 0.0;
+  const VecX S = model_.scaling(T_s);
+  if (config_.kind == EsoKind::kDynamic) {
+    // Characteristic polynomial of the error dynamics in gamma (normalised chain, x_tilde =
+    // (p, T v, T^2 d / m)):  gamma^4 + beta gamma^3 + l0' gamma^2 + (beta l0' + l1 + m0) gamma
+    // + beta l1 with l0' = l0 (Euler) or l0 + l1/2 (ZOH, from the T^2/2 term of Phi).
+    // Matching prod (gamma - gamma_k) = gamma^4 + c3 gamma^3 + ... + c0 gives, in order:
+    const VecX c = MonicFromRoots(g->gamma);
+    const double beta = c(3);
+    const double l1 = c(0) / beta;
+    const double l0p = c(2);
+    const double m0 = c(1) - beta * l0p - l1;
+    const double l0 = config_.discretization == Discretization::kZoh ? l0p - 0.5 * l1 : l0p;
+    g->beta = beta;
+    g->L.setZero(n);
+    g->L(1) = S(1) * l0;
+    g->L(2) = S(2) * l1;
+    g->Lp(1) = S(1) * m0;
+    g->ok = beta > 0.0;
+    return;
+  }
+  DiscreteModel dm;
+  Discretize(model_, T_s, config_.discretization, &dm);
+  // Place in scaled coordinates x = S x_tilde, where the pair is well conditioned.
+  const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N * S.asDiagonal();
+  const RowVecX ct = model_.C.row(c_row).cwiseProduct(S.transpose());
+  VecX Lt;
+  g->ok = PlaceObserver(Nt, ct, g->gamma, &Lt);
+  if (g->ok) g->L = S.cwiseProduct(Lt);
+}
+
+void Eso::Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du,
+                    EsoState* s) const {
+  const VecX x = s->x;
+  s->x.noalias() = dm.Phi * x;
+  s->x += du + g.L * s->e + g.Lp * s->p;
+  if (config_.kind == EsoKind::kDynamic) s->p = (1.0 - g.beta) * s->p + s->e;
+}
+
+MatX Eso::ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const {
+  const int n = model_.n();
+  MatX m = MatX::Zero(order_, order_);
+  m.topLeftCorner(n, n) = dm.Phi - g.L * model_.C.row(c_row);
+  if (config_.kind == EsoKind::kDynamic) {
+    // error eps = x - x_hat, e = c eps: eps+ = (Phi - L c) eps - Lp p; p+ = c eps + (1-beta) p
+    m.topRightCorner(n, 1) = -g.Lp;
+    m.bottomLeftCorner(1, n) = model_.C.row(c_row);
+    m(n, n) = 1.0 - g.beta;
+  }
+  return m;
+}
+
+}  // namespace aemc::control

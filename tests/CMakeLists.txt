@@ -1,0 +1,10 @@
+# Test suites, one folder per library; each registers its tests with a ctest label
+# (unit, integration, e2e) through aemc_add_test().
+foreach(part control proto plant_client server sim e2e docker)
+  if(NOT part IN_LIST AEMC_PARTS AND NOT part MATCHES "^(e2e|docker)$")
+    continue()
+  endif()
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
+    add_subdirectory(${part})
+  endif()
+endforeach()

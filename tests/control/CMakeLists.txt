@@ -1,0 +1,16 @@
+# Unit tests of the control library.
+aemc_add_test(NAME control_test LABEL unit
+  SOURCES poles_test.cpp model_test.cpp eso_test.cpp control_law_test.cpp
+          reference_timing_test.cpp controller_unit_test.cpp
+  LIBS aemc::control)
+
+# The library compiled again with Eigen's runtime allocation guard armed.
+get_target_property(_control_sources aemc_control SOURCES)
+list(TRANSFORM _control_sources PREPEND ${PROJECT_SOURCE_DIR}/control/)
+aemc_add_test(NAME control_no_alloc_test LABEL unit
+  SOURCES no_alloc_test.cpp ${_control_sources}
+  LIBS Eigen3::Eigen)
+target_include_directories(control_no_alloc_test PRIVATE ${PROJECT_SOURCE_DIR}/control/include)
+target_compile_definitions(control_no_alloc_test PRIVATE EIGEN_RUNTIME_NO_MALLOC)
+# Eigen's guard is an eigen_assert: keep asserts on in this test even in Release.
+target_compile_options(control_no_alloc_test PRIVATE -UNDEBUG)

@@ -1,0 +1,173 @@
+// ESO gains over T_i from 1e-4 s to 1 s: the per-step closed-loop error matrix, built from the
+// observer's own update as a black box, has exactly the mapped eigenvalues.
+#include "aemc/control/eso.h"
+
+#include <gtest/gtest.h>
+
+#include "test_util.h"
+
+namespace aemc::control {
+namespace {
+
+using testing::EigenSetDistance;
+using testing::ToC;
+
+// The defining property is checked twice. (1) The characteristic polynomial of the per-step
+// matrix (Faddeev-LeVerrier, in gamma = lambda - 1) equals prod (gamma - gamma_k): well
+// conditioned at every T. (2) Its eigenvalues equal the targets: accurate to ~1e-9 when the
+// targets are apart, but a cluster of k poles near lambda = 0 (long T, exact mapping) moves by
+// ~eps^(1/k) under round-off, so there the bound is the clustered one.
+constexpr double kCoeffTol = 1e-9;
+constexpr double kEigTol = 1e-7;
+constexpr double kClusteredEigTol = 1e-3;
+
+// The map (x_hat, p) -> (x_hat+, p+) of one interval with the plant at rest at 0, measured by
+// running Propagate on basis vectors: by linearity it is the error dynamics, up to the
+// similarity diag(-I, 1) between (x_hat, p) and (x - x_hat, p).
+MatX BlackBoxErrorMatrix(const Eso& eso, const EmbeddedModel& m, const DiscreteModel& dm,
+                         const EsoGains& g) {
+  const int n = m.n();
+  const int q = eso.order();
+  MatX F(q, q);
+  for (int j = 0; j < q; ++j) {
+    EsoState s;
+    s.x = VecX::Zero(n);
+    s.p = 0.0;
+    if (j < n) s.x(j) = 1.0;
+    else s.p = 1.0;
+    s.e = 0.0 - m.C.row(0).dot(s.x);  // plant at 0, estimate at the basis vector
+    EsoState next = s;
+    eso.Propagate(dm, g, VecX::Zero(n), &next);
+    F.col(j).head(n) = next.x;
+    if (q > n) F(n, j) = next.p;
+  }
+  return F;
+}
+
+struct Case {
+  const char* name;
+  EsoKind kind;
+  Discretization disc;
+  EigenMapping map;
+};
+
+class EsoProperty : public ::testing::TestWithParam<Case> {};
+
+TEST_P(EsoProperty, ClosedLoopEigenvaluesEqualMappedTargetsOverFourDecades) {
+  const Case c = GetParam();
+  for (const EmbeddedModel& model : {MakeMassModel(50.0), MakeRotaryModel(0.01)}) {
+    EsoConfig cfg;
+    cfg.kind = c.kind;
+    cfg.discretization = c.disc;
+    cfg.mapping.kind = c.map;
+    cfg.mapping.gamma_max = 1.0;
+    if (c.kind == EsoKind::kStatic) {
+      cfg.eigenvalues_rad_s = {-6.0, {-9.0, 3.0}, {-9.0, -3.0}};
+    } else {
+      cfg.eigenvalues_rad_s = {-5.0, -8.0, {-12.0, 4.0}, {-12.0, -4.0}};
+    }
+    const Eso eso(model, cfg);
+    int clamped_steps = 0;
+    for (double T : testing::LogSweep(1e-4, 1.0, 41)) {
+      EsoGains g;
+      eso.ComputeGains(T, 0, &g);
+      ASSERT_TRUE(g.ok) << c.name << " T=" << T;
+      DiscreteModel dm;
+      Discretize(model, T, c.disc, &dm);
+      CVecX target;
+      MapEigenvalues(ToC(cfg.eigenvalues_rad_s), T, cfg.mapping, &target);
+      target.array() += 1.0;
+      const MatX F = BlackBoxErrorMatrix(eso, model, dm, g);
+      // Physical coordinates mix entries of order 1 and m/T^2; the eigen-solver is given the
+      // similar matrix D^-1 F D (same eigenvalues) with D = diag(1, T, T^2/m, 1) so that its
+      // round-off does not swamp poles 1e-4 apart.
+      VecX dg = VecX::Ones(F.rows());
+      dg.head(model.n()) = model.scaling(T);
+      const MatX Fb = dg.cwiseInverse().asDiagonal() * F * dg.asDiagonal();
+      const MatX Fg = Fb - MatX::Identity(Fb.rows(), Fb.rows());
+      CVecX gamma_target = target;
+      gamma_target.array() -= 1.0;
+      EXPECT_LT((testing::CharPoly(Fg) - MonicFromRoots(gamma_target)).cwiseAbs().maxCoeff(),
+                kCoeffTol)
+          << c.name << " T=" << T;
+      const double tol = testing::MinSeparation(target) > 1e-3 ? kEigTol : kClusteredEigTol;
+      EXPECT_LT(EigenSetDistance(Eigenvalues(Fb), target), tol) << c.name << " T=" << T;
+      // The reporting matrix agrees with the black box (after the similarity).
+      VecX d = -VecX::Ones(F.rows());
+      if (F.rows() > model.n()) d(model.n()) = 1.0;
+      const MatX Fe = d.asDiagonal() * F * d.asDiagonal();
+      EXPECT_LT((eso.ErrorMatrix(dm, g, 0) - Fe).cwiseAbs().maxCoeff(),
+                1e-9 * (1.0 + Fe.cwiseAbs().maxCoeff()));
+      clamped_steps += g.clamped > 0 ? 1 : 0;
+      for (Eigen::Index k = 0; k < target.size(); ++k) EXPECT_LT(std::abs(target(k)), 1.0);
+    }
+    if (c.map == EigenMapping::kExact) {
+      EXPECT_EQ(clamped_steps, 0);
+    }
+    // Euler: |s|max = 12.65 (dynamic) or 9.49 (static): clamp from T ~ 0.08-0.1 s on.
+    if (c.map == EigenMapping::kEulerComplementary) {
+      EXPECT_GT(clamped_steps, 0);
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    AllKinds, EsoProperty,
+    ::testing::Values(
+        Case{"static_zoh_exact", EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact},
+        Case{"static_euler_euler", EsoKind::kStatic, Discretization::kEuler,
+             EigenMapping::kEulerComplementary},
+        Case{"static_zoh_euler", EsoKind::kStatic, Discretization::kZoh,
+             EigenMapping::kEulerComplementary},
+        Case{"dynamic_zoh_exact", EsoKind::kDynamic, Discretization::kZoh, EigenMapping::kExact},
+        Case{"dynamic_euler_euler", EsoKind::kDynamic, Discretization::kEuler,
+             EigenMapping::kEulerComplementary},
+        Case{"dynamic_euler_exact", EsoKind::kDynamic, Discretization::kEuler,
+             EigenMapping::kExact}),
+    [](const ::testing::TestParamInfo<Case>& i) { return std::string(i.param.name); });
+
+// Eq. 27 as corrected in architecture.md: with Euler, the normalised gains satisfy
+// beta = c3, l0 = c2, l1 = c0 / beta, m0 = c1 - beta l0 - l1, and the physical gains are
+// g_omega = l0 / T, g_d = m l1 / T^2, g_p = m0 / T (disturbance in force units).
+TEST(EsoDynamic, EulerGainsFollowTheCorrectedEq27) {
+  const EmbeddedModel model = MakeMassModel(50.0);
+  EsoConfig cfg;
+  cfg.kind = EsoKind::kDynamic;
+  cfg.discretization = Discretization::kEuler;
+  cfg.mapping.kind = EigenMapping::kEulerComplementary;
+  cfg.eigenvalues_rad_s = {-1.0, -2.0, -3.0, -4.0};
+  const Eso eso(model, cfg);
+  const double T = 0.1;  // gamma = -0.1, -0.2, -0.3, -0.4
+  EsoGains g;
+  eso.ComputeGains(T, 0, &g);
+  // prod (gamma + 0.1k): c3 = 1.0, c2 = 0.35, c1 = 0.05, c0 = 0.0024 (by hand)
+  const double beta = 1.0, l0 = 0.35, l1 = 0.0024, m0 = 0.05 - 0.35 - 0.0024;
+  EXPECT_NEAR(g.beta, beta, 1e-14);
+  EXPECT_NEAR(g.L(0), 0.0, 0.0);
+  EXPECT_NEAR(g.L(1), l0 / T, 1e-12);
+  EXPECT_NEAR(g.L(2), 50.0 * l1 / (T * T), 1e-10);
+  EXPECT_NEAR(g.Lp(1), m0 / T, 1e-12);
+}
+
+TEST(EsoSetup, RejectsBadConfigurations) {
+  EsoConfig cfg;
+  cfg.kind = EsoKind::kDynamic;
+  cfg.eigenvalues_rad_s = {-1.0, -2.0, -3.0};  // dynamic needs 4
+  EXPECT_THROW(Eso(MakeMassModel(1.0), cfg), std::invalid_argument);
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(2, 2), B(2, 1), C(1, 2);
+  A(0, 1) = 1;
+  B << 1, 0;
+  C << 1, 0;
+  const EmbeddedModel two =
+      EmbeddedModel::FromMatrices(A, B, C, Eigen::MatrixXd::Identity(2, 2), C, 1);
+  cfg.eigenvalues_rad_s = {-1.0, -2.0, -3.0};
+  try {
+    Eso e(two, cfg);
+    FAIL() << "dynamic ESO accepted a non-chain model";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("eso.kind = dynamic"), std::string::npos);
+  }
+}
+
+}  // namespace
+}  // namespace aemc::control

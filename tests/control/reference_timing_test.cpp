@@ -1,0 +1,129 @@
+// Reference generator limits and continuity; interval guards; counter unwrap across wraps.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "aemc/control/reference.h"
+#include "aemc/control/timing.h"
+
+namespace aemc::control {
+namespace {
+
+// Samples the profile every millisecond and checks the limits, continuity (finite
+// differences against the sampled velocity/acceleration) and arrival.
+void CheckProfile(const ReferenceGenerator& g, std::int64_t t0, std::int64_t t1,
+                  const ReferenceLimits& lim) {
+  ReferenceSample prev = g.At(t0);
+  for (std::int64_t t = t0 + 1000; t <= t1; t += 1000) {
+    const ReferenceSample s = g.At(t);
+    EXPECT_LE(std::abs(s.v), lim.v_max + 1e-9) << t;
+    EXPECT_LE(std::abs(s.a), lim.a_max + 1e-12) << t;
+    // |dp| <= v_max dt, |dv| <= a_max dt: position and velocity continuous.
+    EXPECT_LE(std::abs(s.p - prev.p), lim.v_max * 1e-3 + 1e-9) << t;
+    EXPECT_LE(std::abs(s.v - prev.v), lim.a_max * 1e-3 + 1e-9) << t;
+    prev = s;
+  }
+}
+
+TEST(Reference, TrapezoidReachesTargetWithinLimits) {
+  const ReferenceLimits lim{0.5, 0.25};
+  ReferenceGenerator g(lim);
+  g.Reset(0, 0.0);
+  ASSERT_TRUE(g.SetTarget(0, 2.0, TargetMode::kPosition));
+  // Analytic: accelerate 2 s to 0.5 m/s (0.5 m), coast 2 s (1 m), brake 2 s (0.5 m): 6 s.
+  EXPECT_NEAR(g.At(2'000'000).v, 0.5, 1e-12);
+  EXPECT_NEAR(g.At(2'000'000).p, 0.5, 1e-12);
+  EXPECT_NEAR(g.At(4'000'000).p, 1.5, 1e-12);
+  EXPECT_NEAR(g.At(5'999'000).p, 2.0, 1e-6);
+  EXPECT_EQ(g.At(6'000'001).p, 2.0);
+  EXPECT_EQ(g.At(6'000'001).v, 0.0);
+  CheckProfile(g, 0, 8'000'000, lim);
+}
+
+TEST(Reference, TriangleWhenTheTargetIsClose) {
+  const ReferenceLimits lim{10.0, 1.0};
+  ReferenceGenerator g(lim);
+  g.Reset(0, 0.0);
+  g.SetTarget(0, 1.0, TargetMode::kPosition);
+  // Peak speed sqrt(a D) = 1 at t = 1 s, arrival at 2 s (analytic).
+  EXPECT_NEAR(g.At(1'000'000).v, 1.0, 1e-12);
+  EXPECT_NEAR(g.At(1'000'000).p, 0.5, 1e-12);
+  EXPECT_NEAR(g.At(2'000'000).p, 1.0, 1e-12);
+}
+
+TEST(Reference, ReplanMidMotionIsContinuousAndReverses) {
+  const ReferenceLimits lim{1.0, 0.5};
+  ReferenceGenerator g(lim);
+  g.Reset(0, 0.0);
+  g.SetTarget(0, 5.0, TargetMode::kPosition);
+  const ReferenceSample before = g.At(1'500'000);
+  g.SetTarget(1'500'000, -1.0, TargetMode::kPosition);
+  const ReferenceSample after = g.At(1'500'000);
+  EXPECT_DOUBLE_EQ(after.p, before.p);
+  EXPECT_DOUBLE_EQ(after.v, before.v);
+  CheckProfile(g, 1'500'000, 20'000'000, lim);
+  EXPECT_EQ(g.At(20'000'000).p, -1.0);
+}
+
+TEST(Reference, VelocityModeRampsAndHolds) {
+  const ReferenceLimits lim{100.0, 20.0};
+  ReferenceGenerator g(lim);
+  g.Reset(0, 0.0);
+  g.SetTarget(0, 10.0, TargetMode::kVelocity);
+  EXPECT_NEAR(g.At(250'000).v, 5.0, 1e-12);   // 20 rad/s^2 * 0.25 s
+  EXPECT_NEAR(g.At(1'000'000).v, 10.0, 1e-12);
+  // p = 0.5*20*0.5^2 + 10*(1 - 0.5) = 7.5
+  EXPECT_NEAR(g.At(1'000'000).p, 7.5, 1e-12);
+}
+
+TEST(Reference, BadInputLeavesThePlanUntouched) {
+  ReferenceGenerator g(ReferenceLimits{1.0, 1.0});
+  g.Reset(0, 3.0);
+  EXPECT_FALSE(g.SetTarget(0, std::nan(""), TargetMode::kPosition));
+  EXPECT_FALSE(g.SetLimits(0, ReferenceLimits{-1.0, 1.0}));
+  EXPECT_EQ(g.target(), 3.0);
+  EXPECT_EQ(g.limits().v_max, 1.0);
+  EXPECT_THROW(ReferenceGenerator(ReferenceLimits{0.0, 1.0}), std::invalid_argument);
+}
+
+TEST(Timing, IntervalGuards) {
+  IntervalLimits lim;
+  lim.min_interval_s = 1e-6;
+  lim.max_interval_s = 2.0;
+  EXPECT_EQ(CheckInterval(100, 100, lim), Status::kStampNotIncreasing);
+  EXPECT_EQ(CheckInterval(100, 50, lim), Status::kStampNotIncreasing);
+  EXPECT_EQ(CheckInterval(100, 101, lim), Status::kStampNotIncreasing);  // 1 us == min
+  EXPECT_EQ(CheckInterval(100, 102, lim), Status::kOk);
+  EXPECT_EQ(CheckInterval(0, 2'000'000, lim), Status::kOk);
+  EXPECT_EQ(CheckInterval(0, 2'000'001, lim), Status::kIntervalTooLong);
+}
+
+// 16-bit counter, 0.1 ms: wraps every 6.5536 s (Table I). The true tick count is known; the
+// coarse clock is the true time plus up to 0.5 s of error.
+TEST(Timing, CounterUnwrapAcrossWrapsAndLongSilences) {
+  CounterUnwrapper u(16, 1e-4);
+  EXPECT_DOUBLE_EQ(u.wrap_period_s(), 6.5536);
+  std::int64_t truth = 60000;  // 6 s
+  const std::int64_t offset_us = 123'456'789;  // receiver clock epoch is arbitrary
+  std::int64_t ticks = 0;
+  // Steps: short, across a wrap, a silence of 2.5 wraps, then 10 fast samples.
+  const std::int64_t steps[] = {10, 5536, 1, 163'840, 2, 2, 2, 65'535, 65'537, 131'072};
+  int i = 0;
+  ASSERT_TRUE(u.Unwrap(static_cast<std::uint64_t>(truth % 65536), offset_us + truth * 100,
+                       &ticks));
+  EXPECT_EQ(ticks, truth % 65536);
+  const std::int64_t base = truth - ticks;
+  for (std::int64_t s : steps) {
+    truth += s;
+    const std::int64_t coarse = offset_us + truth * 100 + ((i++ % 2) ? 400'000 : -400'000) / 4;
+    ASSERT_TRUE(u.Unwrap(static_cast<std::uint64_t>(truth % 65536), coarse, &ticks));
+    EXPECT_EQ(ticks + base, truth) << "after step " << s;
+  }
+  EXPECT_FALSE(u.Unwrap(65536, 0, &ticks));
+  EXPECT_EQ(u.ToMicros(12345), 1'234'500);
+  EXPECT_THROW(CounterUnwrapper(0, 1e-4), std::invalid_argument);
+  EXPECT_THROW(CounterUnwrapper(16, -1.0), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace aemc::control
