@@ -127,3 +127,35 @@ TEST(Timing, CounterUnwrapAcrossWrapsAndLongSilences) {
 
 }  // namespace
 }  // namespace aemc::control
+
+#include "aemc/control/delay.h"
+
+namespace aemc::control {
+namespace {
+
+// Plant clock = server clock + 5 s (unknown to the estimator); downlink 400-430 ms, uplink
+// 415 ms: offset_down -> 5 s + 400 ms (the fastest downlink), loop delay = uplink + downlink.
+TEST(Delay, LearnsOffsetAndLoopDelayFromEchoes) {
+  DelayEstimator d(16);
+  EXPECT_EQ(d.ApplyAt(1000, 20), 0);  // not learned: apply on arrival
+  const std::int64_t skew = 5'000'000;
+  for (std::uint64_t k = 1; k <= 40; ++k) {
+    const std::int64_t stamp = static_cast<std::int64_t>(k) * 40'000 + skew;  // plant clock
+    const std::int64_t send = stamp - skew + 415'000;                         // server clock
+    d.OnSent(k, send, stamp);
+    const std::int64_t down = 400'000 + static_cast<std::int64_t>(k % 4) * 10'000;
+    EXPECT_TRUE(d.OnEcho(k, send + skew + down));
+    EXPECT_FALSE(d.OnEcho(k, send + skew + down));  // repeated echo of the same command
+  }
+  EXPECT_EQ(d.offset_down_us(), skew + 400'000);
+  EXPECT_EQ(d.ApplyAt(2'000'000, 20'000), 2'000'000 + skew + 420'000);
+  // delays 815..845 ms, 16 most recent (k = 25..40): median of {815,825,835,845}x4 -> 835 ms
+  EXPECT_NEAR(d.loop_delay_s(), 0.835, 1e-9);
+  EXPECT_FALSE(d.OnEcho(999, 0));  // never sent
+  d.Reset();
+  EXPECT_FALSE(d.learned());
+  EXPECT_THROW(DelayEstimator(0), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace aemc::control

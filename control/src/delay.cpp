@@ -1,0 +1,64 @@
+// DelayEstimator: windows of echo-derived offsets and loop delays.
+#include "aemc/control/delay.h"
+
+#include <algorithm>
+#include <stdexcept>
+#include <string>
+
+namespace aemc::control {
+
+namespace {
+constexpr std::size_t kSentSlots = 1024;  // commands remembered for matching echoes
+}
+
+DelayEstimator::DelayEstimator(std::size_t window) : window_(window) {
+  if (window < 1 || window > 65536) {
+    throw std::invalid_argument("delay window = " + std::to_string(window) +
+                                ": allowed 1..65536");
+  }
+  sent_.resize(kSentSlots);
+  offsets_.resize(window);
+  delays_.resize(window);
+}
+
+void DelayEstimator::OnSent(std::uint64_t seq, std::int64_t server_send_us,
+                            std::int64_t meas_stamp_us) {
+  Sent& s = sent_[seq % kSentSlots];
+  s = Sent{seq, server_send_us, meas_stamp_us, false, true};
+}
+
+bool DelayEstimator::OnEcho(std::uint64_t seq, std::int64_t applied_us) {
+  Sent& s = sent_[seq % kSentSlots];
+  if (!s.valid || s.seq != seq || s.echoed) return false;
+  s.echoed = true;
+  offsets_[next_] = applied_us - s.send_us;
+  delays_[next_] = applied_us - s.stamp_us;
+  next_ = (next_ + 1) % window_;
+  count_ = std::min(count_ + 1, window_);
+  return true;
+}
+
+std::int64_t DelayEstimator::offset_down_us() const {
+  if (count_ == 0) return 0;
+  return *std::min_element(offsets_.begin(), offsets_.begin() + static_cast<long>(count_));
+}
+
+std::int64_t DelayEstimator::ApplyAt(std::int64_t server_now_us, std::int64_t margin_us) const {
+  if (count_ == 0) return 0;
+  return server_now_us + offset_down_us() + margin_us;
+}
+
+double DelayEstimator::loop_delay_s() const {
+  if (count_ == 0) return 0.0;
+  std::vector<std::int64_t> d(delays_.begin(), delays_.begin() + static_cast<long>(count_));
+  std::nth_element(d.begin(), d.begin() + static_cast<long>(d.size() / 2), d.end());
+  return static_cast<double>(d[d.size() / 2]) * 1e-6;
+}
+
+void DelayEstimator::Reset() {
+  for (auto& s : sent_) s.valid = false;
+  next_ = 0;
+  count_ = 0;
+}
+
+}  // namespace aemc::control
