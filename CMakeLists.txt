@@ -46,3 +46,7 @@ endif()
 if(BUILD_TESTING)
   add_subdirectory(tests)
 endif()
+# libFuzzer targets (clang): scripts/fuzz configures a separate build with AEMC_FUZZ=ON.
+if(AEMC_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()

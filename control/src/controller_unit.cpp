@@ -25,6 +25,7 @@ void Counters::ForEach(const std::function<void(const char*, std::uint64_t)>& f)
   f("commands", commands);
   f("saturated", saturated);
   f("confirms_unknown", confirms_unknown);
+  f("echo_replays", echo_replays);
 }
 
 namespace {
@@ -59,6 +60,10 @@ const ControllerConfig& Validated(const ControllerConfig& c) {
   if (c.resync_after_rejects < 0) {
     fail("resync_after_rejects = " + std::to_string(c.resync_after_rejects) + ": must be >= 0");
   }
+  if (c.safe_command.size() != 0 &&
+      (c.safe_command.size() != c.model.nu || !c.safe_command.allFinite())) {
+    fail("safe_command: must have " + std::to_string(c.model.nu) + " finite entries");
+  }
   if (c.eso.kind == EsoKind::kDynamic && c.channel_rows.size() != 1) {
     fail("eso.kind = dynamic supports exactly one sensor channel");
   }
@@ -78,6 +83,8 @@ ControllerUnit::ControllerUnit(const ControllerConfig& config)
   for (const auto& s : config_.eso.eigenvalues_rad_s) smax = std::max(smax, std::abs(s));
   // Eq. 14: T_i < 1 / (2 f_est) with f_est = |s|_max / (2 pi).
   eq14_limit_s_ = M_PI / smax;
+  if (config_.safe_command.size() == 0) config_.safe_command = VecU::Zero(config_.model.nu);
+  commands_.set_safe(config_.safe_command);
 }
 
 void ControllerUnit::Initialize(const MeasurementIn& m) {
@@ -107,30 +114,26 @@ void ControllerUnit::InputResponse(std::int64_t ta_us, std::int64_t tb_us, Discr
                                    VecX* du) const {
   const int n = config_.model.n();
   du->setZero(n);
-  std::int64_t t = ta_us;
-  std::size_t i = commands_.UpperBound(ta_us);
-  VecU u = commands_.At(ta_us);
   DiscreteModel dm;
-  while (t < tb_us) {
-    const std::int64_t t_next =
-        (i < commands_.size() && commands_[i].t_us < tb_us) ? commands_[i].t_us : tb_us;
-    const double dt = static_cast<double>(t_next - t) * 1e-6;
-    if (dt > 0.0) {
-      Discretize(config_.model, dt, method, &dm);
-      if (method == Discretization::kEuler) {
-        *du += dm.Gamma * u;  // eq. 3: B_i = T B, summed over the pieces
-      } else {
-        const VecX prev = *du;
-        du->noalias() = dm.Phi * prev;
-        *du += dm.Gamma * u;
-      }
+  for (std::int64_t t = ta_us; t < tb_us;) {
+    const std::int64_t t_next = std::min(commands_.NextChange(t), tb_us);
+    const VecU u = commands_.At(t);
+    Discretize(config_.model, static_cast<double>(t_next - t) * 1e-6, method, &dm);
+    if (method == Discretization::kEuler) {
+      *du += dm.Gamma * u;  // eq. 3: B_i = T B, summed over the pieces
+    } else {
+      const VecX prev = *du;
+      du->noalias() = dm.Phi * prev;
+      *du += dm.Gamma * u;
     }
     t = t_next;
-    if (i < commands_.size() && commands_[i].t_us <= t) {
-      u = commands_[i].u;
-      ++i;
-    }
   }
+}
+
+void ControllerUnit::ReplayFrom(std::int64_t t_us) {
+  std::size_t i = history_.UpperBound(t_us);
+  if (i == 0) i = 1;  // the first entry is the initialisation, not a step
+  for (std::size_t k = i; k < history_.size(); ++k) Step(history_[k - 1], &history_[k]);
 }
 
 void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
@@ -174,6 +177,14 @@ FeedResult ControllerUnit::Feed(const MeasurementIn& m) {
     Initialize(m);
     ++counters_.accepted;
     return r;
+  }
+  if (dirty_from_us_ != INT64_MAX) {
+    // An echo corrected the command history: redo the observer from there first.
+    if (dirty_from_us_ < history_.back().t_us) {
+      ReplayFrom(dirty_from_us_);
+      ++counters_.echo_replays;
+    }
+    dirty_from_us_ = INT64_MAX;
   }
   const auto resync_or = [&](Status s, std::uint64_t* counter) {
     if (config_.resync_after_rejects > 0 &&
@@ -257,12 +268,29 @@ VecX ControllerUnit::PredictTo(std::int64_t t_us) const {
 }
 
 CommandOut ControllerUnit::CommandAt(std::int64_t t_apply_us, double hold_s, std::uint64_t seq) {
+  CommandRequest req;
+  req.t_apply_us = t_apply_us;
+  req.hold_s = hold_s;
+  req.seq = seq;
+  return CommandAt(req);
+}
+
+CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
   CommandOut out;
   if (history_.empty()) {
     out.status = Status::kNotInitialized;
     return out;
   }
-  double T = hold_s > 0.0 ? hold_s : last_T_s_;
+  if (!std::isfinite(req.hold_s) || req.valid_us < 0) {
+    out.status = Status::kNonFinite;
+    return out;
+  }
+  if (req.horizon_steps < 0 || req.horizon_steps > kMaxHorizon ||
+      (req.horizon_steps > 0 && req.horizon_dt_us <= 0)) {
+    out.status = Status::kWrongSize;
+    return out;
+  }
+  double T = req.hold_s > 0.0 ? req.hold_s : last_T_s_;
   if (!(T > 0.0)) T = config_.interval.max_interval_s;  // only one measurement so far
   out.hold_s = T;
   ControlGains g;
@@ -273,38 +301,81 @@ CommandOut ControllerUnit::CommandAt(std::int64_t t_apply_us, double hold_s, std
   } else {
     control_gains_ = g;
   }
-  counters_.control_clamped += g.clamped > 0 ? 1 : 0;
-  out.x_pred = config_.predict_to_apply ? PredictTo(t_apply_us) : estimate();
-  out.ref = reference_.At(t_apply_us);
-  const auto& model = config_.model;
-  VecX x_ref = VecX::Zero(model.n());
-  VecU u_ref = VecU::Zero(model.nu);
-  // The reference drives the first two controllable states as position and rate.
-  x_ref(0) = out.ref.p;
-  if (model.nc >= 2) {
-    x_ref(1) = out.ref.v;
-    if (model.B(1, 0) != 0.0) u_ref(0) = out.ref.a / model.B(1, 0);
-  }
   if (g.K.size() == 0) {
     out.status = Status::kNotInitialized;
     return out;
   }
-  out.saturated = law_.Command(g, out.x_pred, x_ref, u_ref, &out.u);
+  counters_.control_clamped += g.clamped > 0 ? 1 : 0;
+  out.x_pred = config_.predict_to_apply ? PredictTo(req.t_apply_us) : estimate();
+  const auto& model = config_.model;
+  // The reference drives the first two controllable states as position and rate.
+  auto law_at = [&](std::int64_t t, const ControlGains& gains, const VecX& x, VecU* u,
+                    ReferenceSample* ref_out) {
+    const ReferenceSample ref = reference_.At(t);
+    VecX x_ref = VecX::Zero(model.n());
+    VecU u_ref = VecU::Zero(model.nu);
+    x_ref(0) = ref.p;
+    if (model.nc >= 2) {
+      x_ref(1) = ref.v;
+      if (model.B(1, 0) != 0.0) u_ref(0) = ref.a / model.B(1, 0);
+    }
+    if (ref_out) *ref_out = ref;
+    return law_.Command(gains, x, x_ref, u_ref, u);
+  };
+  out.saturated = law_at(req.t_apply_us, g, out.x_pred, &out.u, &out.ref);
   counters_.saturated += out.saturated ? 1 : 0;
   ++counters_.commands;
-  commands_.Record(seq, t_apply_us, out.u);
+  CommandEntry e;
+  e.seq = req.seq;
+  e.t_us = req.t_apply_us;
+  e.u = out.u;
+  e.valid_us = req.valid_us;
+  e.horizon.resize(model.nu, req.horizon_steps);
+  if (req.horizon_steps > 0) {
+    // Closed-loop prediction: propagate under each command, then the law at the next step.
+    const double dt = static_cast<double>(req.horizon_dt_us) * 1e-6;
+    ControlGains gh;
+    law_.ComputeGains(dt, &gh);
+    if (!gh.ok) gh = g;
+    DiscreteModel dm;
+    Discretize(model, dt, Discretization::kZoh, &dm);
+    VecX x = out.x_pred;
+    VecU u = out.u;
+    for (int k = 0; k < req.horizon_steps; ++k) {
+      const VecX prev = x;
+      x.noalias() = dm.Phi * prev;
+      x += dm.Gamma * u;
+      law_at(req.t_apply_us + (k + 1) * req.horizon_dt_us, gh, x, &u, nullptr);
+      e.horizon.col(k) = u;
+    }
+    e.horizon_dt_us = req.horizon_dt_us;
+  }
+  out.horizon = e.horizon;
+  commands_.Record(e);
   return out;
 }
 
-bool ControllerUnit::RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u) {
-  if (u.size() != config_.model.nu || !u.allFinite()) return false;
-  commands_.Record(seq, t_us, u);
+bool ControllerUnit::RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u,
+                                   std::int64_t valid_us) {
+  if (u.size() != config_.model.nu || !u.allFinite() || valid_us < 0) return false;
+  CommandEntry e;
+  e.seq = seq;
+  e.t_us = t_us;
+  e.u = u;
+  e.valid_us = valid_us;
+  e.horizon.resize(config_.model.nu, 0);
+  commands_.Record(e);
   return true;
 }
 
 void ControllerUnit::ConfirmApplied(std::uint64_t seq, std::int64_t t_us,
                                     std::int64_t sample_t_us) {
-  if (!commands_.Confirm(seq, t_us, sample_t_us)) ++counters_.confirms_unknown;
+  const std::int64_t changed = commands_.Confirm(seq, t_us, sample_t_us);
+  if (changed == INT64_MIN) {
+    ++counters_.confirms_unknown;
+  } else {
+    dirty_from_us_ = std::min(dirty_from_us_, changed);
+  }
 }
 
 bool ControllerUnit::SetTarget(std::int64_t t_us, double target, TargetMode mode) {

@@ -27,56 +27,107 @@ std::size_t MeasurementHistory::Insert(std::size_t i, const HistoryEntry& e) {
   return i;
 }
 
-CommandHistory::CommandHistory(std::size_t capacity, int nu) : capacity_(capacity), nu_(nu) {
+CommandHistory::CommandHistory(std::size_t capacity, int nu)
+    : capacity_(capacity), nu_(nu), safe_(VecU::Zero(nu)) {
   if (capacity < 2) throw std::invalid_argument("command history: capacity must be >= 2");
   entries_.reserve(capacity);
 }
 
-std::size_t CommandHistory::UpperBound(std::int64_t t_us) const {
-  return static_cast<std::size_t>(
-      std::upper_bound(entries_.begin(), entries_.end(), t_us,
-                       [](std::int64_t t, const CommandEntry& e) { return t < e.t_us; }) -
-      entries_.begin());
-}
-
-void CommandHistory::Record(std::uint64_t seq, std::int64_t t_us, const VecU& u) {
-  if (entries_.size() == capacity_) entries_.erase(entries_.begin());
-  CommandEntry e;
-  e.seq = seq;
-  e.t_us = t_us;
-  e.u = u;
-  const std::size_t i = UpperBound(t_us);
-  entries_.insert(entries_.begin() + static_cast<std::ptrdiff_t>(i), e);
-}
-
-void CommandHistory::SortFrom(std::size_t) {
-  // Insertion sort: the entries are nearly sorted and std::stable_sort may allocate.
+void CommandHistory::Sort() {
+  // Insertion sort on (time, seq): nearly sorted, and std::stable_sort may allocate.
+  auto less = [](const CommandEntry& a, const CommandEntry& b) {
+    return a.t_us != b.t_us ? a.t_us < b.t_us : a.seq < b.seq;
+  };
   for (std::size_t i = 1; i < entries_.size(); ++i) {
-    for (std::size_t j = i; j > 0 && entries_[j].t_us < entries_[j - 1].t_us; --j) {
+    for (std::size_t j = i; j > 0 && less(entries_[j], entries_[j - 1]); --j) {
       std::swap(entries_[j], entries_[j - 1]);
     }
   }
 }
 
-bool CommandHistory::Confirm(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us) {
+void CommandHistory::Record(const CommandEntry& e) {
+  // Superseded planned commands: lower seq, due at or after this one.
+  for (std::size_t i = entries_.size(); i-- > 0;) {
+    const CommandEntry& o = entries_[i];
+    if (o.t_us < e.t_us) break;
+    if (o.seq < e.seq && o.state == CommandEntry::State::kPlanned) {
+      entries_.erase(entries_.begin() + static_cast<std::ptrdiff_t>(i));
+    }
+  }
+  if (entries_.size() == capacity_) entries_.erase(entries_.begin());
+  const auto pos = std::upper_bound(
+      entries_.begin(), entries_.end(), e.t_us,
+      [](std::int64_t t, const CommandEntry& x) { return t < x.t_us; });
+  entries_.insert(pos, e);
+}
+
+std::int64_t CommandHistory::Confirm(std::uint64_t seq, std::int64_t t_us,
+                                     std::int64_t sample_t_us) {
+  std::int64_t changed = INT64_MAX;
   bool found = false;
   for (auto& e : entries_) {
     if (e.seq == seq) {
-      e.t_us = t_us;
-      e.confirmed = true;
       found = true;
-    } else if (e.seq > seq && !e.confirmed && e.t_us <= sample_t_us) {
-      e.t_us = sample_t_us + 1;
+      if (e.t_us != t_us || e.state == CommandEntry::State::kLost) {
+        changed = std::min({changed, e.t_us, t_us});
+      }
+      e.t_us = t_us;
+      e.state = CommandEntry::State::kConfirmed;
+    } else if (e.seq > seq && e.t_us <= sample_t_us && e.state == CommandEntry::State::kPlanned) {
+      e.state = CommandEntry::State::kLost;
+      changed = std::min(changed, e.t_us);
     }
   }
-  if (found) SortFrom(0);
-  return found;
+  if (!found) return INT64_MIN;
+  Sort();
+  return changed;
+}
+
+std::ptrdiff_t CommandHistory::Active(std::int64_t t_us) const {
+  // Newest seq among non-lost commands in effect by t_us.
+  std::ptrdiff_t best = -1;
+  for (std::size_t i = 0; i < entries_.size() && entries_[i].t_us <= t_us; ++i) {
+    const CommandEntry& e = entries_[i];
+    if (e.state == CommandEntry::State::kLost) continue;
+    if (best < 0 || e.seq > entries_[static_cast<std::size_t>(best)].seq) {
+      best = static_cast<std::ptrdiff_t>(i);
+    }
+  }
+  return best;
 }
 
 VecU CommandHistory::At(std::int64_t t_us) const {
-  const std::size_t i = UpperBound(t_us);
-  if (i == 0) return VecU::Zero(nu_);
-  return entries_[i - 1].u;
+  const std::ptrdiff_t i = Active(t_us);
+  if (i < 0) return safe_;
+  const CommandEntry& e = entries_[static_cast<std::size_t>(i)];
+  const std::int64_t age = t_us - e.t_us;
+  if (e.valid_us > 0 && age >= e.valid_us) return safe_;
+  const Eigen::Index H = e.horizon.cols();
+  if (H > 0 && e.horizon_dt_us > 0 && age >= e.horizon_dt_us) {
+    const Eigen::Index k = std::min<Eigen::Index>(age / e.horizon_dt_us, H) - 1;
+    return e.horizon.col(k);
+  }
+  return e.u;
+}
+
+std::int64_t CommandHistory::NextChange(std::int64_t t_us) const {
+  std::int64_t next = INT64_MAX;
+  // The next command taking effect.
+  const auto it = std::upper_bound(
+      entries_.begin(), entries_.end(), t_us,
+      [](std::int64_t t, const CommandEntry& x) { return t < x.t_us; });
+  if (it != entries_.end()) next = it->t_us;
+  const std::ptrdiff_t i = Active(t_us);
+  if (i >= 0) {
+    const CommandEntry& e = entries_[static_cast<std::size_t>(i)];
+    const std::int64_t age = t_us - e.t_us;
+    if (e.horizon.cols() > 0 && e.horizon_dt_us > 0) {
+      const std::int64_t k = age / e.horizon_dt_us + 1;  // next horizon boundary
+      if (k <= e.horizon.cols()) next = std::min(next, e.t_us + k * e.horizon_dt_us);
+    }
+    if (e.valid_us > 0 && age < e.valid_us) next = std::min(next, e.t_us + e.valid_us);
+  }
+  return next;
 }
 
 }  // namespace aemc::control

@@ -293,7 +293,135 @@ TEST(Counters, ForEachNamesEveryCounter) {
     EXPECT_NE(std::string(name), "");
     ++n;
   });
-  EXPECT_EQ(n, 17);
+  EXPECT_EQ(n, 18);
+}
+
+}  // namespace
+}  // namespace aemc::control
+
+namespace aemc::control {
+namespace {
+
+CommandEntry Cmd(std::uint64_t seq, std::int64_t t, double u, std::int64_t valid = 0) {
+  CommandEntry e;
+  e.seq = seq;
+  e.t_us = t;
+  e.u = VecU::Constant(1, u);
+  e.valid_us = valid;
+  e.horizon.resize(1, 0);
+  return e;
+}
+
+// The plant-side semantics the observer must mirror (issue 3's command buffer): u from the
+// apply time, horizon entry i from apply + (i+1) dt, hold, safe command after the validity.
+TEST(CommandHistory, HorizonHoldAndExpiry) {
+  CommandHistory h(16, 1);
+  h.set_safe(VecU::Constant(1, -1.0));
+  CommandEntry e = Cmd(1, 1000, 5.0, 10'000);
+  e.horizon.resize(1, 2);
+  e.horizon << 6.0, 7.0;
+  e.horizon_dt_us = 2000;
+  h.Record(e);
+  EXPECT_EQ(h.At(999)(0), -1.0);  // before any command: safe
+  EXPECT_EQ(h.At(1000)(0), 5.0);
+  EXPECT_EQ(h.At(2999)(0), 5.0);
+  EXPECT_EQ(h.At(3000)(0), 6.0);
+  EXPECT_EQ(h.At(5000)(0), 7.0);
+  EXPECT_EQ(h.At(10'999)(0), 7.0);  // last entry held
+  EXPECT_EQ(h.At(11'000)(0), -1.0);  // expired
+  EXPECT_EQ(h.NextChange(1000), 3000);
+  EXPECT_EQ(h.NextChange(5000), 11'000);
+  // A newer command cuts the horizon.
+  h.Record(Cmd(2, 4000, 9.0));
+  EXPECT_EQ(h.At(3500)(0), 6.0);
+  EXPECT_EQ(h.At(4000)(0), 9.0);
+  EXPECT_EQ(h.At(50'000)(0), 9.0);  // valid_us = 0: never expires
+}
+
+TEST(CommandHistory, EchoMarksMissingCommandsLostAndRevivesLateOnes) {
+  CommandHistory h(16, 1);
+  h.Record(Cmd(1, 1000, 1.0));
+  h.Record(Cmd(2, 2000, 2.0));
+  h.Record(Cmd(3, 3000, 3.0));
+  // Sample at 2500 still saw command 1: command 2 had not taken effect.
+  EXPECT_EQ(h.Confirm(1, 1000, 2500), 2000);
+  EXPECT_EQ(h.At(2500)(0), 1.0);
+  EXPECT_EQ(h.At(3000)(0), 3.0);
+  // Later the plant reports 2 applied late, at 2600: revived at its real time.
+  EXPECT_EQ(h.Confirm(2, 2600, 2700), 2000);
+  EXPECT_EQ(h.At(2650)(0), 2.0);
+  EXPECT_EQ(h.Confirm(99, 0, 0), INT64_MIN);
+}
+
+// An echo revealing a lost command makes the observer redo its steps with the inputs the plant
+// really had: the estimate equals that of a twin that never believed in the lost command.
+TEST(Replay, EchoOfALostCommandReplaysTheObserver) {
+  ControllerConfig cfg = MassConfig(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact);
+  ControllerUnit a(cfg), twin(cfg);
+  TruePlant plant;
+  std::int64_t t = 0;
+  double u_true = 0.0;
+  for (int k = 0; k < 30; ++k) {
+    const double y = plant.p;
+    const std::uint64_t seq = static_cast<std::uint64_t>(k + 1);
+    const std::int64_t apply = t + 20'000;
+    // The echo in this sample: the last command the plant applied (seq k, or 10 at the
+    // sample after the lost 11), in force at t. Unit `a` learns of the loss only after it has
+    // already stepped over the wrong input (the echo came with a later packet): it must replay.
+    const std::uint64_t echoed = (k == 11) ? 10 : static_cast<std::uint64_t>(k);
+    const std::int64_t echoed_t = static_cast<std::int64_t>(echoed - 1) * 40'000 + 20'000;
+    if (k >= 1) twin.ConfirmApplied(echoed, echoed_t, t);
+    if (k >= 1 && k != 11) a.ConfirmApplied(echoed, echoed_t, t);
+    ASSERT_EQ(a.Feed(Meas(t, y)).status, Status::kOk);
+    ASSERT_EQ(twin.Feed(Meas(t, y)).status, Status::kOk);
+    if (k == 11) a.ConfirmApplied(echoed, echoed_t, t);
+    const double u = 20.0 * std::sin(0.5 * k);
+    a.RecordCommand(seq, apply, VecU::Constant(1, u));
+    if (k != 10) twin.RecordCommand(seq, apply, VecU::Constant(1, u));  // command 11 is lost
+    plant.Advance(0.02, u_true);
+    if (k != 10) u_true = u;
+    plant.Advance(0.02, u_true);
+    t += 40'000;
+  }
+  EXPECT_GE(a.counters().echo_replays, 1u);
+  const VecX xa = a.estimate(), xt = twin.estimate();
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(xa(i), xt(i), 1e-9 * (1 + std::abs(xt(i))));
+}
+
+TEST(Horizon, ClosedLoopPredictionOfTheNextCommands) {
+  ControllerConfig cfg = MassConfig(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact);
+  ControllerUnit unit(cfg);
+  unit.Feed(Meas(0, 0.0));
+  unit.Feed(Meas(40'000, 0.0));
+  unit.SetTarget(40'000, 1.0, TargetMode::kPosition);
+  CommandRequest req;
+  req.t_apply_us = 40'000;
+  req.hold_s = 0.04;
+  req.seq = 1;
+  req.horizon_steps = 5;
+  req.horizon_dt_us = 40'000;
+  const CommandOut out = unit.CommandAt(req);
+  ASSERT_EQ(out.status, Status::kOk);
+  ASSERT_EQ(out.horizon.cols(), 5);
+  // Defining property: entry k is eq. 15 with K(dt) evaluated at t_apply + (k+1) dt on the model
+  // state reached by applying u, entry 0, ..., entry k-1 over dt each (exact ZOH), against the
+  // reference at that time. Recomposed here from the pieces (Discretize, ControlLaw, reference).
+  DiscreteModel dm;
+  Discretize(cfg.model, 0.04, Discretization::kZoh, &dm);
+  ControlLaw law(cfg.model, cfg.law);
+  ControlGains g;
+  law.ComputeGains(0.04, &g);
+  VecX x = out.x_pred;
+  double u = out.u(0);
+  for (int k = 0; k < 5; ++k) {
+    x = dm.Phi * x + dm.Gamma * VecU::Constant(1, u);
+    const ReferenceSample r = unit.reference().At(40'000 + (k + 1) * 40'000);
+    const double expect = r.a * 50.0 + g.K(0) * (r.p - x(0)) + g.K(1) * (r.v - x(1)) - x(2);
+    EXPECT_NEAR(out.horizon(0, k), expect, 1e-9) << k;
+    u = out.horizon(0, k);
+  }
+  req.horizon_steps = kMaxHorizon + 1;
+  EXPECT_EQ(unit.CommandAt(req).status, Status::kWrongSize);
 }
 
 }  // namespace

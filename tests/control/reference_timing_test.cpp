@@ -134,7 +134,8 @@ namespace aemc::control {
 namespace {
 
 // Plant clock = server clock + 5 s (unknown to the estimator); downlink 400-430 ms, uplink
-// 415 ms: offset_down -> 5 s + 400 ms (the fastest downlink), loop delay = uplink + downlink.
+// 415 ms. On-arrival commands give exact samples: offset_down -> 5 s + 400 ms (the fastest
+// downlink), loop delay = uplink + downlink.
 TEST(Delay, LearnsOffsetAndLoopDelayFromEchoes) {
   DelayEstimator d(16);
   EXPECT_EQ(d.ApplyAt(1000, 20), 0);  // not learned: apply on arrival
@@ -142,19 +143,42 @@ TEST(Delay, LearnsOffsetAndLoopDelayFromEchoes) {
   for (std::uint64_t k = 1; k <= 40; ++k) {
     const std::int64_t stamp = static_cast<std::int64_t>(k) * 40'000 + skew;  // plant clock
     const std::int64_t send = stamp - skew + 415'000;                         // server clock
-    d.OnSent(k, send, stamp);
+    d.OnSent(k, send, stamp, 0);
     const std::int64_t down = 400'000 + static_cast<std::int64_t>(k % 4) * 10'000;
     EXPECT_TRUE(d.OnEcho(k, send + skew + down));
     EXPECT_FALSE(d.OnEcho(k, send + skew + down));  // repeated echo of the same command
   }
   EXPECT_EQ(d.offset_down_us(), skew + 400'000);
   EXPECT_EQ(d.ApplyAt(2'000'000, 20'000), 2'000'000 + skew + 420'000);
-  // delays 815..845 ms, 16 most recent (k = 25..40): median of {815,825,835,845}x4 -> 835 ms
-  EXPECT_NEAR(d.loop_delay_s(), 0.835, 1e-9);
+  // delays 815..845 ms over the 16 most recent: the shortest is 415 + 400 = 815 ms
+  EXPECT_NEAR(d.loop_delay_s(), 0.815, 1e-9);
   EXPECT_FALSE(d.OnEcho(999, 0));  // never sent
   d.Reset();
   EXPECT_FALSE(d.learned());
   EXPECT_THROW(DelayEstimator(0), std::invalid_argument);
+}
+
+// Commands applied on time carry no arrival information: the offset must not creep up by the
+// margin (the ratchet), and a probe goes out after a window without exact samples, so a
+// downlink that became faster is learned.
+TEST(Delay, OnTimeEchoesDoNotRatchetAndProbesTrackAFasterLink) {
+  DelayEstimator d(8);
+  std::int64_t now = 0;
+  std::uint64_t seq = 0;
+  std::int64_t down = 400'000;
+  auto step = [&] {
+    const std::int64_t apply_at = d.ApplyAt(now, 5'000);
+    d.OnSent(++seq, now, now - 400'000, apply_at);
+    const std::int64_t arrival = now + down;
+    d.OnEcho(seq, std::max(arrival, apply_at));
+    now += 40'000;
+  };
+  for (int i = 0; i < 100; ++i) step();
+  EXPECT_EQ(d.offset_down_us(), 400'000);  // no creep
+  EXPECT_GT(d.probes(), 5u);
+  down = 300'000;                         // the network got faster
+  for (int i = 0; i < 40; ++i) step();
+  EXPECT_EQ(d.offset_down_us(), 300'000);
 }
 
 }  // namespace

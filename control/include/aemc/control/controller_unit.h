@@ -30,6 +30,9 @@ struct ControllerConfig {
   /// After this many consecutive too-old or too-long-interval rejections the unit concludes
   /// the plant clock was reset and re-initialises from the next measurement (0 = never).
   int resync_after_rejects = 5;
+  /// What the plant applies when a command's validity runs out (zeros if empty); must match
+  /// the plant's configured safe command so the observer sees what the plant does.
+  VecU safe_command;
 };
 
 /// Counters; every rejection leaves the state untouched and increments exactly one counter.
@@ -51,6 +54,7 @@ struct Counters {
   std::uint64_t commands = 0;
   std::uint64_t saturated = 0;
   std::uint64_t confirms_unknown = 0;    ///< echo of a command not in the history
+  std::uint64_t echo_replays = 0;        ///< ESO replays after an echo corrected the inputs
 
   /// Calls f(name, value) for every counter (stable snake_case names).
   void ForEach(const std::function<void(const char*, std::uint64_t)>& f) const;
@@ -69,9 +73,20 @@ struct FeedResult {
   int replay_steps = 0;
 };
 
+/// What to compute: the command taking effect at t_apply_us on the plant clock.
+struct CommandRequest {
+  std::int64_t t_apply_us = 0;
+  double hold_s = 0.0;            ///< interval K is designed for; <= 0: the newest T_i
+  std::uint64_t seq = 0;          ///< recorded under this seq in the command history
+  std::int64_t valid_us = 0;      ///< validity after t_apply (0 = never expires)
+  int horizon_steps = 0;          ///< 0..kMaxHorizon future commands, dt apart
+  std::int64_t horizon_dt_us = 0; ///< > 0 when horizon_steps > 0
+};
+
 struct CommandOut {
   Status status = Status::kOk;
   VecU u;                 ///< saturated command (what the plant should apply)
+  HorizonMat horizon;     ///< nu x horizon_steps: the commands predicted for t_apply + k dt
   bool saturated = false;
   VecX x_pred;            ///< estimate predicted to the apply time
   ReferenceSample ref;    ///< reference at the apply time
@@ -86,18 +101,25 @@ class ControllerUnit {
   /// Feeds one measurement. Never throws; anything but kOk leaves every state untouched.
   FeedResult Feed(const MeasurementIn& m);
 
-  /// Command to apply at plant time t_apply_us, held for about hold_s (the interval K is
-  /// designed for; <= 0 uses the newest T_i). Recorded under `seq` in the command history, so
-  /// the observer and later predictions use it. kNotInitialized before the first measurement.
+  /// The command for `req`: the estimate predicted to the apply time (if configured), the
+  /// reference there, K(hold), eq. 15 and saturation; with a horizon, the closed-loop
+  /// prediction of the next commands (model propagation under the commands themselves).
+  /// Recorded in the command history, so the observer and later predictions use it.
+  /// kNotInitialized before the first measurement; kNonFinite/kWrongSize for a bad request.
+  CommandOut CommandAt(const CommandRequest& req);
+  /// Shorthand without validity or horizon.
   CommandOut CommandAt(std::int64_t t_apply_us, double hold_s, std::uint64_t seq);
 
   /// Records a command that someone else decided (an open-loop schedule, a fallback the plant
   /// applies): the observer and predictions use it from t_us on. Returns false (untouched) for
   /// a wrong size or a non-finite value.
-  bool RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u);
+  bool RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u,
+                     std::int64_t valid_us = 0);
 
   /// Plant echo: command `seq` took effect at t_us and was in force at sample_t_us.
-  /// Call before Feed() of the measurement that carried the echo.
+  /// Call before Feed() of the measurement that carried the echo: if the echo shows the
+  /// plant's inputs differed from what the history assumed (a command lost or late), the next
+  /// Feed() first replays the observer from that time.
   void ConfirmApplied(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
 
   /// New target at plant time t_us. False (untouched) if not finite or not initialised.
@@ -126,6 +148,8 @@ class ControllerUnit {
   // Command contribution over [ta, tb], consistent with the ESO's discretisation.
   void InputResponse(std::int64_t ta_us, std::int64_t tb_us, Discretization method,
                      VecX* du) const;
+  // Recomputes every history entry stamped after t_us.
+  void ReplayFrom(std::int64_t t_us);
 
   ControllerConfig config_;
   Eso eso_;
@@ -139,6 +163,7 @@ class ControllerUnit {
   double last_T_s_ = 0.0;
   double eq14_limit_s_ = 0.0;
   int consecutive_time_rejects_ = 0;
+  std::int64_t dirty_from_us_ = INT64_MAX;
 };
 
 }  // namespace aemc::control

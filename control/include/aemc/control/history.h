@@ -40,38 +40,57 @@ class MeasurementHistory {
   std::vector<HistoryEntry> entries_;
 };
 
-/// A command and when it is (believed to be) in force on the plant clock.
+/// Longest command horizon (entries after the command itself).
+inline constexpr int kMaxHorizon = 32;
+using HorizonMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor,
+                                 kMaxInputs, kMaxHorizon>;
+
+/// A command as the plant will use it: u from its apply time, then horizon entry i from
+/// apply + (i + 1) dt while no newer command has taken effect, the last value held until
+/// apply + valid, then the safe command (architecture.md section 3, plant command buffer).
 struct CommandEntry {
+  enum class State : std::uint8_t { kPlanned, kConfirmed, kLost };
   std::uint64_t seq = 0;
-  std::int64_t t_us = 0;
+  std::int64_t t_us = 0;        ///< plant time it takes effect
   VecU u;
-  bool confirmed = false;  ///< apply time echoed by the plant
+  HorizonMat horizon;           ///< nu x H, H may be 0
+  std::int64_t horizon_dt_us = 0;
+  std::int64_t valid_us = 0;    ///< 0 = never expires
+  State state = State::kPlanned;
 };
 
-/// Commands sorted by apply time. Unconfirmed ones are assumed applied at their planned time
-/// until an echo says otherwise.
+/// Commands sorted by apply time (and seq): the value in force at t is that of the newest
+/// non-lost command with apply time <= t, per the entry semantics above. Unconfirmed commands
+/// are assumed to arrive and apply at their planned time until an echo says otherwise.
 class CommandHistory {
  public:
   CommandHistory(std::size_t capacity, int nu);
   void Clear() { entries_.clear(); }
   std::size_t size() const { return entries_.size(); }
   const CommandEntry& operator[](std::size_t i) const { return entries_[i]; }
-  /// Adds a command planned for t_us.
-  void Record(std::uint64_t seq, std::int64_t t_us, const VecU& u);
-  /// The plant reports that command `seq` took effect at `t_us` and was still in force at its
-  /// sample `sample_t_us`: moves it to its real time and pushes later-seq commands believed
-  /// applied by then past the sample (they had not arrived yet, or were lost).
-  /// Returns false if `seq` is not in the history.
-  bool Confirm(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
-  /// Command in force at t_us (zero before the first command).
+  void set_safe(const VecU& u) { safe_ = u; }
+
+  /// Adds a command. Older planned commands due at or after its apply time would be
+  /// superseded on the plant (a higher seq took effect first) and are dropped.
+  void Record(const CommandEntry& e);
+  /// Echo: command `seq` took effect at `t_us` and was in force at the plant's sample
+  /// `sample_t_us`. Newer commands planned before the sample had not taken effect by then
+  /// (lost, or late): they are marked lost, and revived with their real time if a later echo
+  /// confirms them. Returns the earliest plant time whose input changed (INT64_MAX if none),
+  /// or INT64_MIN if `seq` is unknown.
+  std::int64_t Confirm(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
+  /// Value in force at t_us (safe command before the first command and after expiry).
   VecU At(std::int64_t t_us) const;
-  /// Index of the first command with apply time > t_us.
-  std::size_t UpperBound(std::int64_t t_us) const;
+  /// Next time after t_us at which the value in force may change (INT64_MAX if never).
+  std::int64_t NextChange(std::int64_t t_us) const;
 
  private:
-  void SortFrom(std::size_t i);
+  // Index of the command in force at t_us, or -1.
+  std::ptrdiff_t Active(std::int64_t t_us) const;
+  void Sort();
   std::size_t capacity_;
   int nu_;
+  VecU safe_;
   std::vector<CommandEntry> entries_;
 };
 

@@ -33,6 +33,7 @@ class CounterUnwrapper {
   std::int64_t ToMicros(std::int64_t ticks) const;
   void Reset() { started_ = false; }
   double wrap_period_s() const { return static_cast<double>(modulus_) * tick_s_; }
+  int bits() const { return bits_; }
 
  private:
   int bits_;
