@@ -14,3 +14,7 @@ target_include_directories(control_no_alloc_test PRIVATE ${PROJECT_SOURCE_DIR}/c
 target_compile_definitions(control_no_alloc_test PRIVATE EIGEN_RUNTIME_NO_MALLOC)
 # Eigen's guard is an eigen_assert: keep asserts on in this test even in Release.
 target_compile_options(control_no_alloc_test PRIVATE -UNDEBUG)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # The replaced global operator new/delete pair is malloc/free by design.
+  target_compile_options(control_no_alloc_test PRIVATE -Wno-mismatched-new-delete)
+endif()

@@ -14,6 +14,12 @@ std::atomic<long> g_allocations{0};
 std::atomic<bool> g_counting{false};
 }  // namespace
 
+// AddressSanitizer owns operator new in the sanitizer build; the counting replacement is only
+// installed in the ordinary build (Eigen's guard is armed in both).
+#if defined(__SANITIZE_ADDRESS__)
+#define AEMC_COUNTING_NEW 0
+#else
+#define AEMC_COUNTING_NEW 1
 void* operator new(std::size_t n) {
   if (g_counting.load()) g_allocations.fetch_add(1);
   if (void* p = std::malloc(n ? n : 1)) return p;
@@ -21,6 +27,7 @@ void* operator new(std::size_t n) {
 }
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#endif
 
 namespace aemc::control {
 namespace {
@@ -79,7 +86,9 @@ TEST(NoAlloc, GuardsDetectAllocations) {
   std::vector<int>* v = new std::vector<int>(100);
   g_counting = false;
   delete v;
-  EXPECT_GE(g_allocations.load(), 1);
+  if (AEMC_COUNTING_NEW) {
+    EXPECT_GE(g_allocations.load(), 1);
+  }
   EXPECT_DEATH(
       {
         Eigen::internal::set_is_malloc_allowed(false);

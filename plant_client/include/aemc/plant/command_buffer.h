@@ -1,0 +1,149 @@
+// Plant-side command buffer: applies commands at their apply time, steps through the command
+// horizon when later commands are missing, rejects stale ones, holds, then falls back.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace aemc::plant {
+
+struct CommandBufferConfig {
+  /// Number of inputs (size of u).
+  std::size_t nu = 1;
+  /// Longest horizon kept; longer horizons are rejected as invalid.
+  std::size_t max_horizon = 32;
+  /// Accepted commands waiting for their apply time; when full, the pending command with the
+  /// lowest seq is dropped (counted as overflow).
+  std::size_t max_pending = 16;
+  /// Command applied when nothing valid is in force; empty means zeros(nu).
+  std::vector<double> safe_u;
+
+  /// @throws std::invalid_argument naming `field`.<member>: nu in [1, 64], max_horizon in
+  /// [0, 4096], max_pending in [1, 1024], safe_u empty or of size nu and finite.
+  void validate(const std::string& field = "command_buffer") const;
+};
+
+/// A command as the plant receives it (protocol v1 `cmd`).
+struct Command {
+  std::uint64_t seq = 0;
+  /// Plant time (us) at which u is to take effect; 0 = on arrival.
+  std::int64_t apply_at_us = 0;
+  std::vector<double> u;  ///< size nu
+  /// Horizon: entry i (size nu) takes over at apply_at + (i + 1) horizon_dt_us if no newer
+  /// command has taken effect by then. horizon_dt_us > 0 when the horizon is not empty.
+  std::int64_t horizon_dt_us = 0;
+  std::vector<std::vector<double>> horizon_u;
+  /// The last value is held until apply_at + valid_us; then the safe command. > 0.
+  std::int64_t valid_us = 0;
+};
+
+enum class SubmitResult {
+  kAccepted,
+  kStale,    ///< seq <= the highest seq accepted so far
+  kInvalid,  ///< wrong sizes, non-finite values, horizon too long, bad times
+  kExpired,  ///< arrived at or after apply_at + valid_us (or arrival + valid_us)
+};
+
+const char* to_string(SubmitResult r);
+
+/// What is in force now; the plant echoes {seq, t_us} in each measurement.
+struct AppliedCommand {
+  bool has_command = false;  ///< false until the first command takes effect
+  std::uint64_t seq = 0;     ///< seq of the command in force (or of the last one, in fallback)
+  std::int64_t t_us = 0;     ///< plant time that command took effect
+  /// 0: the command's u; k >= 1: horizon entry k - 1.
+  std::size_t horizon_index = 0;
+  /// The safe command is applied (always true before the first command).
+  bool fallback = true;
+  /// Plant time the value now in force (u, horizon entry or safe command) took over.
+  std::int64_t since_us = 0;
+};
+
+struct CommandBufferCounters {
+  std::uint64_t accepted = 0;
+  std::uint64_t stale = 0;
+  std::uint64_t invalid = 0;
+  std::uint64_t expired = 0;
+  /// Accepted but never in force: a newer command took effect before its apply time.
+  std::uint64_t superseded = 0;
+  /// Accepted but dropped because max_pending commands were already waiting.
+  std::uint64_t overflow = 0;
+  /// Took effect after its apply_at_us (arrived late).
+  std::uint64_t late_applied = 0;
+  /// Times a command ran out of validity and the safe command took over.
+  std::uint64_t fallbacks = 0;
+  /// Times a horizon entry became the value in force.
+  std::uint64_t horizon_steps_used = 0;
+};
+
+/// Semantics, for a command accepted at arrival time a with reference time
+/// r = apply_at_us (or a when apply_at_us = 0):
+/// - seq <= highest accepted seq: rejected as stale;
+/// - takes effect at max(a, r) unless a command with a higher seq has already taken effect
+///   (then it is superseded); a > r (non-zero apply_at) counts as late_applied;
+/// - while in force: u, then horizon entry i from r + (i + 1) dt (a late command starts at the
+///   entry due at its effect time), the last value held until r + valid_us, then the safe
+///   command (fallback counted and flagged) until a newer valid command takes effect.
+/// Ties at one instant: a command taking effect wins over the expiry of the previous one.
+///
+/// Time is monotone: submit() and at() with a time before the latest one seen act at the
+/// latest one. All storage is allocated in the constructor; submit() and at() never allocate
+/// and never throw.
+class CommandBuffer {
+ public:
+  /// @throws std::invalid_argument if config.validate() does.
+  explicit CommandBuffer(const CommandBufferConfig& config);
+
+  /// Offers a command that arrived at plant time arrival_us.
+  SubmitResult submit(const Command& cmd, std::int64_t arrival_us);
+
+  /// Advances to t_us and returns the command in force then (size nu; the reference stays
+  /// valid until the next call of a non-const member).
+  const std::vector<double>& at(std::int64_t t_us);
+
+  /// The value in force at now_us().
+  const std::vector<double>& current() const { return current_; }
+  const AppliedCommand& applied() const { return applied_; }
+  const CommandBufferCounters& counters() const { return counters_; }
+  /// Latest time seen by submit() or at() (INT64_MIN before any call).
+  std::int64_t now_us() const { return now_us_; }
+  /// The next time the value in force will change by itself (activation of a pending
+  /// command, horizon step or expiry), INT64_MAX if none: the caller can stop its integration
+  /// there and call at().
+  std::int64_t next_change_us() const;
+  std::size_t pending() const;
+
+ private:
+  struct Slot {
+    std::uint64_t seq = 0;
+    std::int64_t ref_us = 0;     // apply_at, or arrival when apply_at == 0
+    std::int64_t effect_us = 0;  // max(arrival, ref)
+    std::int64_t expiry_us = 0;  // ref + valid
+    std::int64_t dt_us = 0;
+    std::size_t horizon_len = 0;
+    bool late = false;
+    bool pending = false;
+    std::vector<double> values;  // (1 + max_horizon) * nu: u, then the horizon entries
+  };
+
+  bool valid(const Command& cmd) const;
+  void advance(std::int64_t t_us);
+  void process(std::int64_t t_us);
+  void activate(std::size_t slot, std::int64_t t_us);
+  void set_current(const Slot& s, std::size_t index);
+  std::int64_t entry_time(const Slot& s, std::size_t index) const;
+  std::size_t index_at(const Slot& s, std::int64_t t_us) const;
+
+  CommandBufferConfig config_;
+  std::vector<Slot> slots_;  // max_pending + 1 (the active one)
+  std::size_t active_;       // index into slots_, or slots_.size() for none
+  std::vector<double> current_;
+  AppliedCommand applied_;
+  CommandBufferCounters counters_;
+  bool has_accepted_ = false;
+  std::uint64_t highest_seq_ = 0;
+  std::int64_t now_us_;
+};
+
+}  // namespace aemc::plant
