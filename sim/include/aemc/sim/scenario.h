@@ -1,0 +1,89 @@
+// A simulated case study: plant, sampling, network, controller design, targets, metrics.
+#pragma once
+
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "aemc/control/controller_unit.h"
+#include "aemc/plant/command_buffer.h"
+#include "aemc/plant/link.h"
+#include "aemc/plant/mass.h"
+#include "aemc/plant/rotary.h"
+
+namespace aemc::sim {
+
+enum class PlantKind { kMass, kRotary };
+
+/// The common closed-loop design every controller is tuned from, so the comparison is fair:
+/// the same control bandwidth (all control poles at -control_bandwidth) and the same observer
+/// bandwidth (all observer poles at -observer_bandwidth), the same command limit and the same
+/// reference profile limits.
+struct Design {
+  double model_gain = 50.0;  ///< controller's mass [kg] or inertia [kg m^2] (may differ from the plant's)
+  double control_bandwidth_rad_s = 1.0;
+  double observer_bandwidth_rad_s = 3.0;
+  control::EsoKind eso = control::EsoKind::kStatic;
+  control::Discretization discretization = control::Discretization::kZoh;
+  control::EigenMapping mapping = control::EigenMapping::kExact;
+  double gamma_max = 1.0;
+  double u_max = 1e300;              ///< |u| limit [N or N m]
+  double nominal_period_s = 0.04;    ///< what fixed-rate controllers assume (T_con)
+  double v_max = 1.0;                ///< reference limits
+  double a_max = 1.0;
+  double max_interval_s = 5.0;
+};
+
+/// How the "server" side runs.
+struct ServerSide {
+  bool periodic = false;              ///< on each measurement (false) or every period_s
+  double period_s = 0.04;
+  std::int64_t valid_us = 300'000;    ///< command validity after its apply time
+  std::int64_t apply_margin_us = 5'000;
+  int horizon_steps = 0;              ///< async-emc: predicted future commands sent along
+  std::int64_t horizon_dt_us = 40'000;
+};
+
+struct TargetStep {
+  double t_s = 0.0;
+  double r = 0.0;
+};
+
+struct Metrics {
+  /// The tracking window starts this long after the last target change before it.
+  double settle_after_s = 10.0;
+  /// Settling band as a fraction of the step size (or absolute, if the step is 0).
+  double settling_band = 0.05;
+  /// |tracking error| beyond this after settling means unstable [m or rad/s].
+  double divergence_limit = 100.0;
+};
+
+struct Scenario {
+  std::string name;
+  PlantKind plant = PlantKind::kMass;
+  plant::MassPlantConfig mass;
+  plant::RotaryPlantConfig rotary;
+  std::int64_t sample_period_us = 40'000;  ///< mass only: nominal sampling period
+  std::int64_t sample_jitter_us = 0;       ///< mass only: uniform extra in [0, jitter]
+  std::uint64_t sampling_seed = 1;
+  plant::LinkConfig uplink;
+  plant::LinkConfig downlink;
+  plant::CommandBufferConfig command_buffer;
+  std::int64_t plant_clock_offset_us = 0;  ///< plant clock = sim clock + offset (no sync)
+  Design design;
+  ServerSide server;
+  control::TargetMode target_mode = control::TargetMode::kPosition;
+  std::vector<TargetStep> targets;
+  double duration_s = 40.0;
+  Metrics metrics;
+};
+
+/// Parses a scenario (config/cil.json, config/rotary.json). Unknown fields are errors; every
+/// error names the field path and the value. @throws std::invalid_argument
+Scenario ParseScenario(const nlohmann::json& j, const std::string& path = "scenario");
+
+/// The async-emc ControllerConfig derived from the design (also what aemc-server should run).
+control::ControllerConfig EmcConfig(const Scenario& s);
+
+}  // namespace aemc::sim

@@ -1,0 +1,362 @@
+// async-emc and its ablations on ControllerUnit; linear ADRC and PID baselines at a fixed
+// sample time. All are tuned from the scenario's common Design.
+#include "aemc/sim/controllers.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include "aemc/control/delay.h"
+
+namespace aemc::sim {
+
+namespace {
+
+using control::CommandOut;
+using control::ControllerUnit;
+using control::MeasurementIn;
+using control::Status;
+
+std::vector<std::complex<double>> ToStd(const control::CVecX& v) {
+  std::vector<std::complex<double>> out;
+  for (Eigen::Index i = 0; i < v.size(); ++i) out.push_back(v(i));
+  return out;
+}
+
+/// Asynchronous EMC over ControllerUnit. Variants:
+///  - kFull: real stamps, prediction to the apply time learned from the echo (this project);
+///  - kNoComp: real stamps, no prediction, apply on arrival;
+///  - kFixed: ignores stamps (every interval is the nominal period), no prediction.
+class EmcController final : public SimController {
+ public:
+  enum class Variant { kFull, kNoComp, kFixed };
+
+  EmcController(const Scenario& s, Variant v)
+      : s_(s), variant_(v), unit_(Config(s, v)), unwrap_(Bits(s), TickS(s)) {}
+
+  std::string name() const override {
+    switch (variant_) {
+      case Variant::kFull: return "async-emc";
+      case Variant::kNoComp: return "async-emc-nocomp";
+      case Variant::kFixed: return "fixed-emc";
+    }
+    return "?";
+  }
+
+  std::optional<CmdPacket> OnMeasurement(const MeasPacket& m, std::int64_t now_us) override {
+    std::int64_t stamp = m.t_us;
+    if (m.has_ticks) {
+      std::int64_t ticks = 0;
+      if (!unwrap_.Unwrap(m.ticks, now_us, &ticks)) return std::nullopt;
+      stamp = unwrap_.ToMicros(ticks);
+    }
+    if (variant_ == Variant::kFixed) {
+      // Ignore the stamps: the k-th measurement received is taken to be k nominal periods in.
+      stamp = static_cast<std::int64_t>(received_) *
+              static_cast<std::int64_t>(std::llround(s_.design.nominal_period_s * 1e6));
+    }
+    ++received_;
+    if (m.has_applied && variant_ == Variant::kFull) {
+      unit_.ConfirmApplied(m.applied_seq, m.applied_t_us, stamp);
+      delay_.OnEcho(m.applied_seq, m.applied_t_us);
+    }
+    MeasurementIn in;
+    in.t_us = stamp;
+    in.y = control::VecY::Constant(1, m.y);
+    const auto r = unit_.Feed(in);
+    if (r.status != Status::kOk) return std::nullopt;
+    if (stamp >= newest_stamp_) {
+      newest_stamp_ = stamp;
+      newest_seq_ = m.seq;
+      newest_rx_us_ = now_us;
+    }
+    if (pending_target_) {
+      unit_.SetTarget(PlantNow(now_us), *pending_target_, s_.target_mode);
+      pending_target_.reset();
+    }
+    if (s_.server.periodic) return std::nullopt;
+    return Command(now_us, m.seq);
+  }
+
+  std::optional<CmdPacket> OnTick(std::int64_t now_us) override {
+    if (!unit_.initialized()) return std::nullopt;
+    return Command(now_us, newest_seq_);
+  }
+
+  void SetTarget(double r, std::int64_t now_us) override {
+    if (!unit_.initialized()) {
+      pending_target_ = r;
+      return;
+    }
+    unit_.SetTarget(PlantNow(now_us), r, s_.target_mode);
+  }
+
+  Belief belief() const override {
+    Belief b;
+    b.has_estimate = unit_.initialized();
+    const control::VecX x = unit_.estimate();
+    b.stamp_us = unit_.last_stamp_us();
+    b.meas_seq = newest_seq_;
+    b.position = x(0);
+    b.rate = x(1);
+    b.disturbance = x(2);
+    b.last_interval_s = unit_.last_interval_s();
+    b.loop_delay_s = delay_.loop_delay_s();
+    b.eso_eigs = ToStd(unit_.eso_eigenvalues());
+    b.ctl_eigs = ToStd(unit_.control_eigenvalues());
+    return b;
+  }
+
+  std::vector<std::pair<std::string, std::uint64_t>> counters() const override {
+    std::vector<std::pair<std::string, std::uint64_t>> out;
+    unit_.counters().ForEach([&](const char* n, std::uint64_t v) { out.emplace_back(n, v); });
+    return out;
+  }
+
+ private:
+  static control::ControllerConfig Config(const Scenario& s, Variant v) {
+    control::ControllerConfig c = EmcConfig(s);
+    c.predict_to_apply = v == Variant::kFull;
+    return c;
+  }
+  static int Bits(const Scenario& s) { return s.rotary.timer_bits; }
+  static double TickS(const Scenario& s) {
+    return static_cast<double>(s.rotary.timer_base_us) * 1e-6;
+  }
+
+  // Plant time now, from the newest stamp and the server time elapsed since it arrived.
+  std::int64_t PlantNow(std::int64_t now_us) const {
+    return newest_stamp_ + (now_us - newest_rx_us_);
+  }
+
+  std::optional<CmdPacket> Command(std::int64_t now_us, std::uint64_t in_reply_to) {
+    CmdPacket c;
+    c.seq = ++seq_;
+    c.in_reply_to = in_reply_to;
+    c.t_us = now_us;
+    c.valid_us = s_.server.valid_us;
+    std::int64_t t_apply;
+    if (variant_ == Variant::kFull && delay_.learned()) {
+      c.apply_at_us = delay_.ApplyAt(now_us, s_.server.apply_margin_us);
+      // A probe (apply on arrival) takes effect when it arrives.
+      t_apply = c.apply_at_us != 0 ? c.apply_at_us : delay_.ExpectedArrival(now_us);
+    } else {
+      c.apply_at_us = 0;  // on arrival
+      t_apply = PlantNow(now_us);
+    }
+    control::CommandRequest req;
+    req.t_apply_us = t_apply;
+    req.hold_s = s_.server.periodic ? s_.server.period_s : 0.0;
+    req.seq = c.seq;
+    req.valid_us = s_.server.valid_us;
+    if (variant_ == Variant::kFull) {
+      req.horizon_steps = s_.server.horizon_steps;
+      req.horizon_dt_us = s_.server.horizon_dt_us;
+    }
+    const CommandOut out = unit_.CommandAt(req);
+    if (out.status != Status::kOk) return std::nullopt;
+    c.u = out.u(0);
+    if (req.horizon_steps > 0) {
+      c.horizon_dt_us = req.horizon_dt_us;
+      for (Eigen::Index k = 0; k < out.horizon.cols(); ++k) c.horizon.push_back(out.horizon(0, k));
+    }
+    delay_.OnSent(c.seq, now_us, newest_stamp_, c.apply_at_us);
+    return c;
+  }
+
+  const Scenario& s_;
+  Variant variant_;
+  ControllerUnit unit_;
+  control::CounterUnwrapper unwrap_;
+  control::DelayEstimator delay_;
+  std::uint64_t received_ = 0;
+  std::uint64_t seq_ = 0;
+  std::int64_t newest_stamp_ = INT64_MIN;
+  std::uint64_t newest_seq_ = 0;
+  std::int64_t newest_rx_us_ = 0;
+  std::optional<double> pending_target_;
+};
+
+/// Common part of the fixed-sample-time baselines: the same reference profile as EMC, on the
+/// controller's own clock (they ignore stamps), commands applied on arrival.
+class FixedRateBase : public SimController {
+ public:
+  explicit FixedRateBase(const Scenario& s)
+      : s_(s), ref_(control::ReferenceLimits{s.design.v_max, s.design.a_max}),
+        h_(s.design.nominal_period_s), b0_(1.0 / s.design.model_gain) {}
+
+  std::optional<CmdPacket> OnMeasurement(const MeasPacket& m, std::int64_t now_us) override {
+    if (!std::isfinite(m.y)) return std::nullopt;
+    if (!started_) {
+      started_ = true;
+      ref_.Reset(now_us, m.y);
+      Init(m.y);
+      if (pending_target_) ref_.SetTarget(now_us, *pending_target_, s_.target_mode);
+    } else {
+      Update(m.y);
+    }
+    last_seq_ = m.seq;
+    ++received_;
+    if (s_.server.periodic) return std::nullopt;
+    return Emit(now_us);
+  }
+
+  std::optional<CmdPacket> OnTick(std::int64_t now_us) override {
+    if (!started_) return std::nullopt;
+    return Emit(now_us);
+  }
+
+  void SetTarget(double r, std::int64_t now_us) override {
+    if (!started_) {
+      pending_target_ = r;
+      return;
+    }
+    ref_.SetTarget(now_us, r, s_.target_mode);
+  }
+
+ protected:
+  virtual void Init(double y) = 0;
+  virtual void Update(double y) = 0;
+  virtual double Law(const control::ReferenceSample& r) = 0;
+
+  double Saturate(double u) const { return std::clamp(u, -s_.design.u_max, s_.design.u_max); }
+
+  const Scenario& s_;
+  control::ReferenceGenerator ref_;
+  double h_;
+  double b0_;
+  double u_prev_ = 0.0;
+  std::uint64_t received_ = 0;
+
+ private:
+  std::optional<CmdPacket> Emit(std::int64_t now_us) {
+    CmdPacket c;
+    c.seq = ++seq_;
+    c.in_reply_to = last_seq_;
+    c.t_us = now_us;
+    c.apply_at_us = 0;
+    c.valid_us = s_.server.valid_us;
+    u_prev_ = Saturate(Law(ref_.At(now_us)));
+    c.u = u_prev_;
+    return c;
+  }
+  bool started_ = false;
+  std::uint64_t seq_ = 0;
+  std::uint64_t last_seq_ = 0;
+  std::optional<double> pending_target_;
+};
+
+/// Linear ADRC (Gao's bandwidth parameterisation) for a double integrator y'' = b0 u + f:
+/// third-order ESO with observer poles all at -w_o (beta = 3 w_o, 3 w_o^2, w_o^3), forward
+/// Euler at the fixed sample time h, and u = (kp (r - z1) + kd (r' - z2) + r'' - z3) / b0 with
+/// both control poles at -w_c (kp = w_c^2, kd = 2 w_c).
+class Ladrc final : public FixedRateBase {
+ public:
+  explicit Ladrc(const Scenario& s) : FixedRateBase(s) {
+    const double wo = s.design.observer_bandwidth_rad_s;
+    b1_ = 3 * wo;
+    b2_ = 3 * wo * wo;
+    b3_ = wo * wo * wo;
+    const double wc = s.design.control_bandwidth_rad_s;
+    kp_ = wc * wc;
+    kd_ = 2 * wc;
+  }
+  std::string name() const override { return "ladrc"; }
+  Belief belief() const override {
+    Belief b;
+    b.has_estimate = received_ > 0;
+    b.position = z1_;
+    b.rate = z2_;
+    b.disturbance = z3_ / b0_;
+    b.last_interval_s = h_;
+    return b;
+  }
+
+ private:
+  void Init(double y) override { z1_ = y; }
+  void Update(double y) override {
+    const double e = y - z1_;
+    const double z1 = z1_ + h_ * (z2_ + b1_ * e);
+    const double z2 = z2_ + h_ * (z3_ + b2_ * e + b0_ * u_prev_);
+    const double z3 = z3_ + h_ * (b3_ * e);
+    z1_ = z1;
+    z2_ = z2;
+    z3_ = z3;
+  }
+  double Law(const control::ReferenceSample& r) override {
+    return (kp_ * (r.p - z1_) + kd_ * (r.v - z2_) + r.a - z3_) / b0_;
+  }
+  double b1_, b2_, b3_, kp_, kd_;
+  double z1_ = 0, z2_ = 0, z3_ = 0;
+};
+
+/// PID on the position error at the fixed sample time h, derivative on the measurement with a
+/// first-order filter (time constant 1 / (10 w_c)), reference acceleration fed forward. The
+/// three closed-loop poles of the nominal double integrator sit at -w_c:
+/// s^3 + kd s^2 + kp s + ki = (s + w_c)^3, gains scaled by the mass.
+class Pid final : public FixedRateBase {
+ public:
+  explicit Pid(const Scenario& s) : FixedRateBase(s) {
+    const double wc = s.design.control_bandwidth_rad_s;
+    kp_ = 3 * wc * wc;
+    ki_ = wc * wc * wc;
+    kd_ = 3 * wc;
+    tf_ = 1.0 / (10.0 * wc);
+  }
+  std::string name() const override { return "pid"; }
+  Belief belief() const override {
+    Belief b;
+    b.has_estimate = false;
+    b.last_interval_s = h_;
+    return b;
+  }
+
+ private:
+  void Init(double y) override {
+    y_ = y;
+    dy_ = 0.0;
+  }
+  void Update(double y) override {
+    const double raw = (y - y_) / h_;
+    dy_ += (h_ / (tf_ + h_)) * (raw - dy_);
+    y_ = y;
+    pending_integral_ = true;
+  }
+  double Law(const control::ReferenceSample& r) override {
+    const double e = r.p - y_;
+    if (pending_integral_) {
+      integral_ += h_ * e;
+      pending_integral_ = false;
+    }
+    return (r.a + kp_ * e + ki_ * integral_ + kd_ * (r.v - dy_)) / b0_;
+  }
+  double kp_, ki_, kd_, tf_;
+  double y_ = 0, dy_ = 0, integral_ = 0;
+  bool pending_integral_ = false;
+};
+
+}  // namespace
+
+const std::vector<std::string>& ControllerNames() {
+  static const std::vector<std::string> names = {"async-emc", "async-emc-nocomp", "fixed-emc",
+                                                 "ladrc", "pid"};
+  return names;
+}
+
+std::unique_ptr<SimController> MakeController(const std::string& name, const Scenario& s) {
+  if (name == "async-emc") return std::make_unique<EmcController>(s, EmcController::Variant::kFull);
+  if (name == "async-emc-nocomp") {
+    return std::make_unique<EmcController>(s, EmcController::Variant::kNoComp);
+  }
+  if (name == "fixed-emc") {
+    return std::make_unique<EmcController>(s, EmcController::Variant::kFixed);
+  }
+  if (name == "ladrc") return std::make_unique<Ladrc>(s);
+  if (name == "pid") return std::make_unique<Pid>(s);
+  std::string known;
+  for (const auto& n : ControllerNames()) known += (known.empty() ? "" : ", ") + n;
+  throw std::invalid_argument("--controller: unknown controller \"" + name + "\" (known: " +
+                              known + ")");
+}
+
+}  // namespace aemc::sim

@@ -1,0 +1,394 @@
+// Event-driven simulation: plant sampling, uplink and downlink impairments, controller,
+// plant-side command buffer; metrics from the true state against the reference profile.
+#include "aemc/sim/runner.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <ostream>
+#include <queue>
+
+#include "aemc/plant/command_buffer.h"
+#include "aemc/plant/link.h"
+#include "aemc/plant/mass.h"
+#include "aemc/plant/rotary.h"
+
+namespace aemc::sim {
+
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+enum class EvKind { kSample, kMeasArrive, kCmdArrive, kTick, kTarget };
+
+struct Event {
+  std::int64_t t_us;
+  std::uint64_t order;  // FIFO among equal times: determinism
+  EvKind kind;
+  std::size_t index;    // into the packet store or target list
+  bool operator>(const Event& o) const {
+    return t_us != o.t_us ? t_us > o.t_us : order > o.order;
+  }
+};
+
+std::uint64_t Mix(std::uint64_t seed, std::uint64_t salt) {
+  // splitmix64 step: distinct, reproducible seeds per component.
+  std::uint64_t z = seed + 0x9E3779B97F4A7C15ULL * (salt + 1);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
+struct Stats {
+  double sum = 0, sum2 = 0, max_abs = 0;
+  std::uint64_t n = 0;
+  void Add(double e) {
+    sum += e;
+    sum2 += e * e;
+    max_abs = std::max(max_abs, std::abs(e));
+    ++n;
+  }
+  double Rms() const { return n ? std::sqrt(sum2 / static_cast<double>(n)) : kNaN; }
+};
+
+}  // namespace
+
+nlohmann::json Summary::ToJson() const {
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  nlohmann::json j = {
+      {"scenario", scenario},
+      {"controller", controller},
+      {"seed", seed},
+      {"duration_s", duration_s},
+      {"tracking_rms", num(tracking_rms)},
+      {"tracking_max", num(tracking_max)},
+      {"estimation_rms", num(estimation_rms)},
+      {"estimation_rms_ratio", num(estimation_rms_ratio)},
+      {"settling_time_s", num(settling_time_s)},
+      {"stable", stable},
+      {"samples", samples},
+      {"uplink", {{"submitted", uplink_submitted}, {"dropped", uplink_dropped}}},
+      {"downlink", {{"submitted", downlink_submitted}, {"dropped", downlink_dropped}}},
+      {"commands", {{"sent", commands_sent}, {"applied", commands_applied}, {"stale", stale},
+                    {"expired", expired}, {"fallbacks", fallbacks},
+                    {"horizon_steps_used", horizon_steps_used}, {"late_applied", late_applied}}},
+      {"loop_delay_s", loop_delay_s},
+      {"T_i", {{"mean_s", num(Ti_mean_s)}, {"std_s", num(Ti_std_s)}, {"min_s", num(Ti_min_s)},
+               {"max_s", num(Ti_max_s)}, {"p99_s", num(Ti_p99_s)}}},
+  };
+  nlohmann::json c = nlohmann::json::object();
+  for (const auto& [k, v] : controller_counters) c[k] = v;
+  j["controller_counters"] = c;
+  return j;
+}
+
+RunResult Run(const Scenario& s, const std::string& controller_name, const RunOptions& opt) {
+  RunResult res;
+  Summary& sum = res.summary;
+  sum.scenario = s.name;
+  sum.controller = controller_name;
+  sum.seed = opt.seed;
+  sum.duration_s = s.duration_s;
+
+  auto ctl = MakeController(controller_name, s);
+  const bool mass = s.plant == PlantKind::kMass;
+  plant::MassPlantConfig mc = s.mass;
+  mc.seed = Mix(opt.seed, 1) ^ s.mass.seed;
+  plant::RotaryPlantConfig rc = s.rotary;
+  rc.seed = Mix(opt.seed, 2) ^ s.rotary.seed;
+  plant::LinkConfig up = s.uplink, down = s.downlink;
+  up.seed = Mix(opt.seed, 3) ^ s.uplink.seed;
+  down.seed = Mix(opt.seed, 4) ^ s.downlink.seed;
+  up.trace = down.trace = false;
+  plant::MassPlant mass_plant(mc);
+  plant::RotaryPlant rotary_plant(rc);
+  plant::Link uplink(up), downlink(down);
+  plant::CommandBufferConfig bc = s.command_buffer;
+  bc.nu = 1;
+  plant::CommandBuffer buffer(bc);
+  plant::Rng sampling_rng(Mix(opt.seed, 5) ^ s.sampling_seed);
+
+  const std::int64_t off = s.plant_clock_offset_us;  // plant clock = sim clock + off
+  const std::int64_t end_us = static_cast<std::int64_t>(std::llround(s.duration_s * 1e6));
+
+  std::priority_queue<Event, std::vector<Event>, std::greater<Event>> q;
+  std::uint64_t order = 0;
+  std::vector<MeasPacket> meas_store;
+  std::vector<CmdPacket> cmd_store;
+  auto push = [&](std::int64_t t, EvKind k, std::size_t i) { q.push(Event{t, order++, k, i}); };
+
+  // Reference the metrics are taken against: the same profile the controllers plan.
+  control::ReferenceGenerator ref(control::ReferenceLimits{s.design.v_max, s.design.a_max});
+  const double y0 = mass ? s.mass.p0_m : s.rotary.theta0_rad;
+  ref.Reset(0, mass ? y0 : 0.0);
+  double target = mass ? y0 : 0.0;
+  for (std::size_t i = 0; i < s.targets.size(); ++i) {
+    push(static_cast<std::int64_t>(std::llround(s.targets[i].t_s * 1e6)), EvKind::kTarget, i);
+  }
+  if (mass) push(0, EvKind::kSample, 0);
+  const std::int64_t period_us =
+      static_cast<std::int64_t>(std::llround(s.server.period_s * 1e6));
+  if (s.server.periodic) push(period_us, EvKind::kTick, 0);
+
+  // Truth at each sample, for the estimation error at the estimate's stamp.
+  std::map<std::uint64_t, double> truth_at_seq;
+  std::vector<std::int64_t> delivered_stamps;
+  std::vector<bool> delivered_seen;
+  std::uint64_t next_seq = 1;
+  double last_change_s = 0.0;
+  bool first_step_seen = false;
+  double step_start_s = 0, step_target = 0, step_size = 0, settled_since = kNaN;
+  Stats track, est;
+  std::uint64_t cmds_sent = 0;
+  bool finite = true;
+
+  auto apply_buffer = [&](std::int64_t t_sim) {
+    const std::vector<double>& u = buffer.at(t_sim + off);
+    if (mass) {
+      mass_plant.advance_to(t_sim);
+      mass_plant.set_force(u[0]);
+    }
+    return u[0];
+  };
+
+  auto send_command = [&](const std::optional<CmdPacket>& c, std::int64_t t_sim) {
+    if (!c) return;
+    ++cmds_sent;
+    if (!mass) {  // rotary: no network, the command acts at the tick (eq. 22)
+      rotary_plant.set_torque(c->u);
+      return;
+    }
+    const std::size_t i = cmd_store.size();
+    cmd_store.push_back(*c);
+    for (std::int64_t t : downlink.submit(t_sim, c->seq)) push(t, EvKind::kCmdArrive, i);
+  };
+
+  auto record = [&](std::int64_t t_sim, std::uint64_t seq, double y_meas, double y_true,
+                    double rate_true, double u, bool fallback) {
+    const double t_s = static_cast<double>(t_sim) * 1e-6;
+    truth_at_seq[seq] = y_true;
+    const control::ReferenceSample r = ref.At(t_sim);
+    const bool vel = s.target_mode == control::TargetMode::kVelocity;
+    const double e = vel ? rate_true - r.v : y_true - r.p;
+    if (!std::isfinite(y_true) || std::abs(y_true) > 1e9) finite = false;
+    const bool settled_window = t_s >= last_change_s + s.metrics.settle_after_s;
+    if (settled_window) track.Add(e);
+    // Settling of the first step: the last entry into the band that it never leaves.
+    if (first_step_seen) {
+      const double band = s.metrics.settling_band * (step_size > 0 ? step_size : 1.0);
+      const double dev = std::abs((vel ? rate_true : y_true) - step_target);
+      if (dev <= band) {
+        if (std::isnan(settled_since)) settled_since = t_s;
+      } else {
+        settled_since = kNaN;
+      }
+    }
+    const Belief b = ctl->belief();
+    TraceRow row;
+    row.t_s = t_s;
+    row.seq = seq;
+    row.y_true = y_true;
+    row.rate_true = rate_true;
+    row.y_meas = y_meas;
+    row.reference = vel ? r.v : r.p;
+    row.target = target;
+    row.u = u;
+    row.fallback = fallback;
+    row.has_estimate = b.has_estimate;
+    row.T_i_s = b.last_interval_s;
+    if (b.has_estimate) {
+      row.est_stamp_s = static_cast<double>(b.stamp_us - off) * 1e-6;
+      row.est_position = b.position;
+      row.est_rate = b.rate;
+      row.est_disturbance = b.disturbance;
+      auto it = truth_at_seq.find(b.meas_seq);
+      row.est_error = it != truth_at_seq.end() ? b.position - it->second : kNaN;
+      if (settled_window && std::isfinite(row.est_error) && controller_name != "fixed-emc") {
+        est.Add(row.est_error);
+      }
+    }
+    if (!b.eso_eigs.empty()) {
+      row.eso_eig_re = b.eso_eigs[0].real();
+      row.eso_eig_im = b.eso_eigs[0].imag();
+    }
+    if (!b.ctl_eigs.empty()) {
+      row.ctl_eig_re = b.ctl_eigs[0].real();
+      row.ctl_eig_im = b.ctl_eigs[0].imag();
+    }
+    if (opt.keep_trace) res.trace.push_back(row);
+    ++sum.samples;
+  };
+
+  auto wall0 = std::chrono::steady_clock::now();
+  auto wall_last = wall0;
+  std::int64_t now = 0;
+  while (now <= end_us) {
+    // Next event: the queue, or the plant's own encoder events (rotary), or a buffer change.
+    std::int64_t t_next = q.empty() ? end_us + 1 : q.top().t_us;
+    if (mass) {
+      const std::int64_t bc_next = buffer.next_change_us();
+      if (bc_next != INT64_MAX && bc_next - off < t_next && bc_next - off >= now) {
+        now = bc_next - off;
+        apply_buffer(now);
+        continue;
+      }
+    } else {
+      const auto ev = rotary_plant.next_event(std::min(t_next, end_us));
+      if (ev) {
+        now = ev->t_us;
+        const plant::RotaryState st = rotary_plant.true_state();
+        MeasPacket m;
+        m.seq = next_seq++;
+        m.has_ticks = true;
+        m.ticks = ev->raw_counter;
+        m.y = ev->y_rad;
+        delivered_stamps.push_back(static_cast<std::int64_t>(std::llround(ev->t_s * 1e6)));
+        record(now, m.seq, m.y, st.theta_rad, st.omega_rad_s, st.torque_Nm, false);
+        send_command(ctl->OnMeasurement(m, now), now);
+        continue;
+      }
+    }
+    if (q.empty() || q.top().t_us > end_us) break;
+    const Event e = q.top();
+    q.pop();
+    now = e.t_us;
+    switch (e.kind) {
+      case EvKind::kSample: {
+        const double u = apply_buffer(now);
+        const double y = mass_plant.sample(now);
+        const plant::MassState st = mass_plant.true_state();
+        MeasPacket m;
+        m.seq = next_seq++;
+        m.t_us = now + off;
+        m.y = y;
+        const plant::AppliedCommand& a = buffer.applied();
+        if (a.has_command) {
+          m.has_applied = true;
+          m.applied_seq = a.seq;
+          m.applied_t_us = a.t_us;
+        }
+        const std::size_t i = meas_store.size();
+        meas_store.push_back(m);
+        delivered_seen.push_back(false);
+        for (std::int64_t t : uplink.submit(now, m.seq)) push(t, EvKind::kMeasArrive, i);
+        record(now, m.seq, y, st.p_m, st.v_m_s, u, a.fallback);
+        std::int64_t dt = s.sample_period_us;
+        if (s.sample_jitter_us > 0) {
+          dt += static_cast<std::int64_t>(sampling_rng.uniform01() *
+                                          static_cast<double>(s.sample_jitter_us));
+        }
+        push(now + dt, EvKind::kSample, 0);
+        break;
+      }
+      case EvKind::kMeasArrive: {
+        const MeasPacket& m = meas_store[e.index];
+        if (!delivered_seen[e.index]) {
+          delivered_seen[e.index] = true;
+          delivered_stamps.push_back(m.t_us - off);
+        }
+        send_command(ctl->OnMeasurement(m, now), now);
+        break;
+      }
+      case EvKind::kCmdArrive: {
+        const CmdPacket& c = cmd_store[e.index];
+        plant::Command pc;
+        pc.seq = c.seq;
+        pc.apply_at_us = c.apply_at_us;
+        pc.u = {c.u};
+        pc.valid_us = c.valid_us;
+        pc.horizon_dt_us = c.horizon_dt_us;
+        for (double h : c.horizon) pc.horizon_u.push_back({h});
+        mass_plant.advance_to(now);
+        buffer.submit(pc, now + off);
+        apply_buffer(now);
+        break;
+      }
+      case EvKind::kTick:
+        send_command(ctl->OnTick(now), now);
+        push(now + period_us, EvKind::kTick, 0);
+        break;
+      case EvKind::kTarget: {
+        const TargetStep& ts = s.targets[e.index];
+        ref.SetTarget(now, ts.r, s.target_mode);
+        ctl->SetTarget(ts.r, now);
+        last_change_s = static_cast<double>(now) * 1e-6;
+        if (!first_step_seen) {
+          first_step_seen = true;
+          step_start_s = last_change_s;
+          step_size = std::abs(ts.r - target);
+          step_target = ts.r;
+        }
+        target = ts.r;
+        break;
+      }
+    }
+    if (opt.progress) {
+      const auto w = std::chrono::steady_clock::now();
+      if (w - wall_last > std::chrono::seconds(1)) {
+        wall_last = w;
+        opt.progress(static_cast<double>(now) * 1e-6, s.duration_s);
+      }
+    }
+  }
+
+  sum.tracking_rms = track.Rms();
+  sum.tracking_max = track.n ? track.max_abs : kNaN;
+  sum.estimation_rms = est.Rms();
+  sum.estimation_rms_ratio = mass ? kNaN : sum.estimation_rms / s.rotary.encoder_step_rad;
+  sum.settling_time_s = std::isnan(settled_since) ? kNaN : settled_since - step_start_s;
+  sum.stable = finite && track.n > 0 && std::isfinite(sum.tracking_max) &&
+               sum.tracking_max < s.metrics.divergence_limit;
+  sum.uplink_submitted = uplink.counters().submitted;
+  sum.uplink_dropped = uplink.counters().dropped;
+  sum.downlink_submitted = downlink.counters().submitted;
+  sum.downlink_dropped = downlink.counters().dropped;
+  sum.commands_sent = cmds_sent;
+  const auto& bcnt = buffer.counters();
+  sum.commands_applied = bcnt.accepted - bcnt.superseded - bcnt.overflow;
+  sum.stale = bcnt.stale;
+  sum.expired = bcnt.expired;
+  sum.fallbacks = bcnt.fallbacks;
+  sum.horizon_steps_used = bcnt.horizon_steps_used;
+  sum.late_applied = bcnt.late_applied;
+  sum.loop_delay_s = ctl->belief().loop_delay_s;
+  sum.controller_counters = ctl->counters();
+  std::sort(delivered_stamps.begin(), delivered_stamps.end());
+  std::vector<double> Ti;
+  for (std::size_t i = 1; i < delivered_stamps.size(); ++i) {
+    Ti.push_back(static_cast<double>(delivered_stamps[i] - delivered_stamps[i - 1]) * 1e-6);
+  }
+  if (!Ti.empty()) {
+    double m = 0, m2 = 0;
+    for (double v : Ti) m += v;
+    m /= static_cast<double>(Ti.size());
+    for (double v : Ti) m2 += (v - m) * (v - m);
+    sum.Ti_mean_s = m;
+    sum.Ti_std_s = std::sqrt(m2 / static_cast<double>(Ti.size()));
+    std::vector<double> sorted = Ti;
+    std::sort(sorted.begin(), sorted.end());
+    sum.Ti_min_s = sorted.front();
+    sum.Ti_max_s = sorted.back();
+    sum.Ti_p99_s = sorted[std::min(sorted.size() - 1,
+                                   static_cast<std::size_t>(0.99 * static_cast<double>(sorted.size())))];
+  }
+  return res;
+}
+
+void WriteTraceCsv(std::ostream& os, const std::vector<TraceRow>& trace) {
+  os << "t_s,seq,y_true,rate_true,y_meas,reference,target,u,fallback,has_estimate,est_stamp_s,"
+        "est_position,est_rate,est_disturbance,est_error,T_i_s,eso_eig_re,eso_eig_im,"
+        "ctl_eig_re,ctl_eig_im\n";
+  os.precision(10);
+  for (const TraceRow& r : trace) {
+    os << r.t_s << ',' << r.seq << ',' << r.y_true << ',' << r.rate_true << ',' << r.y_meas
+       << ',' << r.reference << ',' << r.target << ',' << r.u << ',' << (r.fallback ? 1 : 0)
+       << ',' << (r.has_estimate ? 1 : 0) << ',' << r.est_stamp_s << ',' << r.est_position << ','
+       << r.est_rate << ',' << r.est_disturbance << ',' << r.est_error << ',' << r.T_i_s << ','
+       << r.eso_eig_re << ',' << r.eso_eig_im << ',' << r.ctl_eig_re << ',' << r.ctl_eig_im
+       << '\n';
+  }
+}
+
+}  // namespace aemc::sim

@@ -1,0 +1,145 @@
+// Scenario parsing and the async-emc configuration derived from the common design.
+#include "aemc/sim/scenario.h"
+
+#include <cmath>
+#include <stdexcept>
+
+#include "aemc/plant/json_config.h"
+#include "aemc/proto/controller_config.h"
+
+namespace aemc::sim {
+
+using nlohmann::json;
+using proto::JsonFields;
+
+Scenario ParseScenario(const json& j, const std::string& path) {
+  JsonFields f(j, path);
+  Scenario s;
+  s.name = f.String("name", "scenario");
+  {
+    JsonFields p = f.Object("plant");
+    const std::string kind = p.String("kind", "", {"mass", "rotary"});
+    if (kind.empty()) p.Fail("kind", "required: \"mass\" or \"rotary\"");
+    s.plant = kind == "mass" ? PlantKind::kMass : PlantKind::kRotary;
+    if (p.Has("mass")) s.mass = plant::mass_plant_config_from_json(p.Raw("mass"), p.Path("mass"));
+    if (p.Has("rotary")) {
+      s.rotary = plant::rotary_plant_config_from_json(p.Raw("rotary"), p.Path("rotary"));
+    }
+    p.RejectUnknown();
+  }
+  {
+    JsonFields smp = f.Object("sampling");
+    s.sample_period_us = smp.Integer("period_us", 40'000, 100, 3'600'000'000);
+    s.sample_jitter_us = smp.Integer("jitter_us", 0, 0, 3'600'000'000);
+    s.sampling_seed = static_cast<std::uint64_t>(smp.Integer("seed", 1, 0, INT64_MAX));
+    smp.RejectUnknown();
+  }
+  s.mass.sample_period_us = s.sample_period_us;
+  if (f.Has("uplink")) s.uplink = plant::link_config_from_json(f.Raw("uplink"), f.Path("uplink"));
+  if (f.Has("downlink")) {
+    s.downlink = plant::link_config_from_json(f.Raw("downlink"), f.Path("downlink"));
+  }
+  if (f.Has("command_buffer")) {
+    s.command_buffer = plant::command_buffer_config_from_json(f.Raw("command_buffer"),
+                                                              f.Path("command_buffer"));
+  }
+  s.plant_clock_offset_us = f.Integer("plant_clock_offset_us", 0, -(INT64_C(1) << 50),
+                                      INT64_C(1) << 50);
+  {
+    JsonFields d = f.Object("design");
+    s.design.model_gain = d.RequiredNumber("model_gain", 0.0, 1e9, true);
+    s.design.control_bandwidth_rad_s = d.RequiredNumber("control_bandwidth_rad_s", 0.0, 1e6, true);
+    s.design.observer_bandwidth_rad_s =
+        d.RequiredNumber("observer_bandwidth_rad_s", 0.0, 1e6, true);
+    s.design.eso = d.String("eso", "static", {"static", "dynamic"}) == "dynamic"
+                       ? control::EsoKind::kDynamic
+                       : control::EsoKind::kStatic;
+    s.design.discretization = d.String("discretization", "zoh", {"zoh", "euler"}) == "euler"
+                                  ? control::Discretization::kEuler
+                                  : control::Discretization::kZoh;
+    s.design.mapping = d.String("mapping", "exact", {"exact", "euler"}) == "euler"
+                           ? control::EigenMapping::kEulerComplementary
+                           : control::EigenMapping::kExact;
+    s.design.gamma_max = d.Number("gamma_max", 1.0, 0.0, 2.0, true);
+    s.design.u_max = d.Number("u_max", 1e300, 0.0, 1e300, true);
+    s.design.nominal_period_s = d.Number("nominal_period_s", 0.04, 0.0, 10.0, true);
+    s.design.v_max = d.Number("v_max", 1.0, 0.0, 1e9, true);
+    s.design.a_max = d.Number("a_max", 1.0, 0.0, 1e9, true);
+    s.design.max_interval_s = d.Number("max_interval_s", 5.0, 0.0, 3600.0, true);
+    d.RejectUnknown();
+  }
+  {
+    JsonFields sv = f.Object("server");
+    s.server.periodic = sv.String("execution", "on_measurement", {"on_measurement", "periodic"}) ==
+                        "periodic";
+    s.server.period_s = sv.Number("period_s", 0.04, 0.0, 10.0, true);
+    s.server.valid_us = sv.Integer("valid_us", 300'000, 1, 3'600'000'000);
+    s.server.apply_margin_us = sv.Integer("apply_margin_us", 5'000, 0, 3'600'000'000);
+    s.server.horizon_steps = static_cast<int>(sv.Integer("horizon_steps", 0, 0, control::kMaxHorizon));
+    s.server.horizon_dt_us = sv.Integer("horizon_dt_us", 40'000, 1, 3'600'000'000);
+    sv.RejectUnknown();
+  }
+  s.target_mode = f.String("target_mode", "position", {"position", "velocity"}) == "velocity"
+                      ? control::TargetMode::kVelocity
+                      : control::TargetMode::kPosition;
+  if (f.Has("targets")) {
+    const json& t = f.Raw("targets");
+    if (!t.is_array()) f.Fail("targets", "must be an array of {\"t_s\", \"r\"}");
+    double last = -1.0;
+    for (std::size_t i = 0; i < t.size(); ++i) {
+      JsonFields e(t[i], f.Path("targets") + "[" + std::to_string(i) + "]");
+      TargetStep st;
+      st.t_s = e.RequiredNumber("t_s", 0.0, 1e7);
+      st.r = e.RequiredNumber("r", -1e12, 1e12);
+      if (st.t_s < last) e.Fail("t_s", "targets must be in time order");
+      last = st.t_s;
+      e.RejectUnknown();
+      s.targets.push_back(st);
+    }
+  }
+  s.duration_s = f.Number("duration_s", 40.0, 0.0, 1e7, true);
+  {
+    JsonFields m = f.Object("metrics");
+    s.metrics.settle_after_s = m.Number("settle_after_s", 10.0, 0.0, 1e7);
+    s.metrics.settling_band = m.Number("settling_band", 0.05, 0.0, 1e9, true);
+    s.metrics.divergence_limit = m.Number("divergence_limit", 100.0, 0.0, 1e12, true);
+    m.RejectUnknown();
+  }
+  f.RejectUnknown();
+  s.mass.validate(path + ".plant.mass");
+  s.rotary.validate(path + ".plant.rotary");
+  s.uplink.validate(path + ".uplink");
+  s.downlink.validate(path + ".downlink");
+  s.command_buffer.validate(path + ".command_buffer");
+  try {
+    control::ControllerUnit probe(EmcConfig(s));
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(path + ".design: " + e.what());
+  }
+  return s;
+}
+
+control::ControllerConfig EmcConfig(const Scenario& s) {
+  const Design& d = s.design;
+  control::ControllerConfig c;
+  c.model = s.plant == PlantKind::kMass ? control::MakeMassModel(d.model_gain)
+                                        : control::MakeRotaryModel(d.model_gain);
+  c.eso.kind = d.eso;
+  c.eso.discretization = d.discretization;
+  c.eso.mapping.kind = d.mapping;
+  c.eso.mapping.gamma_max = d.gamma_max;
+  const int no = d.eso == control::EsoKind::kStatic ? 3 : 4;
+  c.eso.eigenvalues_rad_s.assign(static_cast<std::size_t>(no), {-d.observer_bandwidth_rad_s, 0.0});
+  c.law.discretization = d.discretization;
+  c.law.mapping.kind = d.mapping;
+  c.law.mapping.gamma_max = d.gamma_max;
+  c.law.eigenvalues_rad_s.assign(2, {-d.control_bandwidth_rad_s, 0.0});
+  c.law.u_min = control::VecU::Constant(1, -d.u_max);
+  c.law.u_max = control::VecU::Constant(1, d.u_max);
+  c.reference = control::ReferenceLimits{d.v_max, d.a_max};
+  c.interval.max_interval_s = d.max_interval_s;
+  if (!s.command_buffer.safe_u.empty()) c.safe_command = control::VecU::Constant(1, s.command_buffer.safe_u[0]);
+  return c;
+}
+
+}  // namespace aemc::sim

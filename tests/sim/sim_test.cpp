@@ -1,0 +1,151 @@
+// aemc-sim: determinism, the two case studies' defining behaviour, counter wrap in the rotary
+// scenario, and bad configurations and flags with errors that name the field.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include "aemc/proto/controller_config.h"
+#include "aemc/sim/cli.h"
+#include "aemc/sim/runner.h"
+
+namespace aemc::sim {
+namespace {
+
+const std::string kConfigDir = AEMC_CONFIG_DIR;
+
+Scenario Load(const std::string& name) {
+  return ParseScenario(proto::ReadJsonFile(kConfigDir + "/" + name), "scenario");
+}
+
+int RunCli(const std::vector<std::string>& args, std::string* out, std::string* err) {
+  std::ostringstream o, e;
+  std::vector<std::string> argv = {"aemc-sim"};
+  argv.insert(argv.end(), args.begin(), args.end());
+  const int rc = SimMain(argv, o, e);
+  *out = o.str();
+  *err = e.str();
+  return rc;
+}
+
+TEST(Sim, SameSeedGivesIdenticalSummary) {
+  Scenario s = Load("cil.json");
+  s.duration_s = 20;
+  s.uplink.loss.kind = plant::LossKind::kBernoulli;
+  s.uplink.loss.p = 0.2;
+  s.downlink.jitter.kind = plant::JitterKind::kUniform;
+  s.downlink.jitter.max_s = 0.01;
+  RunOptions opt;
+  opt.seed = 42;
+  const std::string a = sim::Run(s, "async-emc", opt).summary.ToJson().dump();
+  const std::string b = sim::Run(s, "async-emc", opt).summary.ToJson().dump();
+  EXPECT_EQ(a, b);
+  opt.seed = 43;
+  const std::string c = sim::Run(s, "async-emc", opt).summary.ToJson().dump();
+  EXPECT_NE(a, c);  // the seed reaches the impairments and noise
+}
+
+// Cloud-in-the-loop at Table II (0.83 s delay, 40 ms): the delay-compensated loop is stable and
+// tracks; the same design without prediction to the apply time is not (the delay's phase lag
+// at the 0.8 rad/s crossover is 38 degrees on top of the design's). Bounds: the simulator's
+// own figure for this scenario is 0.87 m RMS (docs/results.md); the noise floor of the
+// 1.58 m sensor noise makes anything under 1.5 m a tracking loop.
+TEST(Sim, CloudInTheLoopAsyncEmcTracksAndUncompensatedDoesNot) {
+  const Scenario s = Load("cil.json");
+  RunOptions opt;
+  const Summary emc = sim::Run(s, "async-emc", opt).summary;
+  EXPECT_TRUE(emc.stable);
+  EXPECT_LT(emc.tracking_rms, 1.5);
+  EXPECT_NEAR(emc.loop_delay_s, 0.83, 0.083);  // learned from the echoes, within 10 %
+  const Summary nocomp = sim::Run(s, "async-emc-nocomp", opt).summary;
+  EXPECT_FALSE(nocomp.stable);
+  EXPECT_GT(nocomp.tracking_rms, 3.0 * emc.tracking_rms);
+}
+
+// Table I: the 16-bit 0.1 ms stamp wraps every 6.5536 s; a 10 s run crosses it and every
+// encoder event must be accepted (no stamp or interval rejection, no resync), while the angle
+// estimate stays well inside one encoder step.
+TEST(Sim, RotaryCounterWrapIsHandled) {
+  const Scenario s = Load("rotary.json");
+  ASSERT_GT(s.duration_s, 6.6);
+  RunOptions opt;
+  opt.keep_trace = true;
+  const RunResult r = sim::Run(s, "async-emc", opt);
+  std::map<std::string, std::uint64_t> c(r.summary.controller_counters.begin(),
+                                         r.summary.controller_counters.end());
+  EXPECT_EQ(c["accepted"], r.summary.samples);
+  EXPECT_EQ(c["rejected_stamp"], 0u);
+  EXPECT_EQ(c["rejected_interval_long"], 0u);
+  EXPECT_EQ(c["resyncs"], 0u);
+  EXPECT_TRUE(r.summary.stable);
+  EXPECT_LT(r.summary.estimation_rms_ratio, 0.25);
+  // The ESO eigenvalues follow T_i: the longest intervals (standstill) give the poles
+  // nearest the clamp limit |gamma| = 1, i.e. lambda closest to 0 (Fig. 3).
+  double lam_long = 1, lam_short = 0;
+  for (const TraceRow& row : r.trace) {
+    if (row.T_i_s > 0.04) lam_long = std::min(lam_long, row.eso_eig_re);
+    if (row.T_i_s > 0 && row.T_i_s < 0.003) lam_short = std::max(lam_short, row.eso_eig_re);
+  }
+  EXPECT_LT(lam_long, 0.05);
+  EXPECT_GT(lam_short, 0.9);
+}
+
+TEST(Sim, CompareRunsEveryControllerOnTheSameImpairments) {
+  std::string out, err;
+  const int rc = RunCli({"--config", kConfigDir + "/cil.json", "--compare", "--quiet",
+                         "--duration", "10", "--loss", "0.1"},
+                        &out, &err);
+  ASSERT_EQ(rc, 0) << err;
+  for (const auto& name : ControllerNames()) EXPECT_NE(out.find(name), std::string::npos);
+}
+
+TEST(Sim, BadFlagsAndConfigsNameTheField) {
+  std::string out, err;
+  EXPECT_EQ(RunCli({"--config", kConfigDir + "/cil.json", "--controller", "bang-bang"}, &out,
+                   &err),
+            3);
+  EXPECT_NE(err.find("unknown controller \"bang-bang\""), std::string::npos) << err;
+  EXPECT_EQ(RunCli({"--config", kConfigDir + "/cil.json", "--loss", "1.5"}, &out, &err), 2);
+  EXPECT_NE(err.find("--loss"), std::string::npos) << err;
+  EXPECT_EQ(RunCli({"--config", kConfigDir + "/cil.json", "--uplink-delay", "-1"}, &out, &err),
+            2);
+  EXPECT_NE(err.find("--uplink-delay"), std::string::npos) << err;
+  EXPECT_EQ(RunCli({"--config", "/nonexistent/cil.json"}, &out, &err), 3);
+  EXPECT_NE(err.find("/nonexistent/cil.json: cannot open"), std::string::npos) << err;
+  EXPECT_EQ(RunCli({}, &out, &err), 2);
+  EXPECT_NE(err.find("--config"), std::string::npos) << err;
+
+  // In-file errors: negative delay, loss outside [0, 1], unknown field.
+  auto bad = [&](const std::string& edit_from, const std::string& edit_to) {
+    std::ifstream in(kConfigDir + "/cil.json");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    std::string text = ss.str();
+    const auto pos = text.find(edit_from);
+    EXPECT_NE(pos, std::string::npos) << edit_from;
+    text.replace(pos, edit_from.size(), edit_to);
+    const std::string path = ::testing::TempDir() + "/bad_cil.json";
+    std::ofstream(path) << text;
+    RunCli({"--config", path, "--quiet"}, &out, &err);
+    return err;
+  };
+  EXPECT_NE(bad("\"delay_s\": 0.415", "\"delay_s\": -0.415").find("scenario.uplink.delay_s"),
+            std::string::npos)
+      << err;
+  EXPECT_NE(bad("\"delay_s\": 0.415", "\"delay_s\": 0.415, \"loss\": {\"kind\": \"bernoulli\", "
+                                      "\"p\": 2}")
+                .find("scenario.uplink.loss.p"),
+            std::string::npos)
+      << err;
+  EXPECT_NE(bad("\"duration_s\"", "\"duration\": 1, \"duration_s\"").find("scenario.duration"),
+            std::string::npos)
+      << err;
+  EXPECT_NE(bad("\"control_bandwidth_rad_s\": 0.8", "\"control_bandwidth_rad_s\": -0.8")
+                .find("scenario.design.control_bandwidth_rad_s"),
+            std::string::npos)
+      << err;
+}
+
+}  // namespace
+}  // namespace aemc::sim
