@@ -115,7 +115,7 @@ def sweep(summary, out):
     ax.set_yscale("log")
     ax.set_xlabel("jitter [ms]" if kind == "jitter" else f"{kind} loss [%]")
     ax.set_ylabel("tracking RMS after settling [m]")
-    ax.set_title(f"Controllers vs {kind} (o stable, x unstable), 0.83 s delay")
+    ax.set_title(f"Controllers vs {kind}, 0.83 s delay (o: max error after settling < 5 m, x: not)")
     ax.legend()
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
