@@ -1,0 +1,54 @@
+// The Transport over the Paho MQTT C++ async client: MQTT 5, clean start, reconnect with
+// backoff, re-subscription and a retained online status with an offline last will.
+#pragma once
+
+#include <cstddef>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "aemc/mqtt/transport.h"
+
+namespace aemc::mqtt {
+
+/// TLS settings (Paho is built with OpenSSL). Paths are PEM files.
+struct TlsOptions {
+  std::string ca_file;    ///< trust store; empty = OpenSSL's default locations
+  std::string cert_file;  ///< client certificate (mutual TLS); empty = none
+  std::string key_file;   ///< its private key; empty = the key is in cert_file
+  bool verify = true;     ///< verify the broker's certificate and host name
+};
+
+struct ClientOptions {
+  /// tcp://host:port, mqtt://, ssl://, mqtts://, ws:// or wss://.
+  std::string uri = "tcp://127.0.0.1:1883";
+  std::string client_id;  ///< required; unique on the broker
+  std::string username;   ///< empty = anonymous
+  std::string password;   ///< only with a username
+  /// Required for ssl://, mqtts:// and wss://, refused for the others.
+  std::optional<TlsOptions> tls;
+  int keepalive_s = 10;
+  int connect_timeout_s = 5;
+  /// Reconnect backoff, doubling from min to max [s]. Paho counts whole seconds.
+  int reconnect_min_s = 1;
+  int reconnect_max_s = 16;
+  /// Last will, normally the retained "offline" status.
+  std::optional<Message> will;
+  /// Publishes handed over and not yet completed; beyond it Publish() drops (kBackpressure).
+  std::size_t max_inflight = 4096;
+
+  /// Throws std::invalid_argument naming the member and its value when a member is out of
+  /// range or inconsistent (TLS for a tcp:// uri, a password without a username, ...).
+  void Validate() const;
+};
+
+/// True when `uri` has a scheme Paho accepts and a non-empty host part.
+bool IsValidBrokerUri(const std::string& uri);
+/// True for the schemes that need TLS (ssl://, mqtts://, wss://).
+bool IsTlsUri(const std::string& uri);
+
+/// A Paho-backed Transport. @throws std::invalid_argument if options.Validate() does or Paho
+/// refuses the uri or client id.
+std::unique_ptr<Transport> MakePahoTransport(const ClientOptions& options);
+
+}  // namespace aemc::mqtt

@@ -1,0 +1,96 @@
+// The publish/subscribe transport aemc-server and aemc-plant talk through: an interface, so the
+// logic behind it is tested with an in-process fake and integration-tested with Paho.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+
+namespace aemc::mqtt {
+
+/// One MQTT application message, inbound or outbound.
+struct Message {
+  std::string topic;
+  std::string payload;
+  int qos = 0;            ///< 0, 1 or 2
+  bool retained = false;  ///< outbound: retain flag; inbound: delivered from the retained store
+  /// MQTT 5 message expiry interval [s]; 0 = none. Inbound: what the broker left of it.
+  std::uint32_t message_expiry_s = 0;
+};
+
+/// Outcome of Transport::Publish(). Only kOk hands the message over; nothing is buffered for
+/// later (a stale command is worse than none).
+enum class PublishResult : std::uint8_t {
+  kOk,            ///< handed to the client library (QoS 0: sent at most once)
+  kNotConnected,  ///< no connection at the moment; dropped
+  kBackpressure,  ///< ClientOptions::max_inflight publishes still in flight; dropped
+  kError,         ///< refused by the client library (bad topic, QoS, too large); dropped
+};
+
+/// Stable snake_case name ("ok", "not_connected", "backpressure", "error").
+const char* to_string(PublishResult r) noexcept;
+
+/// Monotonic counts since construction (all threads).
+struct TransportCounters {
+  std::uint64_t published = 0;  ///< PublishResult::kOk
+  std::uint64_t publish_not_connected = 0;
+  std::uint64_t publish_backpressure = 0;
+  std::uint64_t publish_error = 0;
+  std::uint64_t delivery_failures = 0;  ///< handed over, then reported failed by the library
+  std::uint64_t received = 0;           ///< messages passed to the message handler
+  std::uint64_t connects = 0;           ///< successful connects, first one included
+  std::uint64_t connection_losses = 0;
+  std::uint64_t connect_failures = 0;    ///< failed attempts of the initial connect
+  std::uint64_t subscribe_failures = 0;  ///< refused (re)subscriptions
+};
+
+/// A connection to one broker. Publish(), connected() and counters() are thread-safe; the
+/// set-up calls (Set*Handler, Subscribe, SetOnlineMessage) are made before Start().
+class Transport {
+ public:
+  /// Called on the transport's own thread for every message on a subscribed filter. It must
+  /// return quickly and never block (copy or move the message into a queue and return).
+  using MessageHandler = std::function<void(Message&& message)>;
+  /// Called on the transport's own thread on every connect (true) and connection loss
+  /// (false) with the library's cause text; same rules as MessageHandler.
+  using ConnectionHandler = std::function<void(bool connected, const std::string& cause)>;
+
+  virtual ~Transport() = default;
+
+  virtual void SetMessageHandler(MessageHandler handler) = 0;
+  virtual void SetConnectionHandler(ConnectionHandler handler) = 0;
+  /// Remembers a subscription; it is made on every connect and reconnect (clean start: the
+  /// broker keeps nothing between connections).
+  virtual void Subscribe(const std::string& filter, int qos) = 0;
+  /// Status published (retained) on every connect and reconnect, the counterpart of the last
+  /// will in the options: the broker forgets retained messages when it restarts without
+  /// persistence, so the status is re-published every time.
+  virtual void SetOnlineMessage(const Message& message) = 0;
+
+  /// Starts connecting and returns at once; retries with backoff until connected or Stop(),
+  /// then the library reconnects automatically after every loss.
+  virtual void Start() = 0;
+  /// Waits up to `timeout` for a connection; true if connected.
+  virtual bool WaitConnected(std::chrono::milliseconds timeout) = 0;
+  virtual bool connected() const = 0;
+
+  /// Publishes without blocking.
+  virtual PublishResult Publish(const Message& message) = 0;
+  PublishResult Publish(std::string topic, std::string payload, int qos, bool retain,
+                        std::uint32_t message_expiry_s = 0) {
+    return Publish(Message{std::move(topic), std::move(payload), qos, retain, message_expiry_s});
+  }
+
+  /// Orderly shutdown: publishes `final_message` if connected (for a server, its retained
+  /// "offline" status: a normal disconnect does not fire the will), waits up to `timeout` for
+  /// it and for the publishes in flight, then disconnects. No handler is called afterwards.
+  /// Idempotent.
+  virtual void Stop(const std::optional<Message>& final_message,
+                    std::chrono::milliseconds timeout) = 0;
+
+  virtual TransportCounters counters() const = 0;
+};
+
+}  // namespace aemc::mqtt

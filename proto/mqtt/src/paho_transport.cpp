@@ -1,0 +1,431 @@
+// Paho MQTT C++ implementation of Transport. Paho callbacks only copy, count and hand over;
+// subscribe and publish calls made from them are Paho's non-blocking async requests.
+#include "aemc/mqtt/paho_transport.h"
+
+#include <mqtt/async_client.h>
+
+#include <algorithm>
+#include <atomic>
+#include <condition_variable>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
+#include <utility>
+#include <vector>
+
+namespace aemc::mqtt {
+
+const char* to_string(PublishResult r) noexcept {
+  switch (r) {
+    case PublishResult::kOk:
+      return "ok";
+    case PublishResult::kNotConnected:
+      return "not_connected";
+    case PublishResult::kBackpressure:
+      return "backpressure";
+    case PublishResult::kError:
+      return "error";
+  }
+  return "unknown";
+}
+
+namespace {
+
+std::string Scheme(const std::string& uri) {
+  const auto p = uri.find("://");
+  return p == std::string::npos ? std::string() : uri.substr(0, p);
+}
+
+}  // namespace
+
+bool IsValidBrokerUri(const std::string& uri) {
+  static const char* const kSchemes[] = {"tcp", "mqtt", "ssl", "mqtts", "ws", "wss"};
+  const std::string s = Scheme(uri);
+  const bool known =
+      std::any_of(std::begin(kSchemes), std::end(kSchemes), [&](const char* k) { return s == k; });
+  if (!known) return false;
+  const std::string rest = uri.substr(s.size() + 3);
+  if (rest.empty() || rest.front() == ':' || rest.front() == '/') return false;
+  return std::none_of(rest.begin(), rest.end(),
+                      [](char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; });
+}
+
+bool IsTlsUri(const std::string& uri) {
+  const std::string s = Scheme(uri);
+  return s == "ssl" || s == "mqtts" || s == "wss";
+}
+
+void ClientOptions::Validate() const {
+  auto fail = [](const std::string& s) { throw std::invalid_argument(s); };
+  if (!IsValidBrokerUri(uri)) {
+    fail(
+        "uri: must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// followed by a host "
+        "(got \"" +
+        uri + "\")");
+  }
+  if (client_id.empty() || client_id.size() > 256) {
+    fail("client_id: must be 1 to 256 characters (got \"" + client_id + "\")");
+  }
+  if (!password.empty() && username.empty()) fail("password: given without a username");
+  if (IsTlsUri(uri) && !tls) fail("tls: required for the TLS uri \"" + uri + "\"");
+  if (!IsTlsUri(uri) && tls) fail("tls: given for the non-TLS uri \"" + uri + "\"");
+  if (tls && !tls->key_file.empty() && tls->cert_file.empty()) {
+    fail("tls.key_file: given without tls.cert_file");
+  }
+  if (keepalive_s < 1 || keepalive_s > 65535) {
+    fail("keepalive_s: allowed 1..65535 (got " + std::to_string(keepalive_s) + ")");
+  }
+  if (connect_timeout_s < 1 || connect_timeout_s > 3600) {
+    fail("connect_timeout_s: allowed 1..3600 (got " + std::to_string(connect_timeout_s) + ")");
+  }
+  if (reconnect_min_s < 1 || reconnect_min_s > 3600) {
+    fail("reconnect_min_s: allowed 1..3600 (got " + std::to_string(reconnect_min_s) + ")");
+  }
+  if (reconnect_max_s < reconnect_min_s || reconnect_max_s > 3600) {
+    fail("reconnect_max_s: allowed reconnect_min_s (" + std::to_string(reconnect_min_s) +
+         ")..3600 (got " + std::to_string(reconnect_max_s) + ")");
+  }
+  if (will && (will->topic.empty() || will->qos < 0 || will->qos > 2)) {
+    fail("will: needs a topic and a QoS of 0..2");
+  }
+  if (max_inflight < 1 || max_inflight > 65535) {
+    fail("max_inflight: allowed 1..65535 (got " + std::to_string(max_inflight) + ")");
+  }
+}
+
+namespace {
+
+::mqtt::message_ptr ToPaho(const Message& m) {
+  auto msg = ::mqtt::make_message(m.topic, m.payload, m.qos, m.retained);
+  if (m.message_expiry_s > 0) {
+    ::mqtt::properties props;
+    // Paho stores four-byte integer properties through int32_t; the wire value is unsigned.
+    props.add(::mqtt::property(::mqtt::property::MESSAGE_EXPIRY_INTERVAL,
+                               static_cast<std::int32_t>(m.message_expiry_s)));
+    msg->set_properties(std::move(props));
+  }
+  return msg;
+}
+
+// In-flight publishes are counted per connection generation in one atomic word
+// (generation << 32 | count): a connect starts a new generation at zero, so completions that
+// the library never reports for a dead connection cannot leak slots.
+constexpr std::uint64_t kCountMask = 0xffffffffULL;
+
+class PahoTransport final : public Transport {
+ public:
+  explicit PahoTransport(const ClientOptions& options)
+      : options_((options.Validate(), options)),
+        publish_listener_(this),
+        subscribe_listener_(this),
+        client_(options_.uri, options_.client_id, ::mqtt::create_options(MQTTVERSION_5)) {
+    BuildConnectOptions();
+    client_.set_connected_handler([this](const std::string& cause) { OnConnected(cause); });
+    client_.set_connection_lost_handler([this](const std::string& cause) { OnLost(cause); });
+    client_.set_disconnected_handler([this](const ::mqtt::properties&, ::mqtt::ReasonCode rc) {
+      OnLost("disconnected by the broker, reason code " + std::to_string(static_cast<int>(rc)));
+    });
+    client_.set_message_callback([this](::mqtt::const_message_ptr m) { OnMessage(m); });
+  }
+
+  ~PahoTransport() override { Stop(std::nullopt, std::chrono::milliseconds(1000)); }
+
+  void SetMessageHandler(MessageHandler handler) override { on_message_ = std::move(handler); }
+  void SetConnectionHandler(ConnectionHandler handler) override {
+    on_connection_ = std::move(handler);
+  }
+
+  void Subscribe(const std::string& filter, int qos) override {
+    bool now = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      subscriptions_.emplace_back(filter, qos);
+      now = connected_.load();
+    }
+    if (now) SubscribeOne(filter, qos);
+  }
+
+  void SetOnlineMessage(const Message& message) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    online_ = message;
+  }
+
+  void Start() override {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (started_ || stopping_) return;
+    started_ = true;
+    connector_ = std::thread([this] { ConnectLoop(); });
+  }
+
+  bool WaitConnected(std::chrono::milliseconds timeout) override {
+    std::unique_lock<std::mutex> lock(mu_);
+    return cv_.wait_for(lock, timeout, [this] { return connected_.load() || stopping_.load(); }) &&
+           connected_.load();
+  }
+
+  bool connected() const override { return connected_.load(); }
+
+  PublishResult Publish(const Message& message) override {
+    if (stopping_.load() || !connected_.load()) {
+      ++c_not_connected_;
+      return PublishResult::kNotConnected;
+    }
+    std::uint32_t gen = 0;
+    if (!AcquireSlot(&gen)) {
+      ++c_backpressure_;
+      return PublishResult::kBackpressure;
+    }
+    try {
+      client_.publish(ToPaho(message), reinterpret_cast<void*>(static_cast<std::uintptr_t>(gen)),
+                      publish_listener_);
+    } catch (const ::mqtt::exception& e) {
+      ReleaseSlot(gen);
+      if (e.get_return_code() == MQTTASYNC_DISCONNECTED) {
+        ++c_not_connected_;
+        return PublishResult::kNotConnected;
+      }
+      ++c_error_;
+      return PublishResult::kError;
+    }
+    ++c_published_;
+    return PublishResult::kOk;
+  }
+
+  void Stop(const std::optional<Message>& final_message,
+            std::chrono::milliseconds timeout) override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_.exchange(true)) return;
+    }
+    cv_.notify_all();
+    if (connector_.joinable()) connector_.join();
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    auto left = [&] {
+      return std::max(std::chrono::milliseconds(1),
+                      std::chrono::duration_cast<std::chrono::milliseconds>(
+                          deadline - std::chrono::steady_clock::now()));
+    };
+    try {
+      if (connected_.load() && final_message) {
+        client_.publish(ToPaho(*final_message))->wait_for(left());
+      }
+      while ((inflight_.load() & kCountMask) != 0 && std::chrono::steady_clock::now() < deadline) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      }
+      if (client_.is_connected()) client_.disconnect()->wait_for(left());
+    } catch (const ::mqtt::exception&) {
+      // Shutting down anyway: the broker fires the will if the disconnect did not get through.
+    }
+    connected_ = false;
+    try {
+      client_.disable_callbacks();
+    } catch (const ::mqtt::exception&) {
+    }
+  }
+
+  TransportCounters counters() const override {
+    TransportCounters c;
+    c.published = c_published_.load();
+    c.publish_not_connected = c_not_connected_.load();
+    c.publish_backpressure = c_backpressure_.load();
+    c.publish_error = c_error_.load();
+    c.delivery_failures = c_delivery_failures_.load();
+    c.received = c_received_.load();
+    c.connects = c_connects_.load();
+    c.connection_losses = c_losses_.load();
+    c.connect_failures = c_connect_failures_.load();
+    c.subscribe_failures = c_subscribe_failures_.load();
+    return c;
+  }
+
+ private:
+  class PublishListener final : public ::mqtt::iaction_listener {
+   public:
+    explicit PublishListener(PahoTransport* t) : t_(t) {}
+    void on_success(const ::mqtt::token& tok) override { t_->ReleaseSlot(Gen(tok)); }
+    void on_failure(const ::mqtt::token& tok) override {
+      ++t_->c_delivery_failures_;
+      t_->ReleaseSlot(Gen(tok));
+    }
+
+   private:
+    static std::uint32_t Gen(const ::mqtt::token& tok) {
+      return static_cast<std::uint32_t>(reinterpret_cast<std::uintptr_t>(tok.get_user_context()));
+    }
+    PahoTransport* t_;
+  };
+
+  class SubscribeListener final : public ::mqtt::iaction_listener {
+   public:
+    explicit SubscribeListener(PahoTransport* t) : t_(t) {}
+    void on_success(const ::mqtt::token& tok) override {
+      // MQTT 5 reports a refused subscription as a SUBACK reason code >= 0x80.
+      try {
+        const ::mqtt::subscribe_response rsp = tok.get_subscribe_response();
+        for (auto rc : rsp.get_reason_codes()) {
+          if (static_cast<int>(rc) >= 0x80) ++t_->c_subscribe_failures_;
+        }
+      } catch (const std::exception&) {
+        // No SUBACK details: nothing to check.
+      }
+    }
+    void on_failure(const ::mqtt::token&) override { ++t_->c_subscribe_failures_; }
+
+   private:
+    PahoTransport* t_;
+  };
+
+  void BuildConnectOptions() {
+    auto b = ::mqtt::connect_options_builder()
+                 .mqtt_version(MQTTVERSION_5)
+                 .clean_start(true)
+                 .keep_alive_interval(std::chrono::seconds(options_.keepalive_s))
+                 .connect_timeout(std::chrono::seconds(options_.connect_timeout_s))
+                 .automatic_reconnect(std::chrono::seconds(options_.reconnect_min_s),
+                                      std::chrono::seconds(options_.reconnect_max_s));
+    if (!options_.username.empty()) {
+      b.user_name(options_.username);
+      if (!options_.password.empty()) b.password(options_.password);
+    }
+    if (options_.will) {
+      const Message& w = *options_.will;
+      b.will(::mqtt::will_options(w.topic, w.payload, w.qos, w.retained));
+    }
+    if (options_.tls) {
+      ::mqtt::ssl_options ssl;
+      if (!options_.tls->ca_file.empty()) ssl.set_trust_store(options_.tls->ca_file);
+      if (!options_.tls->cert_file.empty()) ssl.set_key_store(options_.tls->cert_file);
+      if (!options_.tls->key_file.empty()) ssl.set_private_key(options_.tls->key_file);
+      ssl.set_enable_server_cert_auth(options_.tls->verify);
+      ssl.set_verify(options_.tls->verify);
+      b.ssl(std::move(ssl));
+    }
+    connect_options_ = b.finalize();
+  }
+
+  // The initial connect: Paho's automatic reconnect only takes over once a connection has
+  // been made, so failures before that are retried here with the same backoff.
+  void ConnectLoop() {
+    int backoff_s = options_.reconnect_min_s;
+    while (!stopping_.load()) {
+      try {
+        auto tok = client_.connect(connect_options_);
+        // Bounded by the connect timeout; polled so Stop() does not wait for it.
+        while (!tok->wait_for(std::chrono::milliseconds(100))) {
+          if (stopping_.load()) return;
+        }
+        return;  // connected: OnConnected() has subscribed and published the status
+      } catch (const ::mqtt::exception& e) {
+        ++c_connect_failures_;
+        if (on_connection_ && !stopping_.load()) on_connection_(false, e.what());
+      }
+      std::unique_lock<std::mutex> lock(mu_);
+      cv_.wait_for(lock, std::chrono::seconds(backoff_s), [this] { return stopping_.load(); });
+      backoff_s = std::min(2 * backoff_s, options_.reconnect_max_s);
+    }
+  }
+
+  void SubscribeOne(const std::string& filter, int qos) {
+    try {
+      client_.subscribe(filter, qos, nullptr, subscribe_listener_);
+    } catch (const ::mqtt::exception&) {
+      ++c_subscribe_failures_;
+    }
+  }
+
+  void OnConnected(const std::string& cause) {
+    if (stopping_.load()) return;
+    // A new connection: whatever was in flight on the old one is gone.
+    const std::uint64_t gen = (inflight_.load() >> 32) + 1;
+    inflight_.store((gen & kCountMask) << 32);
+    std::vector<std::pair<std::string, int>> subs;
+    std::optional<Message> online;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      connected_ = true;
+      subs = subscriptions_;
+      online = online_;
+    }
+    ++c_connects_;
+    for (const auto& s : subs) SubscribeOne(s.first, s.second);
+    if (online) Publish(*online);
+    cv_.notify_all();
+    if (on_connection_) on_connection_(true, cause);
+  }
+
+  void OnLost(const std::string& cause) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!connected_.exchange(false)) return;  // connection-lost and disconnected both fire
+    }
+    ++c_losses_;
+    if (on_connection_ && !stopping_.load()) on_connection_(false, cause);
+  }
+
+  void OnMessage(const ::mqtt::const_message_ptr& m) {
+    if (!m || stopping_.load()) return;
+    Message out;
+    out.topic = m->get_topic();
+    out.payload = m->get_payload_str();
+    out.qos = m->get_qos();
+    out.retained = m->is_retained();
+    const auto& props = m->get_properties();
+    if (props.contains(::mqtt::property::MESSAGE_EXPIRY_INTERVAL)) {
+      out.message_expiry_s = static_cast<std::uint32_t>(
+          ::mqtt::get<std::int32_t>(props, ::mqtt::property::MESSAGE_EXPIRY_INTERVAL));
+    }
+    ++c_received_;
+    if (on_message_) on_message_(std::move(out));
+  }
+
+  bool AcquireSlot(std::uint32_t* gen) {
+    std::uint64_t v = inflight_.load();
+    do {
+      if ((v & kCountMask) >= options_.max_inflight) return false;
+    } while (!inflight_.compare_exchange_weak(v, v + 1));
+    *gen = static_cast<std::uint32_t>(v >> 32);
+    return true;
+  }
+
+  void ReleaseSlot(std::uint32_t gen) {
+    std::uint64_t v = inflight_.load();
+    do {
+      if (static_cast<std::uint32_t>(v >> 32) != gen || (v & kCountMask) == 0) return;
+    } while (!inflight_.compare_exchange_weak(v, v - 1));
+  }
+
+  const ClientOptions options_;
+  // The listeners outlive the client: pending tokens refer to them.
+  PublishListener publish_listener_;
+  SubscribeListener subscribe_listener_;
+  ::mqtt::async_client client_;
+  ::mqtt::connect_options connect_options_;
+  MessageHandler on_message_;
+  ConnectionHandler on_connection_;
+
+  std::mutex mu_;  // subscriptions_, online_, started_ and the condition below
+  std::condition_variable cv_;
+  std::vector<std::pair<std::string, int>> subscriptions_;
+  std::optional<Message> online_;
+  bool started_ = false;
+  std::atomic<bool> connected_{false};
+  std::atomic<bool> stopping_{false};
+  std::thread connector_;
+  std::atomic<std::uint64_t> inflight_{0};
+
+  std::atomic<std::uint64_t> c_published_{0}, c_not_connected_{0}, c_backpressure_{0}, c_error_{0},
+      c_delivery_failures_{0}, c_received_{0}, c_connects_{0}, c_losses_{0}, c_connect_failures_{0},
+      c_subscribe_failures_{0};
+};
+
+}  // namespace
+
+std::unique_ptr<Transport> MakePahoTransport(const ClientOptions& options) {
+  try {
+    return std::make_unique<PahoTransport>(options);
+  } catch (const ::mqtt::exception& e) {
+    throw std::invalid_argument(std::string("broker client: ") + e.what());
+  }
+}
+
+}  // namespace aemc::mqtt

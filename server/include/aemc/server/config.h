@@ -1,0 +1,95 @@
+// aemc-server configuration: the JSON file's structure, defaults and validation
+// (docs/config-server.md lists every field).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "aemc/control/controller_unit.h"
+#include "aemc/mqtt/paho_transport.h"
+
+namespace aemc::server {
+
+/// How a plant stamps its measurements.
+struct TimingConfig {
+  enum class Mode : std::uint8_t {
+    kStamp,    ///< `t_us` on the plant clock
+    kCounter,  ///< raw `ticks` of a free-running counter, unwrapped by the server
+  };
+  Mode mode = Mode::kStamp;
+  int counter_bits = 16;  ///< [1, 32] (ticks are at most 32 bits on the wire)
+  double tick_s = 1e-4;   ///< counter tick [s], (0, 1]
+};
+
+/// When commands are computed.
+struct ExecutionConfig {
+  enum class Mode : std::uint8_t {
+    kOnMeasurement,  ///< one command per accepted measurement
+    kPeriodic,       ///< one command every period_s from the newest estimate (the paper's T_con)
+  };
+  Mode mode = Mode::kOnMeasurement;
+  double period_s = 0.04;  ///< (0, 10], periodic mode only
+};
+
+struct CommandConfig {
+  std::int64_t valid_us = 1000000;  ///< validity after apply_at_us [us], [1, 3600e6]
+  /// Plant-side buffering added to the learned downlink offset [us], [0, 60e6].
+  std::int64_t apply_margin_us = 0;
+  int horizon_steps = 0;  ///< planned commands after u; 0 = no horizon; [0, 64]
+};
+
+struct PlantConfig {
+  std::string id;
+  control::ControllerConfig controller;
+  TimingConfig timing;
+  ExecutionConfig execution;
+  CommandConfig command;
+  std::size_t max_payload_bytes = 4096;  ///< [64, 1048576]
+};
+
+struct TlsConfig {
+  std::string ca_file;
+  std::string cert_file;
+  std::string key_file;
+  bool verify = true;
+};
+
+struct BrokerConfig {
+  std::string uri = "tcp://127.0.0.1:1883";
+  std::string client_id;      ///< default "aemc-server-<server_id>"
+  std::string username;       ///< empty = anonymous
+  std::string password_file;  ///< file holding the password (trailing newline ignored)
+  std::optional<TlsConfig> tls;
+  int keepalive_s = 10;
+  int reconnect_min_s = 1;
+  int reconnect_max_s = 16;
+};
+
+struct ServerConfig {
+  std::string server_id;
+  std::string topic_prefix = "aemc/v1";
+  BrokerConfig broker;
+  int workers = 2;                      ///< [1, 64]
+  double state_rate_hz = 5.0;           ///< [0, 1000], 0 = no state topic
+  double counters_log_period_s = 10.0;  ///< [0, 86400], 0 = never
+  std::vector<PlantConfig> plants;      ///< at least one, ids unique
+};
+
+/// Parses and validates a configuration. Unknown fields are errors.
+/// @throws std::invalid_argument "<json path>: <problem> (got <value>)", e.g.
+///         "plants[0].timing.mode: must be one of \"stamp\", \"counter\" (got \"tick\")".
+ServerConfig ParseServerConfig(const nlohmann::json& j);
+
+/// Reads `file` and parses it. @throws std::invalid_argument prefixed with the file name.
+ServerConfig LoadServerConfig(const std::string& file);
+
+/// Broker client options for the server: uri, client id, credentials (reads the password
+/// file), TLS, keepalive, backoff, and the retained offline last will on the server status
+/// topic. @throws std::invalid_argument naming the broker field (unreadable password file...).
+mqtt::ClientOptions MakeClientOptions(const ServerConfig& config);
+
+}  // namespace aemc::server

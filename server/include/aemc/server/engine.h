@@ -1,0 +1,74 @@
+// The daemon's single-threaded core: routes inbound messages to plant sessions by topic and
+// collects what they publish. The session entry point for tests and the fuzzer.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "aemc/proto/topics.h"
+#include "aemc/server/config.h"
+#include "aemc/server/session.h"
+
+namespace aemc::server {
+
+/// A set of plant sessions (all of a config's plants, or one worker's share). Not
+/// thread-safe, except unknown_plant() and unknown_topic(), and the sessions' counters.
+class Engine {
+ public:
+  /// Sessions for every plant of `config`. @throws std::invalid_argument from a controller.
+  explicit Engine(const ServerConfig& config, std::int64_t start_us = 0);
+  /// Sessions for config.plants[i], i in `plants`.
+  Engine(const ServerConfig& config, const std::vector<std::size_t>& plants, std::int64_t start_us);
+
+  /// One inbound message: its topic, payload bytes, and when it reached the server (steady
+  /// clock, us); `now_us` is when it is processed. Appends what it publishes to *out. Never
+  /// throws, whatever the bytes. Topics: {prefix}/plant/{id}/meas and .../target of a
+  /// declared plant; anything else is counted (unknown_plant, unknown_topic) and dropped.
+  void Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
+              std::int64_t now_us, bool retained, std::vector<Publication>* out);
+  /// The fuzzer's form: processed at its receive time, not retained; returns the publications.
+  std::vector<Publication> Handle(std::string_view topic, std::string_view payload,
+                                  std::int64_t recv_us) {
+    std::vector<Publication> out;
+    Handle(topic, payload, recv_us, recv_us, false, &out);
+    return out;
+  }
+
+  /// Timed work due at now_us (periodic commands, states, the counters log).
+  void Tick(std::int64_t now_us, std::vector<Publication>* out);
+  /// When Tick() has work next (INT64_MAX: never).
+  std::int64_t next_deadline_us() const;
+  /// Tells the session of `p` what the transport did with it.
+  void OnPublished(const Publication& p, bool ok);
+
+  std::size_t size() const { return sessions_.size(); }
+  PlantSession& session(std::size_t i) { return *sessions_[i]; }
+  const PlantSession& session(std::size_t i) const { return *sessions_[i]; }
+  /// nullptr if `id` is not one of this engine's plants.
+  PlantSession* Find(std::string_view id);
+  const proto::Topics& topics() const { return topics_; }
+
+  std::uint64_t unknown_plant() const { return unknown_plant_.load(std::memory_order_relaxed); }
+  std::uint64_t unknown_topic() const { return unknown_topic_.load(std::memory_order_relaxed); }
+
+  /// Logs every plant's non-zero counters (spdlog info).
+  void LogCounters() const;
+
+ private:
+  proto::Topics topics_;
+  std::vector<std::unique_ptr<PlantSession>> sessions_;
+  std::vector<std::pair<std::string, std::size_t>> by_id_;  // sorted
+  std::int64_t log_period_us_ = 0;
+  std::int64_t next_log_us_ = 0;
+  std::atomic<std::uint64_t> unknown_plant_{0};
+  std::atomic<std::uint64_t> unknown_topic_{0};
+  std::int64_t unknown_log_allowed_us_ = 0;
+  std::uint64_t unknown_log_suppressed_ = 0;
+};
+
+}  // namespace aemc::server

@@ -1,0 +1,123 @@
+// RunMain: CLI11 options, config loading, signal handling and exit codes of aemc-server.
+#include "aemc/server/cli.h"
+
+#include <pthread.h>
+#include <signal.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
+#include <atomic>
+#include <ctime>
+#include <exception>
+#include <string>
+#include <thread>
+
+#include "aemc/mqtt/paho_transport.h"
+#include "aemc/server/config.h"
+#include "aemc/server/server.h"
+#include "aemc/server/version.h"
+
+namespace aemc::server {
+
+namespace {
+
+void SetUpLogging(const std::string& level) {
+  auto logger = spdlog::stderr_color_mt("aemc-server");
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
+  spdlog::set_level(spdlog::level::from_str(level));
+}
+
+}  // namespace
+
+int RunMain(int argc, char** argv) {
+  CLI::App app{"aemc-server: asynchronous Embedded Model Control of plants over MQTT 5",
+               "aemc-server"};
+  std::string config_file, broker, client_id, log_level = "info";
+  bool require_broker = false;
+  app.set_version_flag("--version", std::string("aemc-server ") + Version());
+  app.add_option("--config", config_file, "Server configuration file (JSON)")->required();
+  app.add_option("--broker", broker, "Broker URI, overrides broker.uri (tcp://host:port, ...)");
+  app.add_option("--client-id", client_id, "MQTT client id, overrides broker.client_id");
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error, critical or off")
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+  app.add_flag("--require-broker", require_broker,
+               "Exit with code 4 if the broker cannot be reached at start-up (default: retry)");
+  app.footer(
+      "Exit codes: 0 stopped by SIGINT/SIGTERM, 2 bad command line, 3 bad configuration, "
+      "4 no broker at start-up (--require-broker).");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kExitOk : kExitUsage;
+  }
+  SetUpLogging(log_level);
+
+  if (!broker.empty() && !mqtt::IsValidBrokerUri(broker)) {
+    spdlog::error(
+        "--broker: must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// and a "
+        "host (got \"{}\")",
+        broker);
+    return kExitUsage;
+  }
+  ServerConfig config;
+  mqtt::ClientOptions client;
+  try {
+    config = LoadServerConfig(config_file);
+    if (!broker.empty()) {
+      config.broker.uri = broker;
+      if (mqtt::IsTlsUri(broker) && !config.broker.tls) config.broker.tls = TlsConfig{};
+      if (!mqtt::IsTlsUri(broker) && config.broker.tls) config.broker.tls.reset();
+    }
+    if (!client_id.empty()) config.broker.client_id = client_id;
+    client = MakeClientOptions(config);
+  } catch (const std::invalid_argument& e) {
+    spdlog::error("configuration: {}", e.what());
+    return kExitConfig;
+  }
+
+  // Signals are taken by a dedicated thread with sigtimedwait(); every other thread (Paho's,
+  // the workers) inherits the blocked mask.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  ::signal(SIGPIPE, SIG_IGN);
+
+  try {
+    std::unique_ptr<mqtt::Transport> transport = mqtt::MakePahoTransport(client);
+    ServerOptions options;
+    options.require_broker = require_broker;
+    Server server(config, *transport, options);
+    if (!server.Start()) return kExitNoBroker;
+    std::atomic<bool> done{false};
+    std::thread waiter([&] {
+      const timespec tick{0, 200 * 1000 * 1000};
+      while (!done.load()) {
+        siginfo_t info;
+        const int sig = sigtimedwait(&signals, &info, &tick);
+        if (sig == SIGINT || sig == SIGTERM) {
+          spdlog::info("{}: stopping", sig == SIGINT ? "SIGINT" : "SIGTERM");
+          server.RequestStop();
+          return;
+        }
+      }
+    });
+    server.Run();
+    done = true;
+    waiter.join();
+    server.Stop();
+  } catch (const std::invalid_argument& e) {
+    spdlog::error("configuration: {}", e.what());
+    return kExitConfig;
+  } catch (const std::exception& e) {
+    spdlog::critical("unexpected failure: {}", e.what());
+    return kExitInternal;
+  }
+  spdlog::shutdown();
+  return kExitOk;
+}
+
+}  // namespace aemc::server

@@ -1,0 +1,234 @@
+// JSON -> ServerConfig, every field checked with an error that names its path and value.
+#include "aemc/server/config.h"
+
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+
+#include "aemc/proto/codec.h"
+#include "aemc/proto/controller_config.h"
+#include "aemc/proto/topics.h"
+#include "aemc/server/version.h"
+
+namespace aemc::server {
+
+using nlohmann::json;
+using proto::JsonFields;
+
+namespace {
+
+std::string Quote(const std::string& s) { return json(s).dump(); }
+
+TimingConfig ParseTiming(JsonFields t) {
+  TimingConfig c;
+  c.mode = t.String("mode", "stamp", {"stamp", "counter"}) == "counter"
+               ? TimingConfig::Mode::kCounter
+               : TimingConfig::Mode::kStamp;
+  if (c.mode == TimingConfig::Mode::kCounter) {
+    c.counter_bits = static_cast<int>(t.Integer("counter_bits", 16, 1, 32));
+    c.tick_s = t.Number("tick_s", 1e-4, 0.0, 1.0, true);
+  } else {
+    for (const char* k : {"counter_bits", "tick_s"}) {
+      if (t.Has(k)) t.Fail(k, "only used with \"mode\": \"counter\"");
+    }
+  }
+  t.RejectUnknown();
+  return c;
+}
+
+ExecutionConfig ParseExecution(JsonFields e) {
+  ExecutionConfig c;
+  c.mode = e.String("mode", "on_measurement", {"on_measurement", "periodic"}) == "periodic"
+               ? ExecutionConfig::Mode::kPeriodic
+               : ExecutionConfig::Mode::kOnMeasurement;
+  if (c.mode == ExecutionConfig::Mode::kPeriodic) {
+    c.period_s = e.RequiredNumber("period_s", 0.0, 10.0, true);
+  } else if (e.Has("period_s")) {
+    e.Fail("period_s", "only used with \"mode\": \"periodic\"");
+  }
+  e.RejectUnknown();
+  return c;
+}
+
+CommandConfig ParseCommand(JsonFields c, std::size_t max_horizon) {
+  CommandConfig out;
+  out.valid_us = c.Integer("valid_us", out.valid_us, 1, 3600LL * 1000000);
+  out.apply_margin_us = c.Integer("apply_margin_us", 0, 0, 60LL * 1000000);
+  out.horizon_steps =
+      static_cast<int>(c.Integer("horizon_steps", 0, 0, static_cast<std::int64_t>(max_horizon)));
+  c.RejectUnknown();
+  return out;
+}
+
+PlantConfig ParsePlant(const json& j, const std::string& path) {
+  JsonFields f(j, path);
+  PlantConfig p;
+  p.id = f.RequiredString("id");
+  if (!proto::is_valid_id(p.id)) {
+    f.Fail("id", "must be 1 to 64 characters from [A-Za-z0-9_-] (got " + Quote(p.id) + ")");
+  }
+  if (!f.Has("controller")) f.Fail("controller", "required object is missing");
+  p.controller = proto::ParseControllerConfig(f.Raw("controller"), f.Path("controller"));
+  if (p.controller.model.ny != 1 || p.controller.model.nu != 1 ||
+      p.controller.channel_rows.size() != 1) {
+    f.Fail("controller",
+           "the server supports one output, one input and one sensor channel "
+           "for now (got ny = " +
+               std::to_string(p.controller.model.ny) +
+               ", nu = " + std::to_string(p.controller.model.nu) + ", " +
+               std::to_string(p.controller.channel_rows.size()) + " channels)");
+  }
+  p.timing = ParseTiming(f.Object("timing"));
+  p.execution = ParseExecution(f.Object("execution"));
+  p.command = ParseCommand(f.Object("command"), proto::Limits{}.max_horizon);
+  p.max_payload_bytes = static_cast<std::size_t>(f.Integer("max_payload_bytes", 4096, 64, 1 << 20));
+  f.RejectUnknown();
+  return p;
+}
+
+ServerConfig Parse(const json& j) {
+  JsonFields f(j, "");
+  ServerConfig c;
+  c.server_id = f.RequiredString("server_id");
+  if (!proto::is_valid_id(c.server_id)) {
+    f.Fail("server_id",
+           "must be 1 to 64 characters from [A-Za-z0-9_-] (got " + Quote(c.server_id) + ")");
+  }
+  c.topic_prefix = f.String("topic_prefix", c.topic_prefix);
+  if (!proto::is_valid_prefix(c.topic_prefix)) {
+    f.Fail("topic_prefix",
+           "must be '/'-separated levels of [A-Za-z0-9_.-] (got " + Quote(c.topic_prefix) + ")");
+  }
+  {
+    JsonFields b = f.Object("broker");
+    BrokerConfig& br = c.broker;
+    br.uri = b.String("uri", br.uri);
+    if (!mqtt::IsValidBrokerUri(br.uri)) {
+      b.Fail("uri", "must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// and a host (got " +
+                        Quote(br.uri) + ")");
+    }
+    br.client_id = b.String("client_id", "aemc-server-" + c.server_id);
+    if (br.client_id.empty() || br.client_id.size() > 256) {
+      b.Fail("client_id", "must be 1 to 256 characters (got " + Quote(br.client_id) + ")");
+    }
+    br.username = b.String("username", "");
+    br.password_file = b.String("password_file", "");
+    if (!br.password_file.empty() && br.username.empty()) {
+      b.Fail("password_file", "needs a username");
+    }
+    if (b.Has("tls")) {
+      JsonFields t = b.Object("tls");
+      TlsConfig tls;
+      tls.ca_file = t.String("ca_file", "");
+      tls.cert_file = t.String("cert_file", "");
+      tls.key_file = t.String("key_file", "");
+      tls.verify = t.Boolean("verify", true);
+      if (!tls.key_file.empty() && tls.cert_file.empty()) t.Fail("key_file", "needs cert_file");
+      t.RejectUnknown();
+      br.tls = tls;
+    }
+    const bool tls_uri = mqtt::IsTlsUri(br.uri);
+    if (br.tls && !tls_uri) {
+      b.Fail("tls", "needs an ssl://, mqtts:// or wss:// uri (got " + Quote(br.uri) + ")");
+    }
+    if (tls_uri && !br.tls) br.tls = TlsConfig{};  // system trust store, verification on
+    br.keepalive_s = static_cast<int>(b.Integer("keepalive_s", br.keepalive_s, 1, 65535));
+    br.reconnect_min_s =
+        static_cast<int>(b.Integer("reconnect_min_s", br.reconnect_min_s, 1, 3600));
+    br.reconnect_max_s = static_cast<int>(
+        b.Integer("reconnect_max_s", std::max(br.reconnect_max_s, br.reconnect_min_s),
+                  br.reconnect_min_s, 3600));
+    b.RejectUnknown();
+  }
+  c.workers = static_cast<int>(f.Integer("workers", c.workers, 1, 64));
+  c.state_rate_hz = f.Number("state_rate_hz", c.state_rate_hz, 0.0, 1000.0);
+  c.counters_log_period_s =
+      f.Number("counters_log_period_s", c.counters_log_period_s, 0.0, 86400.0);
+  if (!f.Has("plants")) f.Fail("plants", "required array of plant declarations is missing");
+  const json& plants = f.Raw("plants");
+  if (!plants.is_array() || plants.empty()) {
+    f.Fail("plants", "must be a non-empty array (got " + plants.dump().substr(0, 60) + ")");
+  }
+  std::set<std::string> ids;
+  for (std::size_t i = 0; i < plants.size(); ++i) {
+    const std::string path = "plants[" + std::to_string(i) + "]";
+    c.plants.push_back(ParsePlant(plants[i], path));
+    if (!ids.insert(c.plants.back().id).second) {
+      throw std::invalid_argument(path + ".id: duplicate plant id " + Quote(c.plants.back().id));
+    }
+  }
+  f.RejectUnknown();
+  return c;
+}
+
+std::string ReadSecret(const std::string& file, const char* field) {
+  std::ifstream in(file);
+  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
+  std::ostringstream os;
+  os << in.rdbuf();
+  std::string s = os.str();
+  while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
+  if (s.empty()) throw std::invalid_argument(std::string(field) + ": " + Quote(file) + " is empty");
+  return s;
+}
+
+void CheckReadable(const std::string& file, const char* field) {
+  if (file.empty()) return;
+  std::ifstream in(file);
+  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
+}
+
+}  // namespace
+
+ServerConfig ParseServerConfig(const json& j) {
+  try {
+    return Parse(j);
+  } catch (const std::invalid_argument& e) {
+    // The root's JsonFields path is empty, so top-level paths start with '.'.
+    const std::string what = e.what();
+    if (!what.empty() && what.front() == '.') throw std::invalid_argument(what.substr(1));
+    throw;
+  }
+}
+
+ServerConfig LoadServerConfig(const std::string& file) {
+  const json j = proto::ReadJsonFile(file);
+  try {
+    return ParseServerConfig(j);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(file + ": " + e.what());
+  }
+}
+
+mqtt::ClientOptions MakeClientOptions(const ServerConfig& config) {
+  const BrokerConfig& b = config.broker;
+  mqtt::ClientOptions o;
+  o.uri = b.uri;
+  o.client_id = b.client_id;
+  o.username = b.username;
+  if (!b.password_file.empty()) o.password = ReadSecret(b.password_file, "broker.password_file");
+  if (b.tls) {
+    CheckReadable(b.tls->ca_file, "broker.tls.ca_file");
+    CheckReadable(b.tls->cert_file, "broker.tls.cert_file");
+    CheckReadable(b.tls->key_file, "broker.tls.key_file");
+    o.tls = mqtt::TlsOptions{b.tls->ca_file, b.tls->cert_file, b.tls->key_file, b.tls->verify};
+  }
+  o.keepalive_s = b.keepalive_s;
+  o.reconnect_min_s = b.reconnect_min_s;
+  o.reconnect_max_s = b.reconnect_max_s;
+  proto::Status offline;
+  offline.state = proto::Status::State::kOffline;
+  offline.version = Version();
+  const proto::Topics topics(config.topic_prefix);
+  o.will =
+      mqtt::Message{topics.server_status(config.server_id), proto::encode(offline), 1, true, 0};
+  try {
+    o.Validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("broker.") + e.what());
+  }
+  return o;
+}
+
+}  // namespace aemc::server

@@ -1,0 +1,138 @@
+// Counter names and the mapping from codec and controller rejections.
+#include "aemc/server/counters.h"
+
+namespace aemc::server {
+
+const char* Name(Counter c) noexcept {
+  switch (c) {
+    case Counter::kReceived:
+      return "received";
+    case Counter::kProcessed:
+      return "processed";
+    case Counter::kRejectedTooLarge:
+      return "rejected_too_large";
+    case Counter::kRejectedMalformedJson:
+      return "rejected_malformed_json";
+    case Counter::kRejectedNotObject:
+      return "rejected_not_object";
+    case Counter::kRejectedWrongVersion:
+      return "rejected_wrong_version";
+    case Counter::kRejectedMissingField:
+      return "rejected_missing_field";
+    case Counter::kRejectedUnknownField:
+      return "rejected_unknown_field";
+    case Counter::kRejectedWrongType:
+      return "rejected_wrong_type";
+    case Counter::kRejectedNonFinite:
+      return "rejected_non_finite";
+    case Counter::kRejectedOutOfRange:
+      return "rejected_out_of_range";
+    case Counter::kRejectedWrongSize:
+      return "rejected_wrong_size";
+    case Counter::kRejectedConflictingFields:
+      return "rejected_conflicting_fields";
+    case Counter::kRejectedTimingMode:
+      return "rejected_timing_mode";
+    case Counter::kRejectedRetained:
+      return "rejected_retained";
+    case Counter::kRejectedStampBackwards:
+      return "rejected_stamp_backwards";
+    case Counter::kRejectedUnknownChannel:
+      return "rejected_unknown_channel";
+    case Counter::kRejectedStampNotIncreasing:
+      return "rejected_stamp_not_increasing";
+    case Counter::kRejectedIntervalTooLong:
+      return "rejected_interval_too_long";
+    case Counter::kRejectedDuplicate:
+      return "rejected_duplicate";
+    case Counter::kTooOld:
+      return "too_old";
+    case Counter::kDuplicates:
+      return "duplicates";
+    case Counter::kLateReplayed:
+      return "late_replayed";
+    case Counter::kResyncs:
+      return "resyncs";
+    case Counter::kCommandsSent:
+      return "commands_sent";
+    case Counter::kPublishFailed:
+      return "publish_failed";
+    case Counter::kTargetsReceived:
+      return "targets_received";
+    case Counter::kTargetsApplied:
+      return "targets_applied";
+    case Counter::kTargetsRejected:
+      return "targets_rejected";
+    case Counter::kCount:
+      break;
+  }
+  return "unknown";
+}
+
+Counter CounterFor(proto::Reject reason) noexcept {
+  switch (reason) {
+    case proto::Reject::kTooLarge:
+      return Counter::kRejectedTooLarge;
+    case proto::Reject::kMalformedJson:
+      return Counter::kRejectedMalformedJson;
+    case proto::Reject::kNotObject:
+      return Counter::kRejectedNotObject;
+    case proto::Reject::kWrongVersion:
+      return Counter::kRejectedWrongVersion;
+    case proto::Reject::kMissingField:
+      return Counter::kRejectedMissingField;
+    case proto::Reject::kUnknownField:
+      return Counter::kRejectedUnknownField;
+    case proto::Reject::kWrongType:
+      return Counter::kRejectedWrongType;
+    case proto::Reject::kNonFinite:
+      return Counter::kRejectedNonFinite;
+    case proto::Reject::kOutOfRange:
+      return Counter::kRejectedOutOfRange;
+    case proto::Reject::kWrongSize:
+      return Counter::kRejectedWrongSize;
+    case proto::Reject::kConflictingFields:
+      return Counter::kRejectedConflictingFields;
+  }
+  return Counter::kRejectedMalformedJson;
+}
+
+Counter CounterFor(control::Status status) noexcept {
+  switch (status) {
+    case control::Status::kNonFinite:
+      return Counter::kRejectedNonFinite;
+    case control::Status::kWrongSize:
+      return Counter::kRejectedWrongSize;
+    case control::Status::kUnknownChannel:
+      return Counter::kRejectedUnknownChannel;
+    case control::Status::kStampNotIncreasing:
+      return Counter::kRejectedStampNotIncreasing;
+    case control::Status::kIntervalTooLong:
+      return Counter::kRejectedIntervalTooLong;
+    case control::Status::kTooOld:
+      return Counter::kTooOld;
+    case control::Status::kDuplicate:
+      return Counter::kRejectedDuplicate;
+    case control::Status::kOk:
+    case control::Status::kNotInitialized:
+      break;
+  }
+  return Counter::kCount;
+}
+
+std::uint64_t PlantCounters::rejected() const noexcept {
+  std::uint64_t n = 0;
+  for (std::size_t i = static_cast<std::size_t>(Counter::kRejectedTooLarge);
+       i <= static_cast<std::size_t>(Counter::kDuplicates); ++i) {
+    n += v_[i].load(std::memory_order_relaxed);
+  }
+  return n;
+}
+
+void PlantCounters::ForEach(const std::function<void(const char*, std::uint64_t)>& f) const {
+  for (std::size_t i = 0; i < kCounterCount; ++i) {
+    f(Name(static_cast<Counter>(i)), v_[i].load(std::memory_order_relaxed));
+  }
+}
+
+}  // namespace aemc::server

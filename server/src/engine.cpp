@@ -1,0 +1,113 @@
+// Engine: topic -> session routing, unknown-plant accounting, timed work.
+#include "aemc/server/engine.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace aemc::server {
+
+namespace {
+constexpr std::int64_t kUnknownLogIntervalUs = 10000000;
+
+std::vector<std::size_t> All(const ServerConfig& c) {
+  std::vector<std::size_t> v(c.plants.size());
+  for (std::size_t i = 0; i < v.size(); ++i) v[i] = i;
+  return v;
+}
+}  // namespace
+
+Engine::Engine(const ServerConfig& config, std::int64_t start_us)
+    : Engine(config, All(config), start_us) {}
+
+Engine::Engine(const ServerConfig& config, const std::vector<std::size_t>& plants,
+               std::int64_t start_us)
+    : topics_(config.topic_prefix) {
+  for (std::size_t i : plants) {
+    const PlantConfig& p = config.plants.at(i);
+    sessions_.push_back(std::make_unique<PlantSession>(p, topics_, sessions_.size(),
+                                                       config.state_rate_hz, start_us));
+    by_id_.emplace_back(p.id, sessions_.size() - 1);
+  }
+  std::sort(by_id_.begin(), by_id_.end());
+  if (config.counters_log_period_s > 0.0) {
+    log_period_us_ = std::max<std::int64_t>(1, std::llround(config.counters_log_period_s * 1e6));
+    next_log_us_ = start_us + log_period_us_;
+  }
+}
+
+PlantSession* Engine::Find(std::string_view id) {
+  const auto it = std::lower_bound(
+      by_id_.begin(), by_id_.end(), id,
+      [](const std::pair<std::string, std::size_t>& e, std::string_view k) { return e.first < k; });
+  if (it == by_id_.end() || it->first != id) return nullptr;
+  return sessions_[it->second].get();
+}
+
+void Engine::Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
+                    std::int64_t now_us, bool retained, std::vector<Publication>* out) {
+  const std::optional<proto::PlantTopic> pt = topics_.parse(topic);
+  if (!pt || (pt->kind != proto::TopicKind::kMeas && pt->kind != proto::TopicKind::kTarget)) {
+    unknown_topic_.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
+  PlantSession* s = Find(pt->plant_id);
+  if (s == nullptr) {
+    unknown_plant_.fetch_add(1, std::memory_order_relaxed);
+    if (now_us >= unknown_log_allowed_us_) {
+      unknown_log_allowed_us_ = now_us + kUnknownLogIntervalUs;
+      spdlog::warn("message for undeclared plant \"{}\" dropped ({} more not logged)", pt->plant_id,
+                   unknown_log_suppressed_);
+      unknown_log_suppressed_ = 0;
+    } else {
+      ++unknown_log_suppressed_;
+    }
+    return;
+  }
+  if (pt->kind == proto::TopicKind::kMeas) {
+    s->OnMeasurement(payload, retained, recv_us, now_us, out);
+  } else {
+    s->OnTarget(payload, now_us);
+  }
+}
+
+void Engine::Tick(std::int64_t now_us, std::vector<Publication>* out) {
+  for (auto& s : sessions_) {
+    if (now_us >= s->next_deadline_us()) s->Tick(now_us, out);
+  }
+  if (log_period_us_ > 0 && now_us >= next_log_us_) {
+    LogCounters();
+    next_log_us_ += log_period_us_;
+    if (next_log_us_ <= now_us) next_log_us_ = now_us + log_period_us_;
+  }
+}
+
+std::int64_t Engine::next_deadline_us() const {
+  std::int64_t t = log_period_us_ > 0 ? next_log_us_ : std::numeric_limits<std::int64_t>::max();
+  for (const auto& s : sessions_) t = std::min(t, s->next_deadline_us());
+  return t;
+}
+
+void Engine::OnPublished(const Publication& p, bool ok) {
+  if (p.plant < sessions_.size()) sessions_[p.plant]->OnPublished(p.kind, ok);
+}
+
+void Engine::LogCounters() const {
+  for (const auto& s : sessions_) {
+    std::string line;
+    s->counters().ForEach([&](const char* name, std::uint64_t v) {
+      if (v == 0) return;
+      line += ' ';
+      line += name;
+      line += '=';
+      line += std::to_string(v);
+    });
+    const auto delay = s->learner().delay_s();
+    spdlog::info("plant {}:{}{}", s->id(), line.empty() ? " no traffic" : line,
+                 delay ? fmt::format(" delay_s={:.4f}", *delay) : std::string());
+  }
+}
+
+}  // namespace aemc::server

@@ -1,0 +1,17 @@
+# aemc-server tests: session logic and the threaded runtime with an in-process fake transport
+# (unit), and the daemon against a real mosquitto per test (integration).
+if(NOT TARGET aemc_test_support)
+  add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../support ${CMAKE_BINARY_DIR}/tests/support)
+endif()
+
+aemc_add_test(NAME server_unit_test LABEL unit
+  SOURCES config_test.cpp session_test.cpp server_test.cpp timing_test.cpp
+  LIBS aemc::server)
+target_compile_definitions(server_unit_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+aemc_add_test(NAME server_integration_test LABEL integration TIMEOUT 90
+  SOURCES integration_test.cpp
+  LIBS aemc::server aemc::test_support)
+target_compile_definitions(server_integration_test PRIVATE
+  AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>" AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(server_integration_test aemc-server)

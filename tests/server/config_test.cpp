@@ -1,0 +1,240 @@
+// Server configuration: the example files parse, defaults are as documented, and every error
+// names its JSON path and the offending value.
+#include "aemc/server/config.h"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "aemc/proto/codec.h"
+#include "server_test_util.h"
+
+namespace aemc::server {
+namespace {
+
+using nlohmann::json;
+using testing::ConfigJson;
+
+std::string ErrorOf(const json& j) {
+  try {
+    ParseServerConfig(j);
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return "(accepted)";
+}
+
+TEST(ServerConfig, ExampleFilesParse) {
+  const ServerConfig c = LoadServerConfig(AEMC_SOURCE_DIR "/config/server.json");
+  ASSERT_EQ(c.plants.size(), 1u);
+  EXPECT_EQ(c.plants[0].id, "cil1");
+  EXPECT_DOUBLE_EQ(c.plants[0].controller.model.A(1, 2), 1.0 / 50.0);  // Table II: m = 50 kg
+  EXPECT_EQ(c.plants[0].execution.mode, ExecutionConfig::Mode::kPeriodic);
+  EXPECT_DOUBLE_EQ(c.plants[0].execution.period_s, 0.04);  // Table II: T_con = 40 ms
+  const ServerConfig r = LoadServerConfig(AEMC_SOURCE_DIR "/config/server-rotary.json");
+  EXPECT_EQ(r.plants[0].timing.mode, TimingConfig::Mode::kCounter);
+  EXPECT_EQ(r.plants[0].timing.counter_bits, 16);  // Table I: 16-bit timer, 0.1 ms
+  EXPECT_DOUBLE_EQ(r.plants[0].timing.tick_s, 1e-4);
+}
+
+TEST(ServerConfig, Defaults) {
+  json j = ConfigJson();
+  j.erase("topic_prefix");
+  j.erase("workers");
+  j.erase("state_rate_hz");
+  j.erase("counters_log_period_s");
+  j["plants"][0].erase("timing");
+  j["plants"][0].erase("execution");
+  j["plants"][0].erase("command");
+  j["plants"][0].erase("max_payload_bytes");
+  const ServerConfig c = ParseServerConfig(j);
+  EXPECT_EQ(c.topic_prefix, "aemc/v1");
+  EXPECT_EQ(c.broker.uri, "tcp://127.0.0.1:1883");
+  EXPECT_EQ(c.broker.client_id, "aemc-server-s1");
+  EXPECT_EQ(c.workers, 2);
+  EXPECT_DOUBLE_EQ(c.state_rate_hz, 5.0);
+  EXPECT_DOUBLE_EQ(c.counters_log_period_s, 10.0);
+  EXPECT_EQ(c.plants[0].timing.mode, TimingConfig::Mode::kStamp);
+  EXPECT_EQ(c.plants[0].execution.mode, ExecutionConfig::Mode::kOnMeasurement);
+  EXPECT_EQ(c.plants[0].command.valid_us, 1000000);
+  EXPECT_EQ(c.plants[0].command.apply_margin_us, 0);
+  EXPECT_EQ(c.plants[0].command.horizon_steps, 0);
+  EXPECT_EQ(c.plants[0].max_payload_bytes, 4096u);
+  EXPECT_FALSE(c.broker.tls.has_value());
+}
+
+struct ErrorCase {
+  const char* name;
+  void (*edit)(json& j);
+  const char* expected;  // substring of the message: path, problem, value
+};
+
+const ErrorCase kErrors[] = {
+    {"unknown_top_level", [](json& j) { j["wrokers"] = 2; }, "wrokers: unknown field"},
+    {"missing_server_id", [](json& j) { j.erase("server_id"); }, "server_id: required"},
+    {"bad_server_id", [](json& j) { j["server_id"] = "a b"; },
+     "server_id: must be 1 to 64 characters from [A-Za-z0-9_-] (got \"a b\")"},
+    {"bad_prefix", [](json& j) { j["topic_prefix"] = "aemc/+/v1"; }, "topic_prefix:"},
+    {"workers_zero", [](json& j) { j["workers"] = 0; }, "workers: must be in [1, 64] (got 0)"},
+    {"state_rate_negative", [](json& j) { j["state_rate_hz"] = -1; },
+     "state_rate_hz: must be in [0, 1000] (got -1)"},
+    {"bad_uri", [](json& j) { j["broker"]["uri"] = "http://x"; }, "broker.uri: must be tcp://"},
+    {"unknown_broker_field", [](json& j) { j["broker"]["port"] = 1883; },
+     "broker.port: unknown field"},
+    {"password_without_user", [](json& j) { j["broker"]["password_file"] = "/etc/x"; },
+     "broker.password_file: needs a username"},
+    {"tls_for_tcp", [](json& j) { j["broker"]["tls"] = json::object(); },
+     "broker.tls: needs an ssl://"},
+    {"tls_unknown",
+     [](json& j) {
+       j["broker"]["uri"] = "ssl://h:8883";
+       j["broker"]["tls"] = {{"ca", "x"}};
+     },
+     "broker.tls.ca: unknown field"},
+    {"reconnect_max_below_min",
+     [](json& j) {
+       j["broker"]["reconnect_min_s"] = 4;
+       j["broker"]["reconnect_max_s"] = 2;
+     },
+     "broker.reconnect_max_s: must be in [4, 3600] (got 2)"},
+    {"keepalive_float", [](json& j) { j["broker"]["keepalive_s"] = 1.5; },
+     "broker.keepalive_s: must be an integer (got 1.5)"},
+    {"no_plants", [](json& j) { j["plants"] = json::array(); },
+     "plants: must be a non-empty array"},
+    {"plant_without_id", [](json& j) { j["plants"][0].erase("id"); }, "plants[0].id: required"},
+    {"duplicate_ids", [](json& j) { j["plants"].push_back(j["plants"][0]); },
+     "plants[1].id: duplicate plant id \"p1\""},
+    {"bad_plant_id", [](json& j) { j["plants"][0]["id"] = "p/1"; },
+     "plants[0].id: must be 1 to 64 characters"},
+    {"unknown_plant_field", [](json& j) { j["plants"][0]["colour"] = "red"; },
+     "plants[0].colour: unknown field"},
+    {"missing_controller", [](json& j) { j["plants"][0].erase("controller"); },
+     "plants[0].controller: required"},
+    {"bad_eigenvalues",
+     [](json& j) { j["plants"][0]["controller"]["eso"]["eigenvalues_rad_s"] = json::array(); },
+     "plants[0].controller.eso.eigenvalues_rad_s"},
+    {"bad_mass", [](json& j) { j["plants"][0]["controller"]["model"]["mass_kg"] = -5; },
+     "plants[0].controller.model.mass_kg: must be in (0, 1e+09] (got -5)"},
+    {"timing_mode", [](json& j) { j["plants"][0]["timing"]["mode"] = "tick"; },
+     "plants[0].timing.mode: must be one of \"stamp\", \"counter\" (got \"tick\")"},
+    {"counter_bits",
+     [](json& j) {
+       j["plants"][0]["timing"] = {{"mode", "counter"}, {"counter_bits", 40}};
+     },
+     "plants[0].timing.counter_bits: must be in [1, 32] (got 40)"},
+    {"tick_s_in_stamp_mode", [](json& j) { j["plants"][0]["timing"]["tick_s"] = 1e-4; },
+     "plants[0].timing.tick_s: only used with \"mode\": \"counter\""},
+    {"execution_mode", [](json& j) { j["plants"][0]["execution"]["mode"] = "sometimes"; },
+     "plants[0].execution.mode: must be one of"},
+    {"periodic_without_period", [](json& j) { j["plants"][0]["execution"]["mode"] = "periodic"; },
+     "plants[0].execution.period_s: required"},
+    {"period_in_on_measurement", [](json& j) { j["plants"][0]["execution"]["period_s"] = 0.04; },
+     "plants[0].execution.period_s: only used with"},
+    {"period_zero",
+     [](json& j) {
+       j["plants"][0]["execution"] = {{"mode", "periodic"}, {"period_s", 0}};
+     },
+     "plants[0].execution.period_s: must be in (0, 10] (got 0)"},
+    {"valid_us_zero", [](json& j) { j["plants"][0]["command"]["valid_us"] = 0; },
+     "plants[0].command.valid_us: must be in [1, 3600000000] (got 0)"},
+    {"margin_negative", [](json& j) { j["plants"][0]["command"]["apply_margin_us"] = -1; },
+     "plants[0].command.apply_margin_us: must be in [0, 60000000] (got -1)"},
+    {"horizon_too_long", [](json& j) { j["plants"][0]["command"]["horizon_steps"] = 65; },
+     "plants[0].command.horizon_steps: must be in [0, 64] (got 65)"},
+    {"payload_limit", [](json& j) { j["plants"][0]["max_payload_bytes"] = 10; },
+     "plants[0].max_payload_bytes: must be in [64, 1048576] (got 10)"},
+    {"two_inputs",
+     [](json& j) {
+       j["plants"][0]["controller"]["model"] = {{"kind", "matrices"},
+                                                {"nc", 2},
+                                                {"A", {{0, 1, 0}, {0, 0, 1}, {0, 0, 0}}},
+                                                {"B", {{0, 0}, {1, 1}, {0, 0}}},
+                                                {"C", {{1, 0, 0}}}};
+     },
+     "plants[0].controller"},
+};
+
+void PrintTo(const ErrorCase& c, std::ostream* os) { *os << c.name; }
+
+class ServerConfigError : public ::testing::TestWithParam<ErrorCase> {};
+
+TEST_P(ServerConfigError, NamesTheFieldAndValue) {
+  json j = ConfigJson();
+  GetParam().edit(j);
+  EXPECT_NE(ErrorOf(j).find(GetParam().expected), std::string::npos)
+      << "got: " << ErrorOf(j) << "\nwant: " << GetParam().expected;
+}
+
+INSTANTIATE_TEST_SUITE_P(Fields, ServerConfigError, ::testing::ValuesIn(kErrors),
+                         [](const ::testing::TestParamInfo<ErrorCase>& i) { return i.param.name; });
+
+TEST(ServerConfig, FileErrorsNameTheFile) {
+  try {
+    LoadServerConfig("/nonexistent/server.json");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("/nonexistent/server.json"), std::string::npos);
+  }
+}
+
+TEST(ServerConfig, ClientOptionsCarryWillCredentialsAndTls) {
+  const std::string pw = ::testing::TempDir() + "/aemc_pw.txt";
+  std::ofstream(pw) << "s3cret\n";
+  json j = ConfigJson();
+  j["broker"] = {
+      {"uri", "ssl://broker.example:8883"}, {"username", "aemc"},   {"password_file", pw},
+      {"tls", {{"verify", false}}},         {"reconnect_min_s", 2}, {"reconnect_max_s", 30}};
+  const mqtt::ClientOptions o = MakeClientOptions(ParseServerConfig(j));
+  EXPECT_EQ(o.uri, "ssl://broker.example:8883");
+  EXPECT_EQ(o.username, "aemc");
+  EXPECT_EQ(o.password, "s3cret");  // trailing newline dropped
+  ASSERT_TRUE(o.tls.has_value());
+  EXPECT_FALSE(o.tls->verify);
+  EXPECT_EQ(o.reconnect_min_s, 2);
+  EXPECT_EQ(o.reconnect_max_s, 30);
+  ASSERT_TRUE(o.will.has_value());
+  EXPECT_EQ(o.will->topic, "aemc/v1/server/s1/status");
+  EXPECT_TRUE(o.will->retained);
+  EXPECT_EQ(o.will->qos, 1);
+  auto st = proto::decode_status(o.will->payload);
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st.value().state, proto::Status::State::kOffline);
+
+  j["broker"]["password_file"] = "/nonexistent/pw";
+  try {
+    MakeClientOptions(ParseServerConfig(j));
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("broker.password_file: cannot read"), std::string::npos)
+        << e.what();
+  }
+  // An ssl:// uri without a tls object gets TLS with verification.
+  json k = ConfigJson();
+  k["broker"] = {{"uri", "mqtts://broker.example:8883"}};
+  const ServerConfig c = ParseServerConfig(k);
+  ASSERT_TRUE(c.broker.tls.has_value());
+  EXPECT_TRUE(c.broker.tls->verify);
+}
+
+TEST(ServerConfig, ClientOptionsValidation) {
+  mqtt::ClientOptions o;
+  o.client_id = "x";
+  EXPECT_NO_THROW(o.Validate());
+  o.reconnect_min_s = 0;
+  EXPECT_THROW(o.Validate(), std::invalid_argument);
+  o.reconnect_min_s = 1;
+  o.uri = "ssl://h:8883";
+  EXPECT_THROW(o.Validate(), std::invalid_argument);  // TLS uri needs tls options
+  o.tls = mqtt::TlsOptions{};
+  EXPECT_NO_THROW(o.Validate());
+  o.client_id.clear();
+  EXPECT_THROW(o.Validate(), std::invalid_argument);
+  EXPECT_TRUE(mqtt::IsValidBrokerUri("tcp://127.0.0.1:1883"));
+  EXPECT_TRUE(mqtt::IsValidBrokerUri("wss://h/mqtt"));
+  EXPECT_FALSE(mqtt::IsValidBrokerUri("tcp://"));
+  EXPECT_FALSE(mqtt::IsValidBrokerUri("127.0.0.1:1883"));
+  EXPECT_FALSE(mqtt::IsValidBrokerUri("tcp://a b:1"));
+}
+
+}  // namespace
+}  // namespace aemc::server

@@ -1,0 +1,182 @@
+// The threaded Server over an in-process fake transport: subscriptions, online/offline status,
+// per-plant order across workers, publish failures, draining on Stop.
+#include "aemc/server/server.h"
+
+#include <gtest/gtest.h>
+
+#include <map>
+#include <thread>
+
+#include "aemc/proto/codec.h"
+#include "aemc/server/engine.h"
+#include "fake_transport.h"
+#include "server_test_util.h"
+
+namespace aemc::server {
+namespace {
+
+using testing::Config;
+using testing::ConfigJson;
+using testing::FakeTransport;
+
+std::string MeasPayload(std::uint64_t seq, std::int64_t t_us, double y = 0.0) {
+  proto::Meas m;
+  m.seq = seq;
+  m.t_us = t_us;
+  m.y = {y};
+  return proto::encode(m);
+}
+
+std::vector<proto::Cmd> Commands(const std::vector<mqtt::Message>& pub, const std::string& topic) {
+  std::vector<proto::Cmd> out;
+  for (const auto& m : pub) {
+    if (m.topic != topic) continue;
+    auto c = proto::decode_cmd(m.payload, proto::Limits{});
+    if (c.ok()) out.push_back(c.value());
+  }
+  return out;
+}
+
+TEST(ServerRuntime, SubscribesPublishesStatusAndAnswers) {
+  FakeTransport t;
+  Server s(Config(), t);
+  ASSERT_TRUE(s.Start());
+  const auto subs = t.Subscriptions();
+  ASSERT_EQ(subs.size(), 2u);
+  EXPECT_EQ(subs[0], std::make_pair(std::string("aemc/v1/plant/+/meas"), 0));
+  EXPECT_EQ(subs[1], std::make_pair(std::string("aemc/v1/plant/+/target"), 1));
+  auto pub = t.Published();
+  ASSERT_FALSE(pub.empty());
+  EXPECT_EQ(pub[0].topic, "aemc/v1/server/s1/status");
+  EXPECT_TRUE(pub[0].retained);
+  auto st = proto::decode_status(pub[0].payload);
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st.value().state, proto::Status::State::kOnline);
+  EXPECT_EQ(*st.value().plants, std::vector<std::string>{"p1"});
+
+  t.Inject("aemc/v1/plant/p1/meas", MeasPayload(1, 1000000));
+  ASSERT_TRUE(
+      t.WaitUntil([](const auto& p) { return !Commands(p, "aemc/v1/plant/p1/cmd").empty(); },
+                  std::chrono::seconds(5)));
+  const auto cmds = Commands(t.Published(), "aemc/v1/plant/p1/cmd");
+  EXPECT_EQ(cmds[0].in_reply_to, 1u);
+  s.Stop();
+  pub = t.Published();
+  EXPECT_EQ(pub.back().topic, "aemc/v1/server/s1/status");
+  st = proto::decode_status(pub.back().payload);
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st.value().state, proto::Status::State::kOffline);
+  EXPECT_TRUE(pub.back().retained);
+  EXPECT_TRUE(t.stopped());
+}
+
+TEST(ServerRuntime, KeepsEachPlantsOrderAcrossWorkers) {
+  FakeTransport t;
+  const std::vector<std::string> ids = {"a", "b", "c", "d", "e"};
+  Server s(Config(ConfigJson(ids)), t);
+  ASSERT_TRUE(s.Start());
+  EXPECT_NE(s.WorkerOf("a"), s.WorkerOf("b"));  // round robin over the 2 workers
+  const int n = 200;
+  for (int k = 1; k <= n; ++k) {
+    for (const auto& id : ids) {
+      t.Inject("aemc/v1/plant/" + id + "/meas",
+               MeasPayload(static_cast<std::uint64_t>(k), 1000000 + k * 20000));
+    }
+  }
+  ASSERT_TRUE(t.WaitUntil(
+      [&](const auto& p) {
+        return Commands(p, "aemc/v1/plant/e/cmd").size() == static_cast<std::size_t>(n);
+      },
+      std::chrono::seconds(20)));
+  s.Stop();
+  const auto pub = t.Published();
+  for (const auto& id : ids) {
+    const auto cmds = Commands(pub, "aemc/v1/plant/" + id + "/cmd");
+    ASSERT_EQ(cmds.size(), static_cast<std::size_t>(n)) << id;
+    for (int k = 0; k < n; ++k) {
+      // In order: command k answers measurement k, none dropped as out of order.
+      ASSERT_EQ(cmds[static_cast<std::size_t>(k)].in_reply_to, static_cast<std::uint64_t>(k + 1));
+      ASSERT_EQ(cmds[static_cast<std::size_t>(k)].seq, static_cast<std::uint64_t>(k + 1));
+    }
+  }
+  const std::string counters = s.CountersJson(0);
+  const auto j = nlohmann::json::parse(counters);
+  EXPECT_EQ(j["plants"]["c"]["processed"], n);
+  EXPECT_EQ(j["plants"]["c"]["late_replayed"], 0);
+}
+
+TEST(ServerRuntime, CountsUnknownPlantsAndPublishFailures) {
+  FakeTransport t;
+  Server s(Config(), t);
+  ASSERT_TRUE(s.Start());
+  t.Inject("aemc/v1/plant/ghost/meas", MeasPayload(1, 1000000));
+  t.Inject("aemc/v1/elsewhere", "{}");
+  t.set_refuse(true);
+  t.Inject("aemc/v1/plant/p1/meas", MeasPayload(1, 1000000));
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  while (std::chrono::steady_clock::now() < deadline) {
+    const auto j = nlohmann::json::parse(s.CountersJson(0));
+    if (j["plants"]["p1"]["publish_failed"] == 1 && j["server"]["unknown_plant"] == 1 &&
+        j["server"]["unknown_topic"] == 1) {
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  const auto j = nlohmann::json::parse(s.CountersJson(0));
+  EXPECT_EQ(j["plants"]["p1"]["publish_failed"], 1);
+  EXPECT_EQ(j["plants"]["p1"]["commands_sent"], 0);
+  EXPECT_EQ(j["server"]["unknown_plant"], 1);
+  EXPECT_EQ(j["server"]["unknown_topic"], 1);
+  EXPECT_EQ(s.counters().unknown_plant, 1u);
+}
+
+TEST(ServerRuntime, StopDrainsWhatWasQueued) {
+  FakeTransport t;
+  Server s(Config(), t);
+  ASSERT_TRUE(s.Start());
+  const int n = 500;
+  for (int k = 1; k <= n; ++k) {
+    t.Inject("aemc/v1/plant/p1/meas",
+             MeasPayload(static_cast<std::uint64_t>(k), 1000000 + k * 20000));
+  }
+  s.Stop();  // right away: the queue is still full
+  const auto pub = t.Published();
+  EXPECT_EQ(Commands(pub, "aemc/v1/plant/p1/cmd").size(), static_cast<std::size_t>(n));
+  // The offline status is the last thing published, after the drained commands.
+  EXPECT_EQ(pub.back().topic, "aemc/v1/server/s1/status");
+  t.Inject("aemc/v1/plant/p1/meas", MeasPayload(n + 1, 1000000 + (n + 1) * 20000));
+  EXPECT_EQ(s.counters().dropped_stopping, 1u);
+}
+
+TEST(ServerRuntime, RequireBrokerFailsWithoutAConnection) {
+  FakeTransport t;
+  t.set_connect_on_start(false);
+  ServerOptions o;
+  o.require_broker = true;
+  o.broker_wait = std::chrono::milliseconds(50);
+  Server s(Config(), t, o);
+  EXPECT_FALSE(s.Start());
+  EXPECT_TRUE(t.stopped());
+}
+
+TEST(ServerRuntime, RunReturnsOnRequestStop) {
+  FakeTransport t;
+  nlohmann::json j = ConfigJson();
+  j["counters_log_period_s"] = 0.01;
+  Server s(Config(j), t);
+  ASSERT_TRUE(s.Start());
+  std::thread stopper([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    s.RequestStop();
+  });
+  s.Run();
+  stopper.join();
+  s.Stop();
+  // The counters topic went out on its period while Run() ran.
+  int counters = 0;
+  for (const auto& m : t.Published()) counters += m.topic == "aemc/v1/server/s1/counters";
+  EXPECT_GE(counters, 3);
+}
+
+}  // namespace
+}  // namespace aemc::server

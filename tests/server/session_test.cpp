@@ -1,0 +1,598 @@
+// Session logic through the Engine entry point, deterministic (explicit clock): commands and
+// their fields, apply time learned from echoes, targets, periodic and counter modes, and every
+// bad-input class rejected with its reason counted and no trace on what follows.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <map>
+#include <random>
+
+#include "aemc/server/engine.h"
+#include "server_test_util.h"
+
+namespace aemc::server {
+namespace {
+
+using testing::Config;
+using testing::ConfigJson;
+using testing::LoopSim;
+
+const char kMeasTopic[] = "aemc/v1/plant/p1/meas";
+const char kTargetTopic[] = "aemc/v1/plant/p1/target";
+
+std::map<std::string, std::uint64_t> CounterMap(const PlantSession& s) {
+  std::map<std::string, std::uint64_t> m;
+  s.counters().ForEach([&](const char* n, std::uint64_t v) { m[n] = v; });
+  return m;
+}
+
+// An engine and a simulated plant, closing the loop through the encoded commands.
+struct Loop {
+  explicit Loop(const ServerConfig& c) : engine(c, 0) {}
+
+  std::vector<Publication> Deliver(const LoopSim::Sample& s) {
+    return Inject(kMeasTopic, s.payload, s.recv_us);
+  }
+
+  std::vector<Publication> Inject(const std::string& topic, const std::string& payload,
+                                  std::int64_t now_us, bool retained = false) {
+    std::vector<Publication> out;
+    engine.Handle(topic, payload, now_us, now_us, retained, &out);
+    Take(out);
+    return out;
+  }
+
+  std::vector<Publication> Step() { return Deliver(sim.Next()); }
+
+  void Take(const std::vector<Publication>& out) {
+    for (const auto& p : out) {
+      engine.OnPublished(p, true);
+      if (p.kind != Publication::Kind::kCommand) continue;
+      auto c = proto::decode_cmd(p.message.payload, proto::Limits{});
+      ASSERT_TRUE(c.ok()) << p.message.payload;
+      sim.OnCommand(c.value());
+      cmds.push_back(c.value());
+    }
+  }
+
+  PlantSession& session() { return engine.session(0); }
+
+  Engine engine;
+  LoopSim sim;
+  std::vector<proto::Cmd> cmds;
+};
+
+TEST(ServerSession, MeasurementGivesACommandWithEveryField) {
+  Loop loop(Config());
+  const LoopSim::Sample s = loop.sim.Next();
+  const auto out = loop.Deliver(s);
+  ASSERT_EQ(out.size(), 1u);
+  const Publication& p = out[0];
+  EXPECT_EQ(p.kind, Publication::Kind::kCommand);
+  EXPECT_EQ(p.message.topic, "aemc/v1/plant/p1/cmd");
+  EXPECT_EQ(p.message.qos, 0);
+  EXPECT_FALSE(p.message.retained);
+  EXPECT_EQ(p.message.message_expiry_s, 1u);  // ceil(300000 us / 1 s)
+  const proto::Cmd& c = loop.cmds.at(0);
+  EXPECT_EQ(c.seq, 1u);
+  EXPECT_EQ(c.in_reply_to, s.seq);
+  EXPECT_EQ(c.t_us, s.recv_us);  // processed (and sent) when received in this test
+  EXPECT_EQ(c.apply_at_us, 0);   // nothing learned yet: apply on arrival
+  EXPECT_EQ(c.valid_us, 300000);
+  ASSERT_EQ(c.u.size(), 1u);
+  EXPECT_FALSE(c.horizon.has_value());
+
+  const LoopSim::Sample s2 = loop.sim.Next();
+  loop.Deliver(s2);
+  ASSERT_EQ(loop.cmds.size(), 2u);
+  EXPECT_EQ(loop.cmds[1].seq, 2u);
+  EXPECT_EQ(loop.cmds[1].in_reply_to, s2.seq);
+  EXPECT_EQ(loop.session().counters().Get(Counter::kProcessed), 2u);
+  EXPECT_EQ(loop.session().counters().Get(Counter::kCommandsSent), 2u);
+}
+
+TEST(ServerSession, MessageExpiryRoundsValidityUp) {
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["command"]["valid_us"] = 2000001;
+  Loop loop(Config(j));
+  const auto out = loop.Step();
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(out[0].message.message_expiry_s, 3u);
+}
+
+// Constant delays: once the first echo is back, apply_at = send + (downlink + clock offset) +
+// margin exactly, and it stays exact over many echo windows. Learning from commands the plant
+// buffered until their apply time would add the margin again every window (the offset creeps).
+TEST(ServerSession, EchoesTeachTheApplyTimeWithoutCreep) {
+  Loop loop(Config());
+  const std::int64_t offset = loop.sim.downlink_us + loop.sim.clock_offset_us;
+  const std::int64_t margin = 20000;
+  for (int k = 0; k < 500; ++k) loop.Step();
+  std::size_t first_learned = 0;
+  while (first_learned < loop.cmds.size() && loop.cmds[first_learned].apply_at_us == 0) {
+    ++first_learned;
+  }
+  // The first echo comes back after uplink + downlink (0.83 s), about 21 periods.
+  ASSERT_GT(first_learned, 15u);
+  ASSERT_LT(first_learned, 30u);
+  for (std::size_t i = first_learned; i < loop.cmds.size(); ++i) {
+    ASSERT_EQ(loop.cmds[i].apply_at_us - loop.cmds[i].t_us, offset + margin) << "command " << i;
+  }
+  ASSERT_TRUE(loop.session().learner().delay_s().has_value());
+  // Sample to actuation: uplink + downlink + the margin the plant waits.
+  EXPECT_DOUBLE_EQ(*loop.session().learner().delay_s(),
+                   static_cast<double>(loop.sim.uplink_us + loop.sim.downlink_us + margin) * 1e-6);
+  const proto::State st = loop.session().MakeState(0);
+  ASSERT_TRUE(st.delay_s.has_value());
+  EXPECT_DOUBLE_EQ(*st.delay_s, *loop.session().learner().delay_s());
+}
+
+TEST(ServerSession, DelayTrackedWhenTheDownlinkSlowsDown) {
+  Loop loop(Config());
+  for (int k = 0; k < 100; ++k) loop.Step();
+  loop.sim.downlink_us += 100000;  // commands now arrive after their apply time
+  for (int k = 0; k < 300; ++k) loop.Step();
+  const std::int64_t offset = loop.sim.downlink_us + loop.sim.clock_offset_us;
+  const proto::Cmd& last = loop.cmds.back();
+  EXPECT_EQ(last.apply_at_us - last.t_us, offset + 20000);
+}
+
+TEST(ServerSession, TargetChangesTheCommand) {
+  Loop a(Config()), b(Config());
+  for (int k = 0; k < 30; ++k) {
+    a.Step();
+    b.Step();
+  }
+  EXPECT_NEAR(a.cmds.back().u[0], 0.0, 1e-9);
+  proto::Target t;
+  t.r = 1.0;
+  const std::int64_t now = a.cmds.back().t_us + 1000;
+  EXPECT_TRUE(a.Inject(kTargetTopic, proto::encode(t), now).empty());
+  EXPECT_EQ(a.session().counters().Get(Counter::kTargetsApplied), 1u);
+  a.Step();
+  b.Step();
+  EXPECT_GT(a.cmds.back().u[0], 1.0);  // pushes towards +1 m (acceleration-limited ramp)
+  EXPECT_NEAR(b.cmds.back().u[0], 0.0, 1e-9);
+  EXPECT_EQ(a.session().unit().reference().target(), 1.0);
+}
+
+TEST(ServerSession, TargetBeforeTheFirstMeasurementIsAppliedThen) {
+  Loop a(Config());
+  proto::Target t;
+  t.r = -2.0;
+  a.Inject(kTargetTopic, proto::encode(t), 1);
+  EXPECT_EQ(a.session().counters().Get(Counter::kTargetsApplied), 0u);
+  a.Step();
+  EXPECT_EQ(a.session().counters().Get(Counter::kTargetsApplied), 1u);
+  EXPECT_LT(a.cmds.at(0).u[0], -1.0);
+  EXPECT_EQ(a.session().unit().reference().target(), -2.0);
+}
+
+// ---- every bad-input class: rejected, counted once, and no trace on what follows ----------
+
+struct Bad {
+  std::string topic = kMeasTopic;
+  std::string payload;
+  bool retained = false;
+};
+
+struct BadCase {
+  const char* name;
+  // From the previous good sample and the one about to be sent.
+  Bad (*make)(const LoopSim::Sample& prev, const LoopSim::Sample& next, const Loop& loop);
+  const char* counter;  // plant counter, or "unknown_plant" / "unknown_topic"
+};
+
+std::string Meas(const std::string& fields) { return "{\"v\":1," + fields + "}"; }
+std::string SeqT(const LoopSim::Sample& s) {
+  return "\"seq\":" + std::to_string(s.seq) + ",\"t_us\":" + std::to_string(s.t_us);
+}
+std::string Echo(const Loop& loop, const LoopSim::Sample& prev) {
+  // A made-up echo: the newest command (still in flight) in force since just before the
+  // previous sample. If it reached the unit, the next observer step would integrate it.
+  return ",\"applied\":{\"seq\":" + std::to_string(loop.cmds.back().seq) +
+         ",\"t_us\":" + std::to_string(prev.t_us - 1000) + "}";
+}
+
+const BadCase kBadCases[] = {
+    {"malformed_json",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, n.payload.substr(0, n.payload.size() - 1)};
+     },
+     "rejected_malformed_json"},
+    {"wrong_version",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, "{\"v\":2," + SeqT(n) + ",\"y\":[0.0]}"};
+     },
+     "rejected_wrong_version"},
+    {"missing_field",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, Meas(SeqT(n))};
+     },
+     "rejected_missing_field"},
+    {"nan_literal",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, Meas(SeqT(n) + ",\"y\":[NaN]")};
+     },
+     "rejected_malformed_json"},
+    {"overflowing_number",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, Meas(SeqT(n) + ",\"y\":[1e999]")};
+     },
+     "rejected_non_finite"},
+    {"wrong_vector_size",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, Meas(SeqT(n) + ",\"y\":[0.0,0.0]")};
+     },
+     "rejected_wrong_size"},
+    {"stamp_backwards",  // the next seq with an older stamp; the next seq must stay usable
+     [](const LoopSim::Sample& p, const LoopSim::Sample& n, const Loop& l) {
+       return Bad{kMeasTopic, Meas("\"seq\":" + std::to_string(n.seq) + ",\"t_us\":" +
+                                   std::to_string(p.t_us - 1) + ",\"y\":[0.5]" + Echo(l, p))};
+     },
+     "rejected_stamp_backwards"},
+    {"stamp_repeated",
+     [](const LoopSim::Sample& p, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, Meas("\"seq\":" + std::to_string(n.seq) +
+                                   ",\"t_us\":" + std::to_string(p.t_us) + ",\"y\":[0.5]")};
+     },
+     "rejected_stamp_backwards"},
+    {"duplicate_seq",
+     [](const LoopSim::Sample& p, const LoopSim::Sample&, const Loop&) {
+       return Bad{kMeasTopic, p.payload};
+     },
+     "duplicates"},
+    {"unknown_plant",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{"aemc/v1/plant/ghost/meas", n.payload};
+     },
+     "unknown_plant"},
+    {"oversized",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, n.payload + std::string(1100, ' ')};
+     },
+     "rejected_too_large"},
+    {"retained",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, n.payload, true};
+     },
+     "rejected_retained"},
+    {"ticks_for_a_stamp_plant",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic,
+                  Meas("\"seq\":" + std::to_string(n.seq) + ",\"ticks\":5,\"y\":[0.0]")};
+     },
+     "rejected_timing_mode"},
+    {"unknown_field",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{kMeasTopic, Meas(SeqT(n) + ",\"y\":[0.0],\"z\":1")};
+     },
+     "rejected_unknown_field"},
+    // Rejected by the controller after the echo was confirmed: the echo must be rolled back.
+    {"interval_too_long_with_echo",
+     [](const LoopSim::Sample& p, const LoopSim::Sample& n, const Loop& l) {
+       return Bad{kMeasTopic, Meas("\"seq\":" + std::to_string(n.seq) + ",\"t_us\":" +
+                                   std::to_string(p.t_us + 2500000) + ",\"y\":[0.5]" + Echo(l, p))};
+     },
+     "rejected_interval_too_long"},
+    {"unknown_channel_with_echo",
+     [](const LoopSim::Sample& p, const LoopSim::Sample& n, const Loop& l) {
+       return Bad{kMeasTopic, Meas(SeqT(n) + ",\"ch\":1,\"y\":[0.5]" + Echo(l, p))};
+     },
+     "rejected_unknown_channel"},
+    {"older_than_history_with_echo",  // seq 0 precedes seq 1 but its stamp is before the buffer
+     [](const LoopSim::Sample& p, const LoopSim::Sample&, const Loop& l) {
+       return Bad{kMeasTopic, Meas("\"seq\":0,\"t_us\":" + std::to_string(l.sim.t0_plant_us) +
+                                   ",\"y\":[0.5]" + Echo(l, p))};
+     },
+     "too_old"},
+    {"bad_target",
+     [](const LoopSim::Sample&, const LoopSim::Sample&, const Loop&) {
+       return Bad{kTargetTopic, "{\"v\":1,\"r\":\"far\"}"};
+     },
+     "targets_rejected"},
+    {"target_for_unknown_plant",
+     [](const LoopSim::Sample&, const LoopSim::Sample&, const Loop&) {
+       return Bad{"aemc/v1/plant/ghost/target", "{\"v\":1,\"r\":3.0}"};
+     },
+     "unknown_plant"},
+    {"foreign_topic",
+     [](const LoopSim::Sample&, const LoopSim::Sample& n, const Loop&) {
+       return Bad{"aemc/v1/plant/p1/cmd", n.payload};
+     },
+     "unknown_topic"},
+};
+
+void PrintTo(const BadCase& c, std::ostream* os) { *os << c.name; }
+
+class ServerBadInput : public ::testing::TestWithParam<BadCase> {};
+
+TEST_P(ServerBadInput, IsCountedAndLeavesNoTrace) {
+  const BadCase& bc = GetParam();
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["command"]["horizon_steps"] = 3;  // the plan depends on the whole state too
+  j["state_rate_hz"] = 10;
+  const ServerConfig cfg = Config(j);
+  Loop a(cfg), twin(cfg);
+  // Moving towards a target, so the commands differ from each other and from zero.
+  proto::Target target;
+  target.r = 1.0;
+  a.Inject(kTargetTopic, proto::encode(target), 0);
+  twin.Inject(kTargetTopic, proto::encode(target), 0);
+  LoopSim::Sample prev;
+  // Past the first echo, so the apply time is learned and echoes matter.
+  for (int k = 0; k < 40; ++k) {
+    prev = a.sim.Next();
+    twin.sim.Next();
+    const auto pa = a.Deliver(prev);
+    const auto pb = twin.Deliver(prev);
+    ASSERT_EQ(pa.size(), pb.size());
+  }
+  ASSERT_GT(a.cmds.back().apply_at_us, 0);
+  const LoopSim::Sample next = a.sim.Next();
+  ASSERT_EQ(twin.sim.Next().payload, next.payload);
+
+  const auto before = CounterMap(a.session());
+  const Bad bad = bc.make(prev, next, a);
+  const auto out = a.Inject(bad.topic, bad.payload, next.recv_us - 500, bad.retained);
+  EXPECT_TRUE(out.empty()) << "a rejected input published something";
+
+  // Exactly one counter moved (plus received / targets_received for the topic it came on).
+  auto after = CounterMap(a.session());
+  const std::string c = bc.counter;
+  if (c == "unknown_plant") {
+    EXPECT_EQ(a.engine.unknown_plant(), 1u);
+  } else if (c == "unknown_topic") {
+    EXPECT_EQ(a.engine.unknown_topic(), 1u);
+  } else {
+    ASSERT_TRUE(after.count(c)) << c;
+    EXPECT_EQ(after[c], before.at(c) + 1) << c;
+    after[c] = before.at(c);
+    if (bad.topic == kMeasTopic) --after["received"];
+    if (bad.topic == kTargetTopic) --after["targets_received"];
+  }
+  EXPECT_EQ(after, before) << "other counters moved";
+
+  // Then the twins see the same good measurements and must do exactly the same.
+  a.Deliver(next);
+  twin.Deliver(next);
+  for (int k = 0; k < 30; ++k) {
+    const LoopSim::Sample s = a.sim.Next();
+    ASSERT_EQ(twin.sim.Next().payload, s.payload) << "the plants diverged at step " << k;
+    a.Deliver(s);
+    twin.Deliver(s);
+  }
+  ASSERT_EQ(a.cmds.size(), twin.cmds.size());
+  for (std::size_t i = 0; i < a.cmds.size(); ++i) {
+    ASSERT_EQ(proto::encode(a.cmds[i]), proto::encode(twin.cmds[i])) << "command " << i;
+  }
+  proto::State sa = a.session().MakeState(123), sb = twin.session().MakeState(123);
+  sa.counters.clear();
+  sb.counters.clear();
+  EXPECT_EQ(proto::encode(sa), proto::encode(sb));
+}
+
+INSTANTIATE_TEST_SUITE_P(EveryClass, ServerBadInput, ::testing::ValuesIn(kBadCases),
+                         [](const ::testing::TestParamInfo<BadCase>& i) { return i.param.name; });
+
+// Random mutations of real measurements: whatever the codec or the controller rejects must be
+// a no-op, checked against a twin that never saw it; what is accepted goes to both.
+TEST(ServerSession, RejectedMutationsAreNoOps) {
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["controller"]["resync_after_rejects"] = 0;  // no restart detection here
+  j["plants"][0]["command"]["horizon_steps"] = 2;
+  const ServerConfig cfg = Config(j);
+  Loop a(cfg), twin(cfg);
+  std::mt19937 rng(20261213);
+  int rejected = 0, accepted = 0;
+  for (int k = 0; k < 600; ++k) {
+    const LoopSim::Sample s = a.sim.Next();
+    ASSERT_EQ(twin.sim.Next().payload, s.payload);
+    std::string m = s.payload;
+    const int edits = 1 + static_cast<int>(rng() % 2);
+    for (int e = 0; e < edits && !m.empty(); ++e) {
+      const std::size_t at = rng() % m.size();
+      switch (rng() % 6) {
+        case 0:
+          m[at] = static_cast<char>(rng() % 256);
+          break;
+        case 1:
+          m.erase(at, 1);
+          break;
+        case 2:
+          m.insert(at, 1, "0123456789-.e,:{}[]\""[rng() % 20]);
+          break;
+        case 3:
+          m.resize(at);
+          break;
+        default: {  // a digit for a digit: mostly still valid, different values and times
+          const std::size_t d = m.find_first_of("0123456789", at);
+          if (d != std::string::npos) m[d] = static_cast<char>('0' + rng() % 10);
+        }
+      }
+    }
+    const std::uint64_t processed = a.session().counters().Get(Counter::kProcessed);
+    const auto out = a.Inject(kMeasTopic, m, s.recv_us - 300);
+    if (a.session().counters().Get(Counter::kProcessed) != processed) {
+      ++accepted;
+      const auto out_b = twin.Inject(kMeasTopic, m, s.recv_us - 300);
+      ASSERT_EQ(out.size(), out_b.size());
+    } else {
+      ++rejected;
+      ASSERT_TRUE(out.empty()) << m;
+    }
+    a.Deliver(s);
+    twin.Deliver(s);
+    ASSERT_EQ(a.cmds.size(), twin.cmds.size()) << "after mutation " << k << ": " << m;
+    ASSERT_EQ(proto::encode(a.cmds.back()), proto::encode(twin.cmds.back()))
+        << "after mutation " << k << ": " << m;
+  }
+  std::printf("mutations: %d rejected, %d accepted\n", rejected, accepted);
+  EXPECT_GT(rejected, 300);  // the test exercises mostly rejections, and some acceptances
+  EXPECT_GT(accepted, 5);
+}
+
+TEST(ServerSession, ArbitraryBytesNeverThrow) {
+  Engine e(Config(), 0);
+  std::mt19937 rng(7);
+  for (int k = 0; k < 2000; ++k) {
+    std::string payload(rng() % 64, '\0');
+    for (auto& ch : payload) ch = static_cast<char>(rng() % 256);
+    std::string topic =
+        k % 3 == 0 ? "aemc/v1/plant/p1/meas" : (k % 3 == 1 ? "aemc/v1/plant/p1/target" : payload);
+    EXPECT_NO_THROW(e.Handle(topic, payload, k * 1000));
+  }
+  EXPECT_EQ(e.session(0).counters().Get(Counter::kProcessed), 0u);
+}
+
+// ---- execution and timing modes ---------------------------------------------------------
+
+TEST(ServerSession, PeriodicModeCommandsFromTheNewestEstimate) {
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["execution"] = {{"mode", "periodic"}, {"period_s", 0.04}};
+  Loop loop(Config(j));
+  const LoopSim::Sample s = loop.sim.Next();
+  EXPECT_TRUE(loop.Deliver(s).empty());  // no command per measurement in periodic mode
+  std::vector<Publication> out;
+  const std::int64_t t1 = s.recv_us + 5;
+  EXPECT_LE(loop.engine.next_deadline_us(), t1);
+  loop.engine.Tick(t1, &out);
+  loop.Take(out);
+  ASSERT_EQ(loop.cmds.size(), 1u);
+  EXPECT_EQ(loop.cmds[0].in_reply_to, s.seq);
+  EXPECT_EQ(loop.cmds[0].t_us, t1);
+  EXPECT_EQ(loop.engine.next_deadline_us(), t1 + 40000);
+  out.clear();
+  loop.engine.Tick(t1 + 39999, &out);
+  EXPECT_TRUE(out.empty());
+  loop.engine.Tick(t1 + 40000, &out);
+  loop.Take(out);
+  ASSERT_EQ(loop.cmds.size(), 2u);
+  EXPECT_EQ(loop.cmds[1].seq, 2u);
+  EXPECT_EQ(loop.cmds[1].in_reply_to, s.seq);  // still the newest measurement
+  // Silent for longer than the longest accepted interval (2 s): no more commands.
+  out.clear();
+  loop.engine.Tick(s.recv_us + 2100000, &out);
+  EXPECT_TRUE(out.empty());
+}
+
+TEST(ServerSession, CounterModeUnwrapsTicks) {
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["timing"] = {{"mode", "counter"}, {"counter_bits", 16}, {"tick_s", 1e-4}};
+  Loop loop(Config(j));
+  // 40 ms per sample = 400 ticks; 16 bits wrap every 6.5536 s (164 samples).
+  for (std::uint64_t k = 1; k <= 400; ++k) {
+    proto::Meas m;
+    m.seq = k;
+    m.ticks = static_cast<std::uint32_t>((k * 400) % 65536);
+    m.y = {0.0};
+    loop.Inject(kMeasTopic, proto::encode(m), static_cast<std::int64_t>(k) * 40000);
+    ASSERT_EQ(loop.session().unit().last_stamp_us(), static_cast<std::int64_t>(k) * 40000) << k;
+  }
+  EXPECT_EQ(loop.session().counters().Get(Counter::kProcessed), 400u);
+  EXPECT_EQ(loop.cmds.size(), 400u);
+  proto::Meas stamped;
+  stamped.seq = 401;
+  stamped.t_us = 1;
+  stamped.y = {0.0};
+  EXPECT_TRUE(loop.Inject(kMeasTopic, proto::encode(stamped), 401 * 40000).empty());
+  EXPECT_EQ(loop.session().counters().Get(Counter::kRejectedTimingMode), 1u);
+  proto::Meas wide;
+  wide.seq = 401;
+  wide.ticks = 70000;  // does not fit 16 bits
+  wide.y = {0.0};
+  EXPECT_TRUE(loop.Inject(kMeasTopic, proto::encode(wide), 401 * 40000).empty());
+  EXPECT_EQ(loop.session().counters().Get(Counter::kRejectedOutOfRange), 1u);
+}
+
+TEST(ServerSession, HorizonPlansTheFollowingSteps) {
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["command"]["horizon_steps"] = 5;
+  Loop loop(Config(j));
+  proto::Target t;
+  t.r = 1.0;
+  loop.Inject(kTargetTopic, proto::encode(t), 0);
+  for (int k = 0; k < 3; ++k) loop.Step();
+  const proto::Cmd& c = loop.cmds.back();
+  ASSERT_TRUE(c.horizon.has_value());
+  EXPECT_EQ(c.horizon->dt_us, 40000);  // the last T_i
+  ASSERT_EQ(c.horizon->u.size(), 5u);
+  // Accelerating towards the target: the plan is not a copy of u.
+  EXPECT_NE(c.horizon->u[4][0], c.u[0]);
+  // Planning did not touch the real unit: the command history only has the real commands.
+  EXPECT_EQ(loop.session().unit().counters().commands, 3u);
+}
+
+TEST(ServerSession, StateCarriesEstimateEigenvaluesAndCounters) {
+  nlohmann::json j = ConfigJson();
+  j["state_rate_hz"] = 10;
+  Loop loop(Config(j));
+  std::vector<Publication> out;
+  loop.engine.Tick(100000, &out);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(out[0].kind, Publication::Kind::kState);
+  EXPECT_EQ(out[0].message.topic, "aemc/v1/plant/p1/state");
+  auto st = proto::decode_state(out[0].message.payload, proto::Limits{});
+  ASSERT_TRUE(st.ok()) << proto::to_string(st.error());
+  EXPECT_FALSE(st.value().delay_s.has_value());
+  EXPECT_EQ(st.value().x_hat.size(), 2u);  // position, velocity
+  EXPECT_EQ(st.value().d_hat.size(), 1u);  // force disturbance
+  loop.sim.y = 0.25;
+  for (int k = 0; k < 40; ++k) loop.Step();
+  loop.Inject(kMeasTopic, "{\"v\":2}", 1);
+  out.clear();
+  loop.engine.Tick(200000, &out);
+  ASSERT_EQ(out.size(), 1u);
+  st = proto::decode_state(out[0].message.payload, proto::Limits{});
+  ASSERT_TRUE(st.ok()) << proto::to_string(st.error());
+  const proto::State& s = st.value();
+  EXPECT_NEAR(s.x_hat[0], 0.25, 0.05);
+  EXPECT_DOUBLE_EQ(s.T_s, 0.04);
+  EXPECT_EQ(s.eig_obs.size(), 3u);
+  EXPECT_EQ(s.eig_ctl.size(), 2u);
+  // Exact mapping: lambda = exp(s T) for s = -0.8 rad/s at T = 40 ms (some order).
+  const double want = std::exp(-0.8 * 0.04);
+  EXPECT_TRUE(std::abs(s.eig_ctl[0].real() - want) < 1e-9 ||
+              std::abs(s.eig_ctl[1].real() - want) < 1e-9);
+  EXPECT_TRUE(s.delay_s.has_value());
+  EXPECT_EQ(s.counters.at("received"), 41u);
+  EXPECT_EQ(s.counters.at("processed"), 40u);
+  EXPECT_EQ(s.counters.at("rejected_wrong_version"), 1u);
+  EXPECT_EQ(s.counters.at("commands_sent"), 40u);
+  EXPECT_EQ(s.counters.at("ctl_accepted"), 40u);
+  EXPECT_EQ(s.plant_t_us, loop.session().unit().last_stamp_us());
+}
+
+TEST(ServerSession, PlantRestartIsDetectedAndServed) {
+  Loop loop(Config());
+  for (int k = 0; k < 60; ++k) loop.Step();
+  ASSERT_GT(loop.cmds.back().apply_at_us, 0);
+  // The plant restarts: seq from 1 again, its clock from a new epoch (earlier stamps).
+  LoopSim fresh;
+  fresh.t0_plant_us = 1000000;
+  fresh.clock_offset_us = -15000000;  // server time keeps going forward
+  loop.sim = fresh;
+  const std::size_t before = loop.cmds.size();
+  for (int k = 0; k < 80; ++k) loop.Step();
+  EXPECT_GT(loop.cmds.size(), before);
+  EXPECT_GE(loop.session().counters().Get(Counter::kResyncs), 1u);
+  // Served again on the new clock: apply times re-learned for the new offset.
+  const std::int64_t offset = loop.sim.downlink_us + loop.sim.clock_offset_us;
+  const proto::Cmd& last = loop.cmds.back();
+  EXPECT_EQ(last.apply_at_us - last.t_us, offset + 20000);
+}
+
+TEST(ServerSession, PublishFailuresAreCounted) {
+  Engine e(Config(), 0);
+  LoopSim sim;
+  const LoopSim::Sample s = sim.Next();
+  std::vector<Publication> out;
+  e.Handle(kMeasTopic, s.payload, s.recv_us, s.recv_us, false, &out);
+  ASSERT_EQ(out.size(), 1u);
+  e.OnPublished(out[0], false);
+  EXPECT_EQ(e.session(0).counters().Get(Counter::kPublishFailed), 1u);
+  EXPECT_EQ(e.session(0).counters().Get(Counter::kCommandsSent), 0u);
+}
+
+}  // namespace
+}  // namespace aemc::server
