@@ -1,0 +1,389 @@
+// JSON -> PlantAppConfig and the command-line overrides; every error names its path and value.
+#include "aemc/plant_app/config.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include "aemc/plant/json_config.h"
+#include "aemc/proto/codec.h"
+#include "aemc/proto/controller_config.h"
+#include "aemc/proto/topics.h"
+
+#ifndef AEMC_VERSION
+#error "AEMC_VERSION must be defined by the build"
+#endif
+
+namespace aemc::plant_app {
+
+using nlohmann::json;
+using proto::JsonFields;
+
+const char* Version() noexcept { return AEMC_VERSION; }
+
+const char* to_string(PlantKind kind) noexcept {
+  return kind == PlantKind::kMass ? "mass" : "rotary";
+}
+
+namespace {
+
+std::string Quote(const std::string& s) { return json(s).dump(); }
+
+// Keys the shared plant readers accept but aemc-plant sets itself.
+void RejectKeys(const json& j, const std::string& path,
+                std::initializer_list<std::pair<const char*, const char*>> keys) {
+  if (!j.is_object()) return;  // the reader reports it
+  for (const auto& [key, why] : keys) {
+    if (j.contains(key)) throw std::invalid_argument(path + "." + key + ": " + why);
+  }
+}
+
+BrokerConfig ParseBroker(JsonFields b, const std::string& plant_id) {
+  BrokerConfig br;
+  br.uri = b.String("uri", br.uri);
+  if (!mqtt::IsValidBrokerUri(br.uri)) {
+    b.Fail("uri", "must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// and a host (got " +
+                      Quote(br.uri) + ")");
+  }
+  br.client_id = b.String("client_id", "aemc-plant-" + plant_id);
+  if (br.client_id.empty() || br.client_id.size() > 256) {
+    b.Fail("client_id", "must be 1 to 256 characters (got " + Quote(br.client_id) + ")");
+  }
+  br.username = b.String("username", "");
+  br.password_file = b.String("password_file", "");
+  if (!br.password_file.empty() && br.username.empty()) b.Fail("password_file", "needs a username");
+  if (b.Has("tls")) {
+    JsonFields t = b.Object("tls");
+    TlsConfig tls;
+    tls.ca_file = t.String("ca_file", "");
+    tls.cert_file = t.String("cert_file", "");
+    tls.key_file = t.String("key_file", "");
+    tls.verify = t.Boolean("verify", true);
+    if (!tls.key_file.empty() && tls.cert_file.empty()) t.Fail("key_file", "needs cert_file");
+    t.RejectUnknown();
+    br.tls = tls;
+  }
+  const bool tls_uri = mqtt::IsTlsUri(br.uri);
+  if (br.tls && !tls_uri) {
+    b.Fail("tls", "needs an ssl://, mqtts:// or wss:// uri (got " + Quote(br.uri) + ")");
+  }
+  if (tls_uri && !br.tls) br.tls = TlsConfig{};
+  br.keepalive_s = static_cast<int>(b.Integer("keepalive_s", br.keepalive_s, 1, 65535));
+  br.connect_timeout_s =
+      static_cast<int>(b.Integer("connect_timeout_s", br.connect_timeout_s, 1, 3600));
+  br.reconnect_min_s = static_cast<int>(b.Integer("reconnect_min_s", br.reconnect_min_s, 1, 3600));
+  br.reconnect_max_s = static_cast<int>(b.Integer("reconnect_max_s",
+                                                  std::max(br.reconnect_max_s, br.reconnect_min_s),
+                                                  br.reconnect_min_s, 3600));
+  br.connect_wait_s = b.Number("connect_wait_s", br.connect_wait_s, 0.0, 3600.0);
+  b.RejectUnknown();
+  return br;
+}
+
+PlantAppConfig Parse(const json& j) {
+  JsonFields f(j, "");
+  PlantAppConfig c;
+  c.plant_id = f.String("plant_id", c.plant_id);
+  if (!proto::is_valid_id(c.plant_id)) {
+    f.Fail("plant_id",
+           "must be 1 to 64 characters from [A-Za-z0-9_-] (got " + Quote(c.plant_id) + ")");
+  }
+  c.topic_prefix = f.String("topic_prefix", c.topic_prefix);
+  if (!proto::is_valid_prefix(c.topic_prefix)) {
+    f.Fail("topic_prefix",
+           "must be '/'-separated levels of [A-Za-z0-9_.-] (got " + Quote(c.topic_prefix) + ")");
+  }
+  c.broker = ParseBroker(f.Object("broker"), c.plant_id);
+
+  {
+    if (!f.Has("plant")) f.Fail("plant", "required object is missing");
+    JsonFields p = f.Object("plant");
+    if (!p.Has("kind")) p.Fail("kind", "required: \"mass\" or \"rotary\"");
+    c.kind =
+        p.String("kind", "", {"mass", "rotary"}) == "mass" ? PlantKind::kMass : PlantKind::kRotary;
+    const char* mine = c.kind == PlantKind::kMass ? "mass" : "rotary";
+    const char* other = c.kind == PlantKind::kMass ? "rotary" : "mass";
+    if (p.Has(other)) {
+      p.Fail(other, std::string("given for \"kind\": \"") + mine + "\" (it would be ignored)");
+    }
+    if (p.Has(mine)) {
+      const json& pj = p.Raw(mine);
+      if (c.kind == PlantKind::kMass) {
+        RejectKeys(pj, p.Path(mine), {{"sample_period_us", "is set by sampling.period_us"}});
+        c.mass = plant::mass_plant_config_from_json(pj, p.Path(mine));
+      } else {
+        c.rotary = plant::rotary_plant_config_from_json(pj, p.Path(mine));
+      }
+    }
+    p.RejectUnknown();
+  }
+  if (c.kind == PlantKind::kMass) {
+    JsonFields s = f.Object("sampling");
+    c.sampling.period_us = s.Integer("period_us", c.sampling.period_us, 100, 3'600'000'000);
+    c.sampling.jitter_us = s.Integer("jitter_us", 0, 0, 3'600'000'000);
+    c.sampling.seed = static_cast<std::uint64_t>(s.Integer("seed", 1, 0, INT64_MAX));
+    s.RejectUnknown();
+    c.mass.sample_period_us = c.sampling.period_us;
+  } else if (f.Has("sampling")) {
+    f.Fail("sampling",
+           "only for \"plant.kind\": \"mass\"; the rotary plant samples on encoder "
+           "edges (plant.rotary.longest_wait_us bounds the wait)");
+  }
+  for (const char* dir : {"uplink", "downlink"}) {
+    plant::LinkConfig& l = std::string(dir) == "uplink" ? c.uplink : c.downlink;
+    if (!f.Has(dir)) continue;
+    const json& lj = f.Raw(dir);
+    RejectKeys(lj, f.Path(dir), {{"trace", "is set by --trace-csv"}});
+    l = plant::link_config_from_json(lj, f.Path(dir));
+  }
+  if (f.Has("command_buffer")) {
+    c.command_buffer =
+        plant::command_buffer_config_from_json(f.Raw("command_buffer"), f.Path("command_buffer"));
+  }
+  if (c.command_buffer.nu != 1) {
+    throw std::invalid_argument(f.Path("command_buffer") +
+                                ".nu: must be 1, the plants have one "
+                                "input (got " +
+                                std::to_string(c.command_buffer.nu) + ")");
+  }
+  if (c.command_buffer.max_horizon > proto::Limits{}.max_horizon) {
+    throw std::invalid_argument(f.Path("command_buffer") + ".max_horizon: must be at most " +
+                                std::to_string(proto::Limits{}.max_horizon) +
+                                ", the protocol's limit (got " +
+                                std::to_string(c.command_buffer.max_horizon) + ")");
+  }
+  c.plant_clock_offset_us = f.Integer("plant_clock_offset_us", 0, 0, INT64_C(1) << 52);
+  c.duration_s = f.Number("duration_s", 0.0, 0.0, 1e7);
+  c.seed = static_cast<std::uint64_t>(f.Integer("seed", 1, 0, INT64_MAX));
+  {
+    JsonFields p = f.Object("pacing");
+    c.pacing.pace = p.Number("pace", 1.0, 0.0, 1000.0, true);
+    c.pacing.overrun_tolerance_us =
+        p.Integer("overrun_tolerance_us", c.pacing.overrun_tolerance_us, 1, 10'000'000);
+    p.RejectUnknown();
+  }
+  {
+    JsonFields m = f.Object("metrics");
+    c.settle_after_s = m.Number("settle_after_s", c.settle_after_s, 0.0, 1e7);
+    m.RejectUnknown();
+  }
+  {
+    JsonFields l = f.Object("logging");
+    c.reject_log_interval_s =
+        l.Number("reject_log_interval_s", c.reject_log_interval_s, 0.0, 3600.0);
+    c.counters_log_period_s = l.Number("counters_period_s", c.counters_log_period_s, 0.0, 86400.0);
+    l.RejectUnknown();
+  }
+  {
+    JsonFields s = f.Object("console");
+    c.status_period_s = s.Number("status_period_s", c.status_period_s, 0.02, 60.0);
+    s.RejectUnknown();
+  }
+  f.RejectUnknown();
+  c.Validate();
+  return c;
+}
+
+}  // namespace
+
+void PlantAppConfig::Validate() const {
+  auto fail = [](const std::string& s) { throw std::invalid_argument(s); };
+  if (!proto::is_valid_id(plant_id)) {
+    fail("plant_id: must be 1 to 64 characters from [A-Za-z0-9_-] (got " + Quote(plant_id) + ")");
+  }
+  if (!mqtt::IsValidBrokerUri(broker.uri)) {
+    fail(
+        "broker.uri: must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// and a host "
+        "(got " +
+        Quote(broker.uri) + ")");
+  }
+  if (broker.client_id.empty() || broker.client_id.size() > 256) {
+    fail("broker.client_id: must be 1 to 256 characters (got " + Quote(broker.client_id) + ")");
+  }
+  if (!(pacing.pace > 0.0) || !(pacing.pace <= 1000.0)) {
+    std::ostringstream os;
+    os << "pacing.pace: must be in (0, 1000] (got " << pacing.pace << ")";
+    fail(os.str());
+  }
+  if (!(duration_s >= 0.0) || !(duration_s <= 1e7)) {
+    std::ostringstream os;
+    os << "duration_s: must be in [0, 1e7] (got " << duration_s << ")";
+    fail(os.str());
+  }
+  if (kind == PlantKind::kMass) {
+    mass.validate("plant.mass");
+    if (mass.sample_period_us != sampling.period_us) {
+      fail("plant.mass.sample_period_us: must equal sampling.period_us");
+    }
+  } else {
+    rotary.validate("plant.rotary");
+  }
+  uplink.validate("uplink");
+  downlink.validate("downlink");
+  command_buffer.validate("command_buffer");
+}
+
+PlantAppConfig ParsePlantAppConfig(const json& j) {
+  try {
+    return Parse(j);
+  } catch (const std::invalid_argument& e) {
+    // The root's JsonFields path is empty, so top-level paths start with '.'.
+    const std::string what = e.what();
+    if (!what.empty() && what.front() == '.') throw std::invalid_argument(what.substr(1));
+    throw;
+  }
+}
+
+PlantAppConfig LoadPlantAppConfig(const std::string& file) {
+  const json j = proto::ReadJsonFile(file);
+  try {
+    return ParsePlantAppConfig(j);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(file + ": " + e.what());
+  }
+}
+
+namespace {
+
+void SetLoss(plant::LinkConfig* l, double p) {
+  l->loss = plant::LossConfig{};
+  l->loss.kind = p > 0 ? plant::LossKind::kBernoulli : plant::LossKind::kNone;
+  l->loss.p = p;
+}
+
+// Gilbert-Elliott with loss only in the bad state, mean loss p and mean burst length L:
+// p_bg = 1/L, p_gb = p p_bg / (1 - p) (the same as aemc-sim's --burst-loss).
+void SetBurst(plant::LinkConfig* l, double p, double L) {
+  l->loss = plant::LossConfig{};
+  if (p <= 0) return;
+  l->loss.kind = plant::LossKind::kGilbertElliott;
+  l->loss.p_bad_to_good = 1.0 / L;
+  l->loss.p_good_to_bad = std::min(1.0, p * l->loss.p_bad_to_good / (1.0 - p));
+  l->loss.loss_in_good = 0.0;
+  l->loss.loss_in_bad = 1.0;
+}
+
+void SetJitter(plant::LinkConfig* l, double j) {
+  l->jitter = plant::JitterConfig{};
+  if (j > 0) {
+    l->jitter.kind = plant::JitterKind::kUniform;
+    l->jitter.max_s = j;
+  }
+}
+
+}  // namespace
+
+void ApplyOverrides(const Overrides& o, PlantAppConfig* c) {
+  auto wrap = [](const char* option, const auto& fn) {
+    try {
+      fn();
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string(option) + ": " + e.what());
+    }
+  };
+  if (o.plant_id) {
+    const bool default_client = c->broker.client_id == "aemc-plant-" + c->plant_id;
+    c->plant_id = *o.plant_id;
+    if (!proto::is_valid_id(c->plant_id)) {
+      throw std::invalid_argument(
+          "--plant-id: must be 1 to 64 characters from [A-Za-z0-9_-] "
+          "(got " +
+          Quote(c->plant_id) + ")");
+    }
+    if (default_client) c->broker.client_id = "aemc-plant-" + c->plant_id;
+  }
+  if (o.client_id) c->broker.client_id = *o.client_id;
+  if (o.broker) {
+    if (!mqtt::IsValidBrokerUri(*o.broker)) {
+      throw std::invalid_argument(
+          "--broker: must be tcp://, mqtt://, ssl://, mqtts://, ws:// or "
+          "wss:// and a host (got " +
+          Quote(*o.broker) + ")");
+    }
+    c->broker.uri = *o.broker;
+    if (mqtt::IsTlsUri(*o.broker) && !c->broker.tls) c->broker.tls = TlsConfig{};
+    if (!mqtt::IsTlsUri(*o.broker) && c->broker.tls) c->broker.tls.reset();
+  }
+  if (o.duration_s) c->duration_s = *o.duration_s;
+  if (o.pace) c->pacing.pace = *o.pace;
+  if (o.seed) c->seed = *o.seed;
+  if (o.uplink_delay_s) c->uplink.delay_s = *o.uplink_delay_s;
+  if (o.downlink_delay_s) c->downlink.delay_s = *o.downlink_delay_s;
+  if (o.loss) {
+    SetLoss(&c->uplink, *o.loss);
+    SetLoss(&c->downlink, *o.loss);
+  }
+  if (o.burst_loss) {
+    if (!(o.burst_length >= 1.0)) throw std::invalid_argument("--burst-length: must be >= 1");
+    SetBurst(&c->uplink, *o.burst_loss, o.burst_length);
+    SetBurst(&c->downlink, *o.burst_loss, o.burst_length);
+  }
+  if (o.jitter_s) {
+    SetJitter(&c->uplink, *o.jitter_s);
+    SetJitter(&c->downlink, *o.jitter_s);
+  }
+  wrap("--uplink-delay/--loss/--burst-loss/--jitter (uplink)",
+       [&] { c->uplink.validate("uplink"); });
+  wrap("--downlink-delay/--loss/--burst-loss/--jitter (downlink)",
+       [&] { c->downlink.validate("downlink"); });
+  wrap("command line", [&] { c->Validate(); });
+}
+
+namespace {
+
+std::string ReadSecret(const std::string& file, const char* field) {
+  std::ifstream in(file);
+  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
+  std::ostringstream os;
+  os << in.rdbuf();
+  std::string s = os.str();
+  while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
+  if (s.empty()) throw std::invalid_argument(std::string(field) + ": " + Quote(file) + " is empty");
+  return s;
+}
+
+void CheckReadable(const std::string& file, const char* field) {
+  if (file.empty()) return;
+  std::ifstream in(file);
+  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
+}
+
+}  // namespace
+
+mqtt::Message StatusMessage(const PlantAppConfig& c, proto::Status::State state) {
+  proto::Status s;
+  s.state = state;
+  s.version = Version();
+  const proto::Topics topics(c.topic_prefix);
+  return mqtt::Message{topics.status(c.plant_id), proto::encode(s), 1, true, 0};
+}
+
+mqtt::ClientOptions MakeClientOptions(const PlantAppConfig& c) {
+  const BrokerConfig& b = c.broker;
+  mqtt::ClientOptions o;
+  o.uri = b.uri;
+  o.client_id = b.client_id;
+  o.username = b.username;
+  if (!b.password_file.empty()) o.password = ReadSecret(b.password_file, "broker.password_file");
+  if (b.tls) {
+    CheckReadable(b.tls->ca_file, "broker.tls.ca_file");
+    CheckReadable(b.tls->cert_file, "broker.tls.cert_file");
+    CheckReadable(b.tls->key_file, "broker.tls.key_file");
+    o.tls = mqtt::TlsOptions{b.tls->ca_file, b.tls->cert_file, b.tls->key_file, b.tls->verify};
+  }
+  o.keepalive_s = b.keepalive_s;
+  o.connect_timeout_s = b.connect_timeout_s;
+  o.reconnect_min_s = b.reconnect_min_s;
+  o.reconnect_max_s = b.reconnect_max_s;
+  o.will = StatusMessage(c, proto::Status::State::kOffline);
+  try {
+    o.Validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("broker.") + e.what());
+  }
+  return o;
+}
+
+}  // namespace aemc::plant_app
