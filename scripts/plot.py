@@ -7,6 +7,8 @@ Uses Debian's python3-matplotlib (run with /usr/bin/python3).
   plot.py rotary TRACE.csv OUTDIR     Fig. 2 (angle estimation error vs delta-theta),
                                       Fig. 3 (discrete eigenvalues vs T_i)
   plot.py sweep SUMMARY.json OUT.png  tracking RMS per controller over a sweep
+  plot.py loop PLANT_TRACE.csv OUTDIR  Fig. 4 / Fig. 5 of a real-time run (scripts/demo): the
+                                      plant trace, its .publish.csv and OUTDIR/states.jsonl
 """
 import csv
 import json
@@ -122,7 +124,54 @@ def sweep(summary, out):
     fig.savefig(out, dpi=110)
 
 
+def realtime_loop(trace, outdir):
+    c = read(trace)
+    t = [v * 1e-6 for v in c["t_us"]]
+    offset = c["clock_us"][0] - c["t_us"][0]  # plant clock - plant time since start
+    est_t, est_p = [], []
+    states = os.path.join(outdir, "states.jsonl")
+    if os.path.exists(states):
+        with open(states) as f:
+            for line in f:
+                s = json.loads(line)
+                if s.get("x_hat") and s.get("plant_t_us"):  # 0: not initialised yet
+                    est_t.append((s["plant_t_us"] - offset) * 1e-6)
+                    est_p.append(s["x_hat"][0])
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    ax.plot(t, c["y"], ".", ms=1.5, color="0.75", label="measured (noisy)")
+    ax.plot(t, c["position"], color="tab:blue", label="plant position")
+    if est_t:
+        ax.plot(est_t, est_p, color="tab:red", lw=1, label="server estimate (at its stamp)")
+    ax.plot(t, c["target"], color="tab:orange", label="target")
+    ax.set_xlabel("plant time [s]")
+    ax.set_ylabel("position")
+    ax.set_title("Fig. 4 analogue: aemc-server + aemc-plant over MQTT, real time")
+    ax.legend(loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(os.path.join(outdir, "fig4_position.png"), dpi=110)
+    stamps = []
+    pub = trace + ".publish.csv"
+    if os.path.exists(pub):
+        with open(pub, newline="") as f:
+            stamps = sorted({int(r["stamp_us"]) for r in csv.DictReader(f) if r["stamp_us"]})
+    # The publish trace stamps on plant time since start (no clock offset) unless they are
+    # clock values: shift only those.
+    stamp_offset = offset if stamps and stamps[0] > offset // 2 > 0 else 0
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    if len(stamps) > 1:
+        ax.plot([(s - stamp_offset) * 1e-6 for s in stamps[1:]],
+                [(b - a) * 1e-3 for a, b in zip(stamps, stamps[1:])], lw=0.8)
+    ax.set_xlabel("plant time [s]")
+    ax.set_ylabel("T_i [ms]")
+    ax.set_title("Fig. 5 analogue: intervals between the stamps the server received")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(os.path.join(outdir, "fig5_Ti.png"), dpi=110)
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 4 or sys.argv[1] not in ("cil", "rotary", "sweep"):
+    modes = {"cil": cil, "rotary": rotary, "sweep": sweep, "loop": realtime_loop}
+    if len(sys.argv) != 4 or sys.argv[1] not in modes:
         sys.exit(__doc__)
-    {"cil": cil, "rotary": rotary, "sweep": sweep}[sys.argv[1]](sys.argv[2], sys.argv[3])
+    modes[sys.argv[1]](sys.argv[2], sys.argv[3])

@@ -149,3 +149,55 @@ TEST(Sim, BadFlagsAndConfigsNameTheField) {
 
 }  // namespace
 }  // namespace aemc::sim
+
+namespace aemc::sim {
+namespace {
+
+// The e2e bound is derived from the simulator, so the daemon must run the simulator's design:
+// config/server.json's cil1 controller and server settings equal what config/cil.json derives.
+TEST(Sim, ServerConfigRunsTheSimulatedDesign) {
+  const Scenario s = Load("cil.json");
+  const control::ControllerConfig sim = EmcConfig(s);
+  const nlohmann::json server = proto::ReadJsonFile(kConfigDir + "/server.json");
+  const nlohmann::json& plant = server.at("plants").at(0);
+  ASSERT_EQ(plant.at("id"), "cil1");
+  const control::ControllerConfig srv =
+      proto::ParseControllerConfig(plant.at("controller"), "server.plants[0].controller");
+  EXPECT_EQ(srv.model.B(1, 0), sim.model.B(1, 0));
+  EXPECT_EQ(srv.eso.kind, sim.eso.kind);
+  EXPECT_EQ(srv.eso.discretization, sim.eso.discretization);
+  EXPECT_EQ(srv.eso.mapping.kind, sim.eso.mapping.kind);
+  EXPECT_EQ(srv.eso.eigenvalues_rad_s, sim.eso.eigenvalues_rad_s);
+  EXPECT_EQ(srv.law.eigenvalues_rad_s, sim.law.eigenvalues_rad_s);
+  EXPECT_EQ(srv.law.u_max, sim.law.u_max);
+  EXPECT_EQ(srv.law.u_min, sim.law.u_min);
+  EXPECT_EQ(srv.reference.v_max, sim.reference.v_max);
+  EXPECT_EQ(srv.reference.a_max, sim.reference.a_max);
+  EXPECT_EQ(srv.interval.max_interval_s, sim.interval.max_interval_s);
+  EXPECT_EQ(plant.at("execution").at("mode"), s.server.periodic ? "periodic" : "on_measurement");
+  EXPECT_DOUBLE_EQ(plant.at("execution").at("period_s").get<double>(), s.server.period_s);
+  EXPECT_EQ(plant.at("command").at("valid_us").get<std::int64_t>(), s.server.valid_us);
+  EXPECT_EQ(plant.at("command").at("apply_margin_us").get<std::int64_t>(),
+            s.server.apply_margin_us);
+  EXPECT_EQ(plant.at("command").at("horizon_steps").get<int>(), s.server.horizon_steps);
+}
+
+}  // namespace
+}  // namespace aemc::sim
+
+namespace aemc::sim {
+namespace {
+
+// ... and the plant client runs the simulated plant and network (Table II as in cil.json).
+TEST(Sim, PlantConfigRunsTheSimulatedPlantAndNetwork) {
+  const nlohmann::json sim = proto::ReadJsonFile(kConfigDir + "/cil.json");
+  const nlohmann::json plant = proto::ReadJsonFile(kConfigDir + "/plant-cil.json");
+  for (const char* key : {"plant", "sampling", "uplink", "downlink", "plant_clock_offset_us"}) {
+    EXPECT_EQ(plant.at(key), sim.at(key)) << key;
+  }
+  EXPECT_EQ(plant.at("command_buffer").at("max_pending"), sim.at("command_buffer").at("max_pending"));
+  EXPECT_EQ(plant.at("metrics").at("settle_after_s"), sim.at("metrics").at("settle_after_s"));
+}
+
+}  // namespace
+}  // namespace aemc::sim

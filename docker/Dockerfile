@@ -1,0 +1,49 @@
+# aemc images: one multi-stage build, two slim non-root runtime targets.
+#   docker build -f docker/Dockerfile --target server -t aemc-server .
+#   docker build -f docker/Dockerfile --target plant  -t aemc-plant .
+#   docker build -f docker/Dockerfile --target e2e    -t aemc-e2e .
+# The build stage uses the project's own scripts/setup (Debian packages + Paho MQTT C++ 1.2.0
+# built from Debian's source package, verified by sha256), exactly as on a lab machine.
+
+FROM debian:bookworm AS build
+ENV DEBIAN_FRONTEND=noninteractive
+RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates \
+    && rm -rf /var/lib/apt/lists/*
+WORKDIR /src
+COPY CMakeLists.txt CMakePresets.json ./
+COPY cmake cmake
+COPY scripts scripts
+RUN AEMC_SETUP_PROFILE=build ./scripts/setup
+COPY . .
+RUN cmake --preset default -DBUILD_TESTING=OFF -DAEMC_BUILD_BENCH=OFF \
+    && cmake --build --preset default --target aemc-server aemc-plant aemc-sim
+
+FROM debian:bookworm-slim AS runtime
+ENV DEBIAN_FRONTEND=noninteractive
+# Shared libraries of the binaries: Paho C (Debian), OpenSSL, spdlog and fmt.
+RUN apt-get update && apt-get install -y --no-install-recommends \
+      libpaho-mqtt1.3 libssl3 libspdlog1.10 libfmt9 ca-certificates \
+    && rm -rf /var/lib/apt/lists/* \
+    && useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nologin aemc
+COPY --from=build /src/build/bin/aemc-server /src/build/bin/aemc-plant /src/build/bin/aemc-sim \
+     /usr/local/bin/
+COPY config /etc/aemc
+USER aemc
+
+FROM runtime AS server
+ENTRYPOINT ["aemc-server"]
+CMD ["--config", "/etc/aemc/server.json"]
+
+FROM runtime AS plant
+ENTRYPOINT ["aemc-plant"]
+CMD ["--config", "/etc/aemc/plant-cil.json", "--no-status"]
+
+# The end-to-end checker: the same tests/e2e/e2e.py as the native CI run, pointed at the
+# compose broker and services (--external) instead of starting its own processes.
+FROM runtime AS e2e
+USER root
+RUN apt-get update && apt-get install -y --no-install-recommends python3 python3-paho-mqtt \
+    && rm -rf /var/lib/apt/lists/*
+COPY tests/e2e /opt/aemc/e2e
+USER aemc
+ENTRYPOINT ["/usr/bin/python3", "/opt/aemc/e2e/e2e.py"]
