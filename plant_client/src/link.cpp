@@ -253,4 +253,28 @@ void Link::write_trace_csv(std::ostream& os) const {
   for (const LinkTraceEntry& e : trace_) write_trace_csv_row(os, e);
 }
 
+void SetBernoulliLoss(LinkConfig* link, double p) {
+  link->loss = LossConfig{};
+  link->loss.kind = p > 0 ? LossKind::kBernoulli : LossKind::kNone;
+  link->loss.p = p;
+}
+
+void SetBurstLoss(LinkConfig* link, double p, double mean_burst_packets) {
+  link->loss = LossConfig{};
+  if (p <= 0) return;
+  link->loss.kind = LossKind::kGilbertElliott;
+  link->loss.p_bad_to_good = 1.0 / mean_burst_packets;
+  link->loss.p_good_to_bad = std::min(1.0, p * link->loss.p_bad_to_good / (1.0 - p));
+  link->loss.loss_in_good = 0.0;
+  link->loss.loss_in_bad = 1.0;
+}
+
+void SetUniformJitter(LinkConfig* link, double max_s) {
+  link->jitter = JitterConfig{};
+  if (max_s > 0) {
+    link->jitter.kind = JitterKind::kUniform;
+    link->jitter.max_s = max_s;
+  }
+}
+
 }  // namespace aemc::plant

@@ -21,48 +21,22 @@ struct Overrides {
          burst_length = 4.0, jitter_s = -1;
 };
 
-void ApplyLoss(plant::LinkConfig* l, double p) {
-  l->loss = plant::LossConfig{};
-  l->loss.kind = p > 0 ? plant::LossKind::kBernoulli : plant::LossKind::kNone;
-  l->loss.p = p;
-}
-
-// Gilbert-Elliott with loss only in the bad state, mean loss p and mean burst length L:
-// p_bg = 1/L, p_gb = p p_bg / (1 - p).
-void ApplyBurst(plant::LinkConfig* l, double p, double L) {
-  l->loss = plant::LossConfig{};
-  if (p <= 0) return;
-  l->loss.kind = plant::LossKind::kGilbertElliott;
-  l->loss.p_bad_to_good = 1.0 / L;
-  l->loss.p_good_to_bad = std::min(1.0, p * l->loss.p_bad_to_good / (1.0 - p));
-  l->loss.loss_in_good = 0.0;
-  l->loss.loss_in_bad = 1.0;
-}
-
-void ApplyJitter(plant::LinkConfig* l, double j) {
-  l->jitter = plant::JitterConfig{};
-  if (j > 0) {
-    l->jitter.kind = plant::JitterKind::kUniform;
-    l->jitter.max_s = j;
-  }
-}
-
 void Apply(const Overrides& o, Scenario* s) {
   if (o.control_bw > 0) s->design.control_bandwidth_rad_s = o.control_bw;
   if (o.observer_bw > 0) s->design.observer_bandwidth_rad_s = o.observer_bw;
   if (o.uplink_delay_s >= 0) s->uplink.delay_s = o.uplink_delay_s;
   if (o.downlink_delay_s >= 0) s->downlink.delay_s = o.downlink_delay_s;
   if (o.loss >= 0) {
-    ApplyLoss(&s->uplink, o.loss);
-    ApplyLoss(&s->downlink, o.loss);
+    plant::SetBernoulliLoss(&s->uplink, o.loss);
+    plant::SetBernoulliLoss(&s->downlink, o.loss);
   }
   if (o.burst_loss >= 0) {
-    ApplyBurst(&s->uplink, o.burst_loss, o.burst_length);
-    ApplyBurst(&s->downlink, o.burst_loss, o.burst_length);
+    plant::SetBurstLoss(&s->uplink, o.burst_loss, o.burst_length);
+    plant::SetBurstLoss(&s->downlink, o.burst_loss, o.burst_length);
   }
   if (o.jitter_s >= 0) {
-    ApplyJitter(&s->uplink, o.jitter_s);
-    ApplyJitter(&s->downlink, o.jitter_s);
+    plant::SetUniformJitter(&s->uplink, o.jitter_s);
+    plant::SetUniformJitter(&s->downlink, o.jitter_s);
   }
 }
 

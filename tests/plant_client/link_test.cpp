@@ -413,3 +413,30 @@ TEST(PlantLink, BadConfigNamesTheField) {
 
 }  // namespace
 }  // namespace aemc::plant
+
+namespace aemc::plant {
+namespace {
+
+// The command-line overrides: the burst model's mean loss rate and mean burst length are the
+// requested ones (LossConfig's own formulas), and zero means "no impairment".
+TEST(PlantLinkOverrides, BurstBernoulliAndJitter) {
+  LinkConfig l;
+  SetBurstLoss(&l, 0.2, 4.0);
+  EXPECT_EQ(l.loss.kind, LossKind::kGilbertElliott);
+  EXPECT_NEAR(l.loss.mean_loss_rate(), 0.2, 1e-12);
+  EXPECT_NEAR(l.loss.mean_bad_run(), 4.0, 1e-12);
+  SetBernoulliLoss(&l, 0.3);
+  EXPECT_EQ(l.loss.kind, LossKind::kBernoulli);
+  EXPECT_NEAR(l.loss.mean_loss_rate(), 0.3, 1e-12);
+  SetBernoulliLoss(&l, 0.0);
+  EXPECT_EQ(l.loss.kind, LossKind::kNone);
+  SetUniformJitter(&l, 0.01);
+  EXPECT_EQ(l.jitter.kind, JitterKind::kUniform);
+  EXPECT_EQ(l.jitter.max_s, 0.01);
+  SetUniformJitter(&l, 0.0);
+  EXPECT_EQ(l.jitter.kind, JitterKind::kNone);
+  l.validate();
+}
+
+}  // namespace
+}  // namespace aemc::plant

@@ -245,36 +245,6 @@ PlantAppConfig LoadPlantAppConfig(const std::string& file) {
   }
 }
 
-namespace {
-
-void SetLoss(plant::LinkConfig* l, double p) {
-  l->loss = plant::LossConfig{};
-  l->loss.kind = p > 0 ? plant::LossKind::kBernoulli : plant::LossKind::kNone;
-  l->loss.p = p;
-}
-
-// Gilbert-Elliott with loss only in the bad state, mean loss p and mean burst length L:
-// p_bg = 1/L, p_gb = p p_bg / (1 - p) (the same as aemc-sim's --burst-loss).
-void SetBurst(plant::LinkConfig* l, double p, double L) {
-  l->loss = plant::LossConfig{};
-  if (p <= 0) return;
-  l->loss.kind = plant::LossKind::kGilbertElliott;
-  l->loss.p_bad_to_good = 1.0 / L;
-  l->loss.p_good_to_bad = std::min(1.0, p * l->loss.p_bad_to_good / (1.0 - p));
-  l->loss.loss_in_good = 0.0;
-  l->loss.loss_in_bad = 1.0;
-}
-
-void SetJitter(plant::LinkConfig* l, double j) {
-  l->jitter = plant::JitterConfig{};
-  if (j > 0) {
-    l->jitter.kind = plant::JitterKind::kUniform;
-    l->jitter.max_s = j;
-  }
-}
-
-}  // namespace
-
 void ApplyOverrides(const Overrides& o, PlantAppConfig* c) {
   auto wrap = [](const char* option, const auto& fn) {
     try {
@@ -312,17 +282,17 @@ void ApplyOverrides(const Overrides& o, PlantAppConfig* c) {
   if (o.uplink_delay_s) c->uplink.delay_s = *o.uplink_delay_s;
   if (o.downlink_delay_s) c->downlink.delay_s = *o.downlink_delay_s;
   if (o.loss) {
-    SetLoss(&c->uplink, *o.loss);
-    SetLoss(&c->downlink, *o.loss);
+    plant::SetBernoulliLoss(&c->uplink, *o.loss);
+    plant::SetBernoulliLoss(&c->downlink, *o.loss);
   }
   if (o.burst_loss) {
     if (!(o.burst_length >= 1.0)) throw std::invalid_argument("--burst-length: must be >= 1");
-    SetBurst(&c->uplink, *o.burst_loss, o.burst_length);
-    SetBurst(&c->downlink, *o.burst_loss, o.burst_length);
+    plant::SetBurstLoss(&c->uplink, *o.burst_loss, o.burst_length);
+    plant::SetBurstLoss(&c->downlink, *o.burst_loss, o.burst_length);
   }
   if (o.jitter_s) {
-    SetJitter(&c->uplink, *o.jitter_s);
-    SetJitter(&c->downlink, *o.jitter_s);
+    plant::SetUniformJitter(&c->uplink, *o.jitter_s);
+    plant::SetUniformJitter(&c->downlink, *o.jitter_s);
   }
   wrap("--uplink-delay/--loss/--burst-loss/--jitter (uplink)",
        [&] { c->uplink.validate("uplink"); });

@@ -91,6 +91,16 @@ struct LinkConfig {
   void validate(const std::string& field = "link") const;
 };
 
+/// Command-line impairment overrides shared by aemc-sim and aemc-plant (replace the link's
+/// loss or jitter model).
+/// Bernoulli loss p on every packet (p = 0: no loss).
+void SetBernoulliLoss(LinkConfig* link, double p);
+/// Gilbert-Elliott with loss only in the bad state, mean loss rate p and mean burst length L
+/// packets: p_bad_to_good = 1/L, p_good_to_bad = p p_bad_to_good / (1 - p) (p = 0: no loss).
+void SetBurstLoss(LinkConfig* link, double p, double mean_burst_packets);
+/// Uniform jitter on [0, max_s] (0: none).
+void SetUniformJitter(LinkConfig* link, double max_s);
+
 /// Delivery times of one submitted packet: none (lost), one, or two (duplicated; [0] is the
 /// original, [1] the copy, not necessarily in time order).
 struct Deliveries {
