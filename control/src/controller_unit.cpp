@@ -2,6 +2,7 @@
 #include "aemc/control/controller_unit.h"
 
 #include <cmath>
+#include <vector>
 #include <sstream>
 #include <stdexcept>
 
@@ -385,6 +386,50 @@ bool ControllerUnit::SetTarget(std::int64_t t_us, double target, TargetMode mode
 
 bool ControllerUnit::SetReferenceLimits(std::int64_t t_us, const ReferenceLimits& limits) {
   return reference_.SetLimits(t_us, limits);
+}
+
+namespace {
+// Worst distance from each requested eigenvalue to its nearest unused achieved one.
+double SetDistance(const CVecX& achieved, const CVecX& requested) {
+  std::vector<bool> used(static_cast<std::size_t>(achieved.size()), false);
+  double worst = 0.0;
+  for (Eigen::Index i = 0; i < requested.size(); ++i) {
+    double best = 1e300;
+    Eigen::Index bj = -1;
+    for (Eigen::Index j = 0; j < achieved.size(); ++j) {
+      const double d = std::abs(achieved(j) - requested(i));
+      if (!used[static_cast<std::size_t>(j)] && d < best) {
+        best = d;
+        bj = j;
+      }
+    }
+    if (bj >= 0) used[static_cast<std::size_t>(bj)] = true;
+    worst = std::max(worst, best);
+  }
+  return worst;
+}
+}  // namespace
+
+ControllerUnit::EigenReport ControllerUnit::ReportEigenvalues() const {
+  EigenReport r;
+  const int nc = config_.model.nc;
+  if (eso_gains_.T_s > 0.0) {
+    DiscreteModel dm;
+    Discretize(config_.model, eso_gains_.T_s, config_.eso.discretization, &dm);
+    const int row = history_.empty() ? config_.channel_rows[0] : history_.back().state.e_channel_row;
+    r.eso_requested = eso_eigenvalues();
+    r.eso_achieved = Eigenvalues(eso_.ErrorMatrix(dm, eso_gains_, row));
+    r.eso_max_error = SetDistance(r.eso_achieved, r.eso_requested);
+  }
+  if (control_gains_.T_s > 0.0 && control_gains_.K.size() == nc) {
+    DiscreteModel dm;
+    Discretize(config_.model, control_gains_.T_s, config_.law.discretization, &dm);
+    const MatX cl = dm.Phi.topLeftCorner(nc, nc) - dm.Gamma.topRows(nc) * control_gains_.K;
+    r.control_requested = control_eigenvalues();
+    r.control_achieved = Eigenvalues(cl);
+    r.control_max_error = SetDistance(r.control_achieved, r.control_requested);
+  }
+  return r;
 }
 
 CVecX ControllerUnit::eso_eigenvalues() const {

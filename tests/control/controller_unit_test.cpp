@@ -426,3 +426,25 @@ TEST(Horizon, ClosedLoopPredictionOfTheNextCommands) {
 
 }  // namespace
 }  // namespace aemc::control
+
+namespace aemc::control {
+namespace {
+
+// The report's achieved eigenvalues come from the closed-loop matrices: for well-separated
+// requested poles they match to round-off (defining property of the placement).
+TEST(EigenReport, AchievedMatchesRequested) {
+  ControllerConfig cfg = MassConfig(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact);
+  ControllerUnit unit(cfg);
+  unit.Feed(Meas(0, 0.0));
+  unit.Feed(Meas(40'000, 0.01));
+  unit.CommandAt(40'000, 0.04, 1);
+  const auto r = unit.ReportEigenvalues();
+  ASSERT_EQ(r.eso_requested.size(), 3);
+  ASSERT_EQ(r.control_requested.size(), 2);
+  EXPECT_LT(r.eso_max_error, 1e-9);
+  EXPECT_LT(r.control_max_error, 1e-9);
+  EXPECT_NEAR(r.eso_requested(0).real(), std::exp(-4.0 * 0.04), 1e-12);  // lambda = exp(sT)
+}
+
+}  // namespace
+}  // namespace aemc::control

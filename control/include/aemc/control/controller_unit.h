@@ -137,6 +137,14 @@ class ControllerUnit {
   /// Current discrete eigenvalues lambda = 1 + gamma of the ESO and of A_c - B_c K.
   CVecX eso_eigenvalues() const;
   CVecX control_eigenvalues() const;
+  /// Requested (mapped) against achieved discrete eigenvalues of the newest ESO and control
+  /// gains: the achieved ones are computed from the closed-loop matrices with an eigen-solver,
+  /// so this is a diagnostic (it allocates), not for the per-measurement path.
+  struct EigenReport {
+    CVecX eso_requested, eso_achieved, control_requested, control_achieved;
+    double eso_max_error = 0.0, control_max_error = 0.0;  ///< worst |achieved - requested|
+  };
+  EigenReport ReportEigenvalues() const;
   const Counters& counters() const { return counters_; }
   const ControllerConfig& config() const { return config_; }
   const ReferenceGenerator& reference() const { return reference_; }
