@@ -4,7 +4,6 @@ add_library(aemc_server
   src/cli.cpp
   src/config.cpp
   src/counters.cpp
-  src/echo_learner.cpp
   src/engine.cpp
   src/seq_window.cpp
   src/server.cpp

@@ -25,8 +25,14 @@ void DelayEstimator::OnSent(std::uint64_t seq, std::int64_t server_send_us,
                             std::int64_t meas_stamp_us, std::int64_t apply_at_us) {
   Sent& s = sent_[seq % kSentSlots];
   s = Sent{seq, server_send_us, meas_stamp_us, apply_at_us, false, true};
-  if (apply_at_us == 0 && count_offsets_ > 0 && probe_due()) ++probes_;
-  ++sent_since_exact_;
+  if (apply_at_us == 0 && count_offsets_ > 0) {
+    // A probe is out: its echo will be exact, so the next one waits for another window
+    // (otherwise every command sent during one loop delay would be a probe).
+    if (probe_due()) ++probes_;
+    sent_since_exact_ = 0;
+  } else {
+    ++sent_since_exact_;
+  }
 }
 
 bool DelayEstimator::OnEcho(std::uint64_t seq, std::int64_t applied_us) {

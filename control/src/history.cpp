@@ -28,7 +28,7 @@ std::size_t MeasurementHistory::Insert(std::size_t i, const HistoryEntry& e) {
 }
 
 CommandHistory::CommandHistory(std::size_t capacity, int nu)
-    : capacity_(capacity), nu_(nu), safe_(VecU::Zero(nu)) {
+    : capacity_(capacity), safe_(VecU::Zero(nu)) {
   if (capacity < 2) throw std::invalid_argument("command history: capacity must be >= 2");
   entries_.reserve(capacity);
 }

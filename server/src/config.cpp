@@ -1,6 +1,8 @@
 // JSON -> ServerConfig, every field checked with an error that names its path and value.
 #include "aemc/server/config.h"
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -51,12 +53,29 @@ ExecutionConfig ParseExecution(JsonFields e) {
   return c;
 }
 
-CommandConfig ParseCommand(JsonFields c, std::size_t max_horizon) {
+// The command fields; "safe_u" goes to the controller (its model of the plant's fallback).
+CommandConfig ParseCommand(JsonFields c, control::ControllerConfig* controller) {
   CommandConfig out;
   out.valid_us = c.Integer("valid_us", out.valid_us, 1, 3600LL * 1000000);
   out.apply_margin_us = c.Integer("apply_margin_us", 0, 0, 60LL * 1000000);
-  out.horizon_steps =
-      static_cast<int>(c.Integer("horizon_steps", 0, 0, static_cast<std::int64_t>(max_horizon)));
+  // The unit plans at most kMaxHorizon steps; the codec would carry up to Limits::max_horizon.
+  const std::int64_t max_horizon =
+      std::min<std::int64_t>(control::kMaxHorizon, static_cast<std::int64_t>(proto::Limits{}.max_horizon));
+  out.horizon_steps = static_cast<int>(c.Integer("horizon_steps", 0, 0, max_horizon));
+  const int nu = controller->model.nu;
+  controller->safe_command = control::VecU::Zero(nu);
+  if (c.Has("safe_u")) {
+    const json& v = c.Raw("safe_u");
+    const std::string want = "must be an array of " + std::to_string(nu) + " finite numbers (got ";
+    std::string got = v.dump();
+    if (got.size() > 60) got = got.substr(0, 57) + "...";
+    if (!v.is_array() || v.size() != static_cast<std::size_t>(nu)) c.Fail("safe_u", want + got + ")");
+    for (int i = 0; i < nu; ++i) {
+      const json& e = v[static_cast<std::size_t>(i)];
+      if (!e.is_number() || !std::isfinite(e.get<double>())) c.Fail("safe_u", want + got + ")");
+      controller->safe_command(i) = e.get<double>();
+    }
+  }
   c.RejectUnknown();
   return out;
 }
@@ -81,7 +100,7 @@ PlantConfig ParsePlant(const json& j, const std::string& path) {
   }
   p.timing = ParseTiming(f.Object("timing"));
   p.execution = ParseExecution(f.Object("execution"));
-  p.command = ParseCommand(f.Object("command"), proto::Limits{}.max_horizon);
+  p.command = ParseCommand(f.Object("command"), &p.controller);
   p.max_payload_bytes = static_cast<std::size_t>(f.Integer("max_payload_bytes", 4096, 64, 1 << 20));
   f.RejectUnknown();
   return p;

@@ -19,16 +19,17 @@ std::vector<std::size_t> All(const ServerConfig& c) {
 }
 }  // namespace
 
-Engine::Engine(const ServerConfig& config, std::int64_t start_us)
-    : Engine(config, All(config), start_us) {}
+Engine::Engine(const ServerConfig& config, std::int64_t start_us,
+               std::uint64_t first_command_seq)
+    : Engine(config, All(config), start_us, first_command_seq) {}
 
 Engine::Engine(const ServerConfig& config, const std::vector<std::size_t>& plants,
-               std::int64_t start_us)
+               std::int64_t start_us, std::uint64_t first_command_seq)
     : topics_(config.topic_prefix) {
   for (std::size_t i : plants) {
     const PlantConfig& p = config.plants.at(i);
-    sessions_.push_back(std::make_unique<PlantSession>(p, topics_, sessions_.size(),
-                                                       config.state_rate_hz, start_us));
+    sessions_.push_back(std::make_unique<PlantSession>(
+        p, topics_, sessions_.size(), config.state_rate_hz, start_us, first_command_seq));
     by_id_.emplace_back(p.id, sessions_.size() - 1);
   }
   std::sort(by_id_.begin(), by_id_.end());
@@ -104,9 +105,9 @@ void Engine::LogCounters() const {
       line += '=';
       line += std::to_string(v);
     });
-    const auto delay = s->learner().delay_s();
+    const control::DelayEstimator& d = s->delay();
     spdlog::info("plant {}:{}{}", s->id(), line.empty() ? " no traffic" : line,
-                 delay ? fmt::format(" delay_s={:.4f}", *delay) : std::string());
+                 d.learned() ? fmt::format(" delay_s={:.4f}", d.loop_delay_s()) : std::string());
   }
 }
 

@@ -23,6 +23,13 @@ std::int64_t SteadyNowUs() {
       .count();
 }
 
+std::uint64_t CommandSeqBaseNow() {
+  const std::int64_t us = std::chrono::duration_cast<std::chrono::microseconds>(
+                              std::chrono::system_clock::now().time_since_epoch())
+                              .count();
+  return us > 0 ? static_cast<std::uint64_t>(us) : 1;
+}
+
 namespace {
 
 // Waits are capped at a minute, so a deadline of "never" does not overflow the clock.
@@ -55,8 +62,9 @@ class Server::Worker {
   };
 
   Worker(const ServerConfig& config, const std::vector<std::size_t>& plants,
-         mqtt::Transport& transport, std::size_t capacity, std::int64_t start_us)
-      : engine_(config, plants, start_us), transport_(transport), capacity_(capacity) {}
+         mqtt::Transport& transport, std::size_t capacity, std::int64_t start_us,
+         std::uint64_t first_seq)
+      : engine_(config, plants, start_us, first_seq), transport_(transport), capacity_(capacity) {}
 
   ~Worker() { StopAndJoin(); }
 
@@ -147,9 +155,11 @@ Server::Server(ServerConfig config, mqtt::Transport& transport, ServerOptions op
   }
   std::sort(worker_of_.begin(), worker_of_.end());
   const std::int64_t start = SteadyNowUs();
+  // Sessions are created now: their command seqs start at the wall clock (us since the epoch).
+  const std::uint64_t first_seq = CommandSeqBaseNow();
   for (std::size_t w = 0; w < n; ++w) {
-    workers_.push_back(
-        std::make_unique<Worker>(config_, share[w], transport_, options_.queue_capacity, start));
+    workers_.push_back(std::make_unique<Worker>(config_, share[w], transport_,
+                                                options_.queue_capacity, start, first_seq));
   }
 }
 

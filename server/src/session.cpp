@@ -16,8 +16,6 @@ static_assert(std::is_copy_assignable_v<control::ControllerUnit>,
 namespace {
 
 constexpr std::int64_t kLogIntervalUs = 1000000;  // at most one rejection line per second
-// Seqs of planned (horizon) commands in the scratch unit: never confused with real ones.
-constexpr std::uint64_t kPlanSeqBase = std::numeric_limits<std::uint64_t>::max() - 4096;
 
 std::int64_t PeriodUs(double hz) {
   return hz > 0.0 ? std::max<std::int64_t>(1, std::llround(1e6 / hz)) : 0;
@@ -30,14 +28,16 @@ std::size_t WindowFor(const control::ControllerConfig& c) {
 }  // namespace
 
 PlantSession::PlantSession(const PlantConfig& config, const proto::Topics& topics,
-                           std::size_t index, double state_rate_hz, std::int64_t start_us)
+                           std::size_t index, double state_rate_hz, std::int64_t start_us,
+                           std::uint64_t first_seq)
     : config_(config),
       index_(index),
       cmd_topic_(topics.cmd(config.id)),
       state_topic_(topics.state(config.id)),
       unit_(config.controller),
       scratch_(unit_),
-      window_(WindowFor(config.controller)) {
+      window_(WindowFor(config.controller)),
+      next_seq_(std::max<std::uint64_t>(1, first_seq)) {
   limits_.max_payload_bytes = config_.max_payload_bytes;
   limits_.ny = 1;
   limits_.nu = 1;
@@ -79,7 +79,7 @@ bool PlantSession::TimingReject(Counter c, std::int64_t now_us, const std::strin
     consecutive_timing_rejects_ = 0;
     counters_.Add(Counter::kResyncs);
     window_.Clear();
-    learner_.Reset();
+    delay_.Reset();
     if (unwrapper_) unwrapper_->Reset();
     return true;
   }
@@ -204,7 +204,7 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
     unit_resyncs_ = unit_.counters().resyncs;
     counters_.Add(Counter::kResyncs);
     window_.Clear();
-    learner_.Reset();
+    delay_.Reset();
     reinitialized = true;
     spdlog::warn("plant {}: controller re-initialised (plant clock reset)", config_.id);
   }
@@ -215,7 +215,7 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
     newest_seq_ = m.seq;
     newest_recv_us_ = recv_us;
   }
-  if (m.applied && !reinitialized) learner_.OnEcho(m.applied->seq, m.applied->t_us);
+  if (m.applied && !reinitialized) delay_.OnEcho(m.applied->seq, m.applied->t_us);
   // A (re-)initialised unit starts at rest on this measurement: give it the target again.
   if (reinitialized && target_) ApplyTarget(t_us);
   if (config_.execution.mode == ExecutionConfig::Mode::kOnMeasurement) {
@@ -258,44 +258,51 @@ void PlantSession::OnTarget(std::string_view payload, std::int64_t now_us) {
 void PlantSession::MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to,
                                std::int64_t reply_stamp_us, std::vector<Publication>* out) {
   if (!unit_.initialized()) return;
-  // Apply time on the plant clock: learned offset + margin, or "on arrival" before the first
-  // informative echo, predicting to the stamp plus the delay seen so far.
+  // Apply time on the plant clock: learned offset + margin. "On arrival" (0) before the first
+  // exact echo, predicting to the stamp answered (nothing better is known yet), and for a probe
+  // (no exact echo for a window of commands), predicting to the expected arrival.
   std::int64_t apply_at_us = 0;
-  if (learner_.offset_learned()) {
-    apply_at_us = now_us + learner_.offset_down_us() + config_.command.apply_margin_us;
-    if (apply_at_us <= 0) apply_at_us = 0;  // 0 is "on arrival"; a plant time is >= 0
+  std::int64_t t_apply_us = reply_stamp_us;
+  if (delay_.learned()) {
+    apply_at_us = std::max<std::int64_t>(
+        0, delay_.ApplyAt(now_us, config_.command.apply_margin_us));  // a plant time is >= 0
+    t_apply_us = apply_at_us != 0 ? apply_at_us : delay_.ExpectedArrival(now_us);
   }
-  const std::int64_t t_apply_us =
-      apply_at_us > 0 ? apply_at_us : reply_stamp_us + learner_.delay_us();
-  const double hold_s = period_us_ > 0 ? config_.execution.period_s : unit_.last_interval_s();
-  const std::uint64_t seq = cmd_seq_ + 1;
-  const control::CommandOut c = unit_.CommandAt(t_apply_us, hold_s, seq);
+  // K is designed for the hold interval: the period in periodic mode, else the newest T_i (the
+  // longest accepted interval after a single measurement, as the unit does). The horizon
+  // entries are spaced by the same interval.
+  double hold_s = period_us_ > 0 ? config_.execution.period_s : unit_.last_interval_s();
+  if (!(hold_s > 0.0)) hold_s = config_.controller.interval.max_interval_s;
+  control::CommandRequest req;
+  req.t_apply_us = t_apply_us;
+  req.hold_s = hold_s;
+  req.seq = next_seq_;
+  req.valid_us = config_.command.valid_us;
+  req.horizon_steps = config_.command.horizon_steps;
+  req.horizon_dt_us =
+      req.horizon_steps > 0 ? std::max<std::int64_t>(1, std::llround(hold_s * 1e6)) : 0;
+  // One call: the unit records u with its validity and horizon in its command history, so the
+  // observer follows what the plant buffer does when later commands are lost or this expires.
+  const control::CommandOut c = unit_.CommandAt(req);
   if (c.status != control::Status::kOk) return;
-  cmd_seq_ = seq;
+  last_seq_ = next_seq_++;
 
   proto::Cmd cmd;
-  cmd.seq = seq;
+  cmd.seq = last_seq_;
   cmd.in_reply_to = in_reply_to;
   cmd.t_us = now_us;
   cmd.apply_at_us = apply_at_us;
   cmd.u.assign(c.u.data(), c.u.data() + c.u.size());
   cmd.valid_us = config_.command.valid_us;
-  const int steps = config_.command.horizon_steps;
-  if (steps > 0) {
-    // Plan the following commands on a copy: each one predicted through those before it.
-    const std::int64_t dt_us = std::max<std::int64_t>(1, std::llround(c.hold_s * 1e6));
-    scratch_ = unit_;
+  if (req.horizon_steps > 0) {
     proto::Horizon h;
-    h.dt_us = dt_us;
-    for (int k = 1; k <= steps; ++k) {
-      const control::CommandOut ck = scratch_.CommandAt(
-          t_apply_us + k * dt_us, c.hold_s, kPlanSeqBase + static_cast<std::uint64_t>(k));
-      if (ck.status != control::Status::kOk) break;
-      h.u.emplace_back(ck.u.data(), ck.u.data() + ck.u.size());
+    h.dt_us = req.horizon_dt_us;
+    for (Eigen::Index k = 0; k < c.horizon.cols(); ++k) {
+      h.u.emplace_back(c.horizon.col(k).data(), c.horizon.col(k).data() + c.horizon.rows());
     }
-    if (static_cast<int>(h.u.size()) == steps) cmd.horizon = std::move(h);
+    cmd.horizon = std::move(h);
   }
-  learner_.OnSent(seq, now_us, apply_at_us, reply_stamp_us);
+  delay_.OnSent(cmd.seq, now_us, reply_stamp_us, apply_at_us);
 
   Publication p;
   p.kind = Publication::Kind::kCommand;
@@ -360,7 +367,7 @@ proto::State PlantSession::MakeState(std::int64_t now_us) const {
   const control::CVecX ec = unit_.control_eigenvalues();
   s.eig_obs.assign(eo.data(), eo.data() + eo.size());
   s.eig_ctl.assign(ec.data(), ec.data() + ec.size());
-  s.delay_s = learner_.delay_s();
+  if (delay_.learned()) s.delay_s = delay_.loop_delay_s();
   counters_.ForEach([&](const char* name, std::uint64_t v) { s.counters[name] = v; });
   unit_.counters().ForEach(
       [&](const char* name, std::uint64_t v) { s.counters[std::string("ctl_") + name] = v; });

@@ -176,6 +176,7 @@ TEST(Delay, OnTimeEchoesDoNotRatchetAndProbesTrackAFasterLink) {
   for (int i = 0; i < 100; ++i) step();
   EXPECT_EQ(d.offset_down_us(), 400'000);  // no creep
   EXPECT_GT(d.probes(), 5u);
+  EXPECT_LE(d.probes(), 100u / 8u);  // one probe per window of 8, not a burst of them
   down = 300'000;                         // the network got faster
   for (int i = 0; i < 40; ++i) step();
   EXPECT_EQ(d.offset_down_us(), 300'000);

@@ -29,3 +29,4 @@ function(aemc_add_fuzzer name)
 endfunction()
 
 aemc_add_fuzzer(fuzz_codec LIBS aemc::proto)
+aemc_add_fuzzer(fuzz_session LIBS aemc::server)

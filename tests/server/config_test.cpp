@@ -59,6 +59,9 @@ TEST(ServerConfig, Defaults) {
   EXPECT_EQ(c.plants[0].command.valid_us, 1000000);
   EXPECT_EQ(c.plants[0].command.apply_margin_us, 0);
   EXPECT_EQ(c.plants[0].command.horizon_steps, 0);
+  // The controller's model of the plant fallback: zeros unless configured.
+  ASSERT_EQ(c.plants[0].controller.safe_command.size(), 1);
+  EXPECT_EQ(c.plants[0].controller.safe_command(0), 0.0);
   EXPECT_EQ(c.plants[0].max_payload_bytes, 4096u);
   EXPECT_FALSE(c.broker.tls.has_value());
 }
@@ -139,8 +142,15 @@ const ErrorCase kErrors[] = {
      "plants[0].command.valid_us: must be in [1, 3600000000] (got 0)"},
     {"margin_negative", [](json& j) { j["plants"][0]["command"]["apply_margin_us"] = -1; },
      "plants[0].command.apply_margin_us: must be in [0, 60000000] (got -1)"},
-    {"horizon_too_long", [](json& j) { j["plants"][0]["command"]["horizon_steps"] = 65; },
-     "plants[0].command.horizon_steps: must be in [0, 64] (got 65)"},
+    // The controller plans at most control::kMaxHorizon = 32 steps.
+    {"horizon_too_long", [](json& j) { j["plants"][0]["command"]["horizon_steps"] = 33; },
+     "plants[0].command.horizon_steps: must be in [0, 32] (got 33)"},
+    {"safe_u_wrong_size", [](json& j) { j["plants"][0]["command"]["safe_u"] = {1.0, 2.0}; },
+     "plants[0].command.safe_u: must be an array of 1 finite numbers (got [1.0,2.0])"},
+    {"safe_u_not_a_number", [](json& j) { j["plants"][0]["command"]["safe_u"] = {"x"}; },
+     "plants[0].command.safe_u: must be an array of 1 finite numbers (got [\"x\"])"},
+    {"safe_u_not_an_array", [](json& j) { j["plants"][0]["command"]["safe_u"] = 0.0; },
+     "plants[0].command.safe_u: must be an array"},
     {"payload_limit", [](json& j) { j["plants"][0]["max_payload_bytes"] = 10; },
      "plants[0].max_payload_bytes: must be in [64, 1048576] (got 10)"},
     {"two_inputs",
@@ -167,6 +177,16 @@ TEST_P(ServerConfigError, NamesTheFieldAndValue) {
 
 INSTANTIATE_TEST_SUITE_P(Fields, ServerConfigError, ::testing::ValuesIn(kErrors),
                          [](const ::testing::TestParamInfo<ErrorCase>& i) { return i.param.name; });
+
+TEST(ServerConfig, SafeCommandAndTheLongestHorizon) {
+  json j = ConfigJson();
+  j["plants"][0]["command"]["safe_u"] = {-12.5};
+  j["plants"][0]["command"]["horizon_steps"] = 32;
+  const ServerConfig c = ParseServerConfig(j);
+  ASSERT_EQ(c.plants[0].controller.safe_command.size(), 1);
+  EXPECT_EQ(c.plants[0].controller.safe_command(0), -12.5);
+  EXPECT_EQ(c.plants[0].command.horizon_steps, 32);
+}
 
 TEST(ServerConfig, FileErrorsNameTheFile) {
   try {

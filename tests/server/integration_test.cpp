@@ -133,7 +133,8 @@ TEST(ServerIntegration, MeasurementInCommandOutWithExpiryThenEchoLearned) {
   EXPECT_LE(*first->message_expiry_s, 3u);
   auto c1 = proto::decode_cmd(first->payload, proto::Limits{});
   ASSERT_TRUE(c1.ok()) << first->payload;
-  EXPECT_EQ(c1.value().seq, 1u);
+  // Seqs start at the daemon's wall clock in us since the epoch (after 2020-01-01 here).
+  EXPECT_GT(c1.value().seq, 1577836800000000u);
   EXPECT_EQ(c1.value().in_reply_to, 1u);
   EXPECT_EQ(c1.value().apply_at_us, 0);
   EXPECT_EQ(c1.value().valid_us, 2500000);
@@ -142,10 +143,10 @@ TEST(ServerIntegration, MeasurementInCommandOutWithExpiryThenEchoLearned) {
   // The plant applied it at plant time 1 100 000 and echoes it: the next command carries an
   // apply time from the learned offset: send + (applied_1 - send_1) + margin, exactly.
   mark = client->Mark();
-  client->Publish(kMeas, Meas(2, 1140000, 0.0, proto::Applied{1, 1100000}));
+  client->Publish(kMeas, Meas(2, 1140000, 0.0, proto::Applied{c1.value().seq, 1100000}));
   const auto c2 = WaitCmd(*client, mark, 2);
   ASSERT_TRUE(c2.has_value());
-  EXPECT_EQ(c2->seq, 2u);
+  EXPECT_EQ(c2->seq, c1.value().seq + 1);
   EXPECT_EQ(c2->apply_at_us - c2->t_us, (1100000 - c1.value().t_us) + 20000);
 }
 
@@ -154,6 +155,7 @@ TEST(ServerIntegration, TargetChangesTheCommandAndARestartedDaemonResumesIt) {
   broker.Start();
   auto client = Client(broker, "it-plant");
   const ServerConfig cfg = testing::Config(DaemonJson(broker));
+  std::uint64_t last_seq = 0;
   {
     Daemon d(cfg);
     WaitOnline(*client);
@@ -171,6 +173,7 @@ TEST(ServerIntegration, TargetChangesTheCommandAndARestartedDaemonResumesIt) {
     c = WaitCmd(*client, mark, 2);
     ASSERT_TRUE(c.has_value());
     EXPECT_GT(c->u[0], 1.0);
+    last_seq = c->seq;
   }
   // A new daemon gets the retained target on subscription and uses it from its first command.
   const std::size_t before = client->Mark();
@@ -181,6 +184,8 @@ TEST(ServerIntegration, TargetChangesTheCommandAndARestartedDaemonResumesIt) {
   const auto c = WaitCmd(*client, mark, 1);
   ASSERT_TRUE(c.has_value());
   EXPECT_GT(c->u[0], 1.0);
+  // Numbered above the previous daemon, so a plant's command buffer takes it at once.
+  EXPECT_GT(c->seq, last_seq);
 }
 
 TEST(ServerIntegration, BadInputIsRejectedCountedAndTheNextGoodOneServed) {
@@ -194,7 +199,8 @@ TEST(ServerIntegration, BadInputIsRejectedCountedAndTheNextGoodOneServed) {
   WaitOnline(*client);
   std::size_t mark = client->Mark();
   client->Publish(kMeas, Meas(1, 1000000));
-  ASSERT_TRUE(WaitCmd(*client, mark, 1));
+  const auto c1 = WaitCmd(*client, mark, 1);
+  ASSERT_TRUE(c1.has_value());
   const std::string good2 = Meas(2, 1040000);
   const std::vector<std::pair<std::string, std::string>> bad = {
       {"rejected_malformed_json", "{\"v\":1,\"seq\":2"},
@@ -211,10 +217,10 @@ TEST(ServerIntegration, BadInputIsRejectedCountedAndTheNextGoodOneServed) {
   client->Publish("aemc/v1/plant/ghost/meas", good2);
   mark = client->Mark();
   client->Publish(kMeas, good2);
-  // The good one is answered as if nothing had happened in between: command 2 for seq 2.
+  // The good one is answered as if nothing had happened in between: the next command, for seq 2.
   const auto c2 = WaitCmd(*client, mark, 2);
   ASSERT_TRUE(c2.has_value());
-  EXPECT_EQ(c2->seq, 2u);
+  EXPECT_EQ(c2->seq, c1->seq + 1);
 
   auto counted = [&](const ReceivedMessage& m) {
     if (m.topic != kState) return false;

@@ -73,7 +73,9 @@ TEST(ServerRuntime, SubscribesPublishesStatusAndAnswers) {
 TEST(ServerRuntime, KeepsEachPlantsOrderAcrossWorkers) {
   FakeTransport t;
   const std::vector<std::string> ids = {"a", "b", "c", "d", "e"};
+  const std::uint64_t clock_before = CommandSeqBaseNow();
   Server s(Config(ConfigJson(ids)), t);
+  const std::uint64_t clock_after = CommandSeqBaseNow();
   ASSERT_TRUE(s.Start());
   EXPECT_NE(s.WorkerOf("a"), s.WorkerOf("b"));  // round robin over the 2 workers
   const int n = 200;
@@ -93,10 +95,14 @@ TEST(ServerRuntime, KeepsEachPlantsOrderAcrossWorkers) {
   for (const auto& id : ids) {
     const auto cmds = Commands(pub, "aemc/v1/plant/" + id + "/cmd");
     ASSERT_EQ(cmds.size(), static_cast<std::size_t>(n)) << id;
+    // Command seqs start at the wall clock in us when the sessions were created, +1 each.
+    const std::uint64_t first = cmds[0].seq;
+    EXPECT_GE(first, clock_before) << id;
+    EXPECT_LE(first, clock_after) << id;
     for (int k = 0; k < n; ++k) {
       // In order: command k answers measurement k, none dropped as out of order.
       ASSERT_EQ(cmds[static_cast<std::size_t>(k)].in_reply_to, static_cast<std::uint64_t>(k + 1));
-      ASSERT_EQ(cmds[static_cast<std::size_t>(k)].seq, static_cast<std::uint64_t>(k + 1));
+      ASSERT_EQ(cmds[static_cast<std::size_t>(k)].seq, first + static_cast<std::uint64_t>(k));
     }
   }
   const std::string counters = s.CountersJson(0);

@@ -49,7 +49,9 @@ inline ServerConfig Config(const nlohmann::json& j = ConfigJson()) { return Pars
 /// The timing of a plant on its own clock: plant time = server time + clock_offset_us;
 /// measurements every period, reaching the server after uplink_us; commands reach the plant
 /// downlink_us after they are sent and take effect at max(arrival, apply_at_us) (apply_at 0:
-/// on arrival), the highest seq that has taken effect being in force and echoed.
+/// on arrival), the highest seq that has taken effect being in force and echoed. Like the
+/// plant's command buffer, a command whose seq is not above every seq accepted before is
+/// dropped as stale (counted).
 class LoopSim {
  public:
   std::int64_t clock_offset_us = -3000000;  // plant clock 3 s behind the server's
@@ -84,12 +86,19 @@ class LoopSim {
 
   /// A command the server published (decoded).
   void OnCommand(const proto::Cmd& c) {
+    if (c.seq <= highest_accepted_) {
+      ++stale_;
+      return;
+    }
+    highest_accepted_ = c.seq;
     const std::int64_t arrival = c.t_us + downlink_us + clock_offset_us;
     pending_.push_back({c.seq, c.apply_at_us > 0 ? std::max(arrival, c.apply_at_us) : arrival});
   }
 
   const std::optional<proto::Applied>& applied() const { return applied_; }
   std::uint64_t seq() const { return seq_; }
+  /// Commands dropped because their seq was not above the highest accepted.
+  std::uint64_t stale() const { return stale_; }
 
  private:
   void UpdateApplied(std::int64_t t_us) {
@@ -104,6 +113,8 @@ class LoopSim {
     }
   }
   std::uint64_t seq_ = 0;
+  std::uint64_t highest_accepted_ = 0;
+  std::uint64_t stale_ = 0;
   std::optional<proto::Applied> applied_;
   std::vector<std::pair<std::uint64_t, std::int64_t>> pending_;  // seq, effect time
 };

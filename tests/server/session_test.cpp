@@ -5,9 +5,11 @@
 
 #include <cstdio>
 #include <map>
+#include <memory>
 #include <random>
 
 #include "aemc/server/engine.h"
+#include "aemc/server/server.h"
 #include "server_test_util.h"
 
 namespace aemc::server {
@@ -28,7 +30,13 @@ std::map<std::string, std::uint64_t> CounterMap(const PlantSession& s) {
 
 // An engine and a simulated plant, closing the loop through the encoded commands.
 struct Loop {
-  explicit Loop(const ServerConfig& c) : engine(c, 0) {}
+  explicit Loop(const ServerConfig& c, std::uint64_t first_seq = 1)
+      : config(c), engine(std::make_unique<Engine>(c, 0, first_seq)) {}
+
+  /// The server process restarts: a new engine (sessions from scratch) on the same plant.
+  void RestartServer(std::int64_t now_us, std::uint64_t first_seq) {
+    engine = std::make_unique<Engine>(config, now_us, first_seq);
+  }
 
   std::vector<Publication> Deliver(const LoopSim::Sample& s) {
     return Inject(kMeasTopic, s.payload, s.recv_us);
@@ -37,7 +45,7 @@ struct Loop {
   std::vector<Publication> Inject(const std::string& topic, const std::string& payload,
                                   std::int64_t now_us, bool retained = false) {
     std::vector<Publication> out;
-    engine.Handle(topic, payload, now_us, now_us, retained, &out);
+    engine->Handle(topic, payload, now_us, now_us, retained, &out);
     Take(out);
     return out;
   }
@@ -46,7 +54,7 @@ struct Loop {
 
   void Take(const std::vector<Publication>& out) {
     for (const auto& p : out) {
-      engine.OnPublished(p, true);
+      engine->OnPublished(p, true);
       if (p.kind != Publication::Kind::kCommand) continue;
       auto c = proto::decode_cmd(p.message.payload, proto::Limits{});
       ASSERT_TRUE(c.ok()) << p.message.payload;
@@ -55,9 +63,10 @@ struct Loop {
     }
   }
 
-  PlantSession& session() { return engine.session(0); }
+  PlantSession& session() { return engine->session(0); }
 
-  Engine engine;
+  ServerConfig config;
+  std::unique_ptr<Engine> engine;
   LoopSim sim;
   std::vector<proto::Cmd> cmds;
 };
@@ -100,6 +109,82 @@ TEST(ServerSession, MessageExpiryRoundsValidityUp) {
   EXPECT_EQ(out[0].message.message_expiry_s, 3u);
 }
 
+// ---- command seqs: from the injected base, +1 per command; above a previous server's -------
+
+TEST(ServerSession, CommandSeqsStartAtTheInjectedBase) {
+  const std::uint64_t base = 1754000000123456;  // a wall clock in us since the epoch
+  Loop loop(Config(), base);
+  EXPECT_EQ(loop.session().last_command_seq(), 0u);  // none yet
+  EXPECT_EQ(loop.session().next_command_seq(), base);
+  for (int k = 0; k < 3; ++k) loop.Step();
+  ASSERT_EQ(loop.cmds.size(), 3u);
+  EXPECT_EQ(loop.cmds[0].seq, base);
+  EXPECT_EQ(loop.cmds[1].seq, base + 1);
+  EXPECT_EQ(loop.cmds[2].seq, base + 2);
+  EXPECT_EQ(loop.cmds[2].in_reply_to, 3u);  // measurement seqs are the plant's own
+  EXPECT_EQ(loop.session().last_command_seq(), base + 2);
+  EXPECT_EQ(loop.session().next_command_seq(), base + 3);
+  // A rejected measurement uses no seq.
+  loop.Inject(kMeasTopic, "{\"v\":1}", loop.cmds.back().t_us + 1);
+  loop.Step();
+  EXPECT_EQ(loop.cmds.back().seq, base + 3);
+}
+
+// With the daemon's base (the wall clock in us when the sessions are created), a session
+// created later numbers above the last command of an earlier one: the earlier one would have
+// to send more than one command per microsecond to catch up.
+TEST(ServerSession, SessionCreatedLaterStartsAboveTheLastSeqOfTheFirst) {
+  const std::uint64_t before = CommandSeqBaseNow();
+  Loop first(Config(), CommandSeqBaseNow());
+  const std::uint64_t after = CommandSeqBaseNow();
+  for (int k = 0; k < 200; ++k) first.Step();
+  ASSERT_EQ(first.cmds.size(), 200u);
+  EXPECT_GE(first.cmds.front().seq, before);  // microseconds since the epoch at creation
+  EXPECT_LE(first.cmds.front().seq, after);
+  EXPECT_EQ(first.cmds.back().seq, first.cmds.front().seq + 199);
+  Loop second(Config(), CommandSeqBaseNow());
+  second.Step();
+  ASSERT_EQ(second.cmds.size(), 1u);
+  EXPECT_GT(second.cmds.front().seq, first.cmds.back().seq);
+}
+
+// The server process restarts mid-run; the plant (its command buffer drops seq <= the highest
+// accepted) keeps running. Numbered from the new wall clock the new commands are taken at
+// once, and the apply time is learned again from the new session's own echoes only. Numbered
+// from 1 again, as before, every new command would be dropped as stale.
+TEST(ServerSession, RestartedServerIsAcceptedByThePlantAtOnce) {
+  const std::uint64_t boot = 1754000000000000;
+  for (const bool from_clock : {true, false}) {
+    SCOPED_TRACE(from_clock ? "seq base from the wall clock" : "seq base 1");
+    Loop loop(Config(), boot);
+    for (int k = 0; k < 100; ++k) loop.Step();  // 4 s of plant time
+    ASSERT_GT(loop.cmds.back().apply_at_us, 0);
+    const std::uint64_t old_last = loop.cmds.back().seq;
+    // Restarted 5 s (wall clock) after the first boot.
+    const std::int64_t now = loop.sim.Next().recv_us;  // this sample is lost in the restart
+    loop.RestartServer(now, from_clock ? boot + 5000000 : 1);
+    const std::size_t first_new = loop.cmds.size();
+    for (int k = 0; k < 100; ++k) loop.Step();
+    if (!from_clock) {
+      EXPECT_EQ(loop.sim.stale(), 100u);  // all dropped: the plant ran on its fallback
+      EXPECT_EQ(loop.sim.applied()->seq, old_last);
+      continue;
+    }
+    EXPECT_EQ(loop.sim.stale(), 0u);
+    EXPECT_GT(loop.cmds[first_new].seq, old_last);
+    ASSERT_TRUE(loop.sim.applied().has_value());
+    EXPECT_GE(loop.sim.applied()->seq, loop.cmds[first_new].seq);  // new commands in force
+    // Until its own first echo is back (a loop delay, ~21 commands) the new session applies
+    // on arrival: the echoes of the old server's seqs teach it nothing.
+    std::size_t learned = first_new;
+    while (learned < loop.cmds.size() && loop.cmds[learned].apply_at_us == 0) ++learned;
+    EXPECT_GT(learned - first_new, 15u);
+    ASSERT_LT(learned, loop.cmds.size());
+    const std::int64_t offset = loop.sim.downlink_us + loop.sim.clock_offset_us;
+    EXPECT_EQ(loop.cmds.back().apply_at_us - loop.cmds.back().t_us, offset + 20000);
+  }
+}
+
 // Constant delays: once the first echo is back, apply_at = send + (downlink + clock offset) +
 // margin exactly, and it stays exact over many echo windows. Learning from commands the plant
 // buffered until their apply time would add the margin again every window (the offset creeps).
@@ -115,26 +200,63 @@ TEST(ServerSession, EchoesTeachTheApplyTimeWithoutCreep) {
   // The first echo comes back after uplink + downlink (0.83 s), about 21 periods.
   ASSERT_GT(first_learned, 15u);
   ASSERT_LT(first_learned, 30u);
+  // Scheduled commands are exact; the others are on-arrival probes (no exact echo for a
+  // window of 64 commands), which keep a link that gets faster tracked.
+  std::size_t probes = 0;
   for (std::size_t i = first_learned; i < loop.cmds.size(); ++i) {
+    if (loop.cmds[i].apply_at_us == 0) {
+      ++probes;
+      continue;
+    }
     ASSERT_EQ(loop.cmds[i].apply_at_us - loop.cmds[i].t_us, offset + margin) << "command " << i;
   }
-  ASSERT_TRUE(loop.session().learner().delay_s().has_value());
-  // Sample to actuation: uplink + downlink + the margin the plant waits.
-  EXPECT_DOUBLE_EQ(*loop.session().learner().delay_s(),
-                   static_cast<double>(loop.sim.uplink_us + loop.sim.downlink_us + margin) * 1e-6);
+  std::printf("%zu of %zu commands after learning were probes\n", probes,
+              loop.cmds.size() - first_learned);
+  EXPECT_GT(probes, 0u);
+  EXPECT_LT(probes, (loop.cmds.size() - first_learned) / 2);
+  EXPECT_EQ(loop.session().delay().probes(), probes);
+  ASSERT_TRUE(loop.session().delay().learned());
+  // Sample to actuation, the shortest in the window: uplink + downlink, plus the margin the
+  // plant waits unless a command applied on arrival is among the last 64 echoes.
+  const double up_down = static_cast<double>(loop.sim.uplink_us + loop.sim.downlink_us) * 1e-6;
+  EXPECT_GE(loop.session().delay().loop_delay_s(), up_down - 1e-12);
+  EXPECT_LE(loop.session().delay().loop_delay_s(), up_down + 0.02 + 1e-12);
   const proto::State st = loop.session().MakeState(0);
   ASSERT_TRUE(st.delay_s.has_value());
-  EXPECT_DOUBLE_EQ(*st.delay_s, *loop.session().learner().delay_s());
+  EXPECT_EQ(*st.delay_s, loop.session().delay().loop_delay_s());
 }
 
+// A slower downlink: the scheduled commands now arrive after their apply time, so their echoes
+// are exact samples (arrival times) again. The offset is the minimum over the last 64 exact
+// samples: the old, shorter one is kept until 64 late arrivals have replaced it, then the new
+// one is used.
 TEST(ServerSession, DelayTrackedWhenTheDownlinkSlowsDown) {
   Loop loop(Config());
+  const std::int64_t old_offset = loop.sim.downlink_us + loop.sim.clock_offset_us;
   for (int k = 0; k < 100; ++k) loop.Step();
-  loop.sim.downlink_us += 100000;  // commands now arrive after their apply time
+  const std::size_t slowed = loop.cmds.size();
+  loop.sim.downlink_us += 100000;  // commands now arrive 80 ms after their apply time
   for (int k = 0; k < 300; ++k) loop.Step();
   const std::int64_t offset = loop.sim.downlink_us + loop.sim.clock_offset_us;
-  const proto::Cmd& last = loop.cmds.back();
-  EXPECT_EQ(last.apply_at_us - last.t_us, offset + 20000);
+  // On-arrival probes (apply_at 0) aside, the old offset until the switch, the new one after.
+  auto lead = [&](std::size_t i) { return loop.cmds[i].apply_at_us - loop.cmds[i].t_us; };
+  std::size_t switched = slowed;
+  while (switched < loop.cmds.size() &&
+         (loop.cmds[switched].apply_at_us == 0 || lead(switched) == old_offset + 20000)) {
+    ++switched;
+  }
+  // 64 exact echoes from commands sent after the slowdown, the first of them back a loop delay
+  // (~23 commands) after it.
+  std::printf("switched to the new offset %zu commands after the slowdown\n", switched - slowed);
+  EXPECT_GE(switched - slowed, 64u + 20u);
+  EXPECT_LE(switched - slowed, 64u + 30u);
+  std::size_t scheduled = 0;
+  for (std::size_t i = switched; i < loop.cmds.size(); ++i) {
+    if (loop.cmds[i].apply_at_us == 0) continue;
+    ASSERT_EQ(lead(i), offset + 20000) << "command " << i;
+    ++scheduled;
+  }
+  EXPECT_GT(scheduled, 100u);
 }
 
 TEST(ServerSession, TargetChangesTheCommand) {
@@ -341,9 +463,9 @@ TEST_P(ServerBadInput, IsCountedAndLeavesNoTrace) {
   auto after = CounterMap(a.session());
   const std::string c = bc.counter;
   if (c == "unknown_plant") {
-    EXPECT_EQ(a.engine.unknown_plant(), 1u);
+    EXPECT_EQ(a.engine->unknown_plant(), 1u);
   } else if (c == "unknown_topic") {
-    EXPECT_EQ(a.engine.unknown_topic(), 1u);
+    EXPECT_EQ(a.engine->unknown_topic(), 1u);
   } else {
     ASSERT_TRUE(after.count(c)) << c;
     EXPECT_EQ(after[c], before.at(c) + 1) << c;
@@ -455,24 +577,24 @@ TEST(ServerSession, PeriodicModeCommandsFromTheNewestEstimate) {
   EXPECT_TRUE(loop.Deliver(s).empty());  // no command per measurement in periodic mode
   std::vector<Publication> out;
   const std::int64_t t1 = s.recv_us + 5;
-  EXPECT_LE(loop.engine.next_deadline_us(), t1);
-  loop.engine.Tick(t1, &out);
+  EXPECT_LE(loop.engine->next_deadline_us(), t1);
+  loop.engine->Tick(t1, &out);
   loop.Take(out);
   ASSERT_EQ(loop.cmds.size(), 1u);
   EXPECT_EQ(loop.cmds[0].in_reply_to, s.seq);
   EXPECT_EQ(loop.cmds[0].t_us, t1);
-  EXPECT_EQ(loop.engine.next_deadline_us(), t1 + 40000);
+  EXPECT_EQ(loop.engine->next_deadline_us(), t1 + 40000);
   out.clear();
-  loop.engine.Tick(t1 + 39999, &out);
+  loop.engine->Tick(t1 + 39999, &out);
   EXPECT_TRUE(out.empty());
-  loop.engine.Tick(t1 + 40000, &out);
+  loop.engine->Tick(t1 + 40000, &out);
   loop.Take(out);
   ASSERT_EQ(loop.cmds.size(), 2u);
   EXPECT_EQ(loop.cmds[1].seq, 2u);
   EXPECT_EQ(loop.cmds[1].in_reply_to, s.seq);  // still the newest measurement
   // Silent for longer than the longest accepted interval (2 s): no more commands.
   out.clear();
-  loop.engine.Tick(s.recv_us + 2100000, &out);
+  loop.engine->Tick(s.recv_us + 2100000, &out);
   EXPECT_TRUE(out.empty());
 }
 
@@ -523,12 +645,105 @@ TEST(ServerSession, HorizonPlansTheFollowingSteps) {
   EXPECT_EQ(loop.session().unit().counters().commands, 3u);
 }
 
+TEST(ServerSession, LongestHorizonIsPlanned) {
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["command"]["horizon_steps"] = control::kMaxHorizon;
+  Loop loop(Config(j));
+  loop.Step();
+  loop.Step();
+  ASSERT_EQ(loop.cmds.size(), 2u);
+  ASSERT_TRUE(loop.cmds.back().horizon.has_value());
+  EXPECT_EQ(loop.cmds.back().horizon->u.size(), static_cast<std::size_t>(control::kMaxHorizon));
+}
+
+// Every command is one ControllerUnit::CommandAt(CommandRequest): replayed on a copy of the unit
+// taken before the measurement, the request the daemon is documented to make (apply time:
+// the stamp answered before anything is learned, apply_at_us when scheduled, the expected
+// arrival for an on-arrival probe; K and the horizon spacing for the newest T_i; validity and
+// horizon recorded) gives the same u, the same horizon and the same command history (the
+// prediction past the horizon and the validity, where the plant falls back to the safe
+// command, agrees).
+TEST(ServerSession, EachCommandIsOneCommandAtWithItsValidityAndHorizon) {
+  nlohmann::json j = ConfigJson();
+  j["plants"][0]["command"]["horizon_steps"] = 4;
+  j["plants"][0]["command"]["safe_u"] = {-7.0};  // distinct from u and from zero
+  // Never saturated (y stays 0 while u pushes): u depends on the apply time throughout.
+  j["plants"][0]["controller"]["control"]["u_min"] = {-1e9};
+  j["plants"][0]["controller"]["control"]["u_max"] = {1e9};
+  const ServerConfig cfg = Config(j);
+  Loop loop(cfg);
+  proto::Target target;
+  target.r = 2.0;  // a moving reference: u depends on the apply time
+  loop.Inject(kTargetTopic, proto::encode(target), 0);
+  loop.Step();
+  int unlearned = 0, scheduled = 0, probes = 0;
+  for (int k = 0; k < 400; ++k) {
+    control::ControllerUnit twin = loop.session().unit();
+    const LoopSim::Sample s = loop.sim.Next();
+    const std::optional<proto::Applied> echo = loop.sim.applied();
+    const std::size_t n = loop.cmds.size();
+    loop.Deliver(s);
+    ASSERT_EQ(loop.cmds.size(), n + 1);
+    const proto::Cmd& c = loop.cmds.back();
+
+    if (echo) twin.ConfirmApplied(echo->seq, echo->t_us, s.t_us);
+    control::MeasurementIn in;
+    in.t_us = s.t_us;
+    in.y = control::VecY::Constant(1, loop.sim.y);
+    ASSERT_EQ(twin.Feed(in).status, control::Status::kOk);
+    const control::DelayEstimator& d = loop.session().delay();
+    control::CommandRequest req;
+    if (c.apply_at_us > 0) {
+      req.t_apply_us = c.apply_at_us;
+      ++scheduled;
+    } else if (d.learned()) {
+      req.t_apply_us = d.ExpectedArrival(c.t_us);
+      ++probes;
+    } else {
+      req.t_apply_us = s.t_us;
+      ++unlearned;
+    }
+    req.hold_s = twin.last_interval_s();
+    req.seq = c.seq;
+    req.valid_us = 300000;
+    req.horizon_steps = 4;
+    req.horizon_dt_us = 40000;
+    control::ControllerUnit other = twin;  // the same command for another apply time
+    const control::CommandOut want = twin.CommandAt(req);
+    ASSERT_EQ(want.status, control::Status::kOk);
+    ASSERT_EQ(c.u.size(), 1u);
+    ASSERT_EQ(c.u[0], want.u(0)) << "command " << k;
+    ASSERT_TRUE(c.horizon.has_value());
+    ASSERT_EQ(c.horizon->dt_us, 40000);
+    ASSERT_EQ(c.horizon->u.size(), 4u);
+    for (int h = 0; h < 4; ++h) {
+      ASSERT_EQ(c.horizon->u[static_cast<std::size_t>(h)][0], want.horizon(0, h)) << k << " " << h;
+    }
+    for (const std::int64_t dt : {60000, 170000, 290000, 450000, 900000}) {
+      const control::VecX a = loop.session().unit().PredictTo(req.t_apply_us + dt);
+      const control::VecX b = twin.PredictTo(req.t_apply_us + dt);
+      ASSERT_EQ(a, b) << "command " << k << ", " << dt << " us after its apply time";
+    }
+    if (c.apply_at_us == 0 && d.learned()) {
+      // A probe predicted to the scheduled time instead would be a different command.
+      control::CommandRequest sched = req;
+      sched.t_apply_us = c.t_us + d.offset_down_us() + 20000;
+      EXPECT_NE(other.CommandAt(sched).u(0), c.u[0]);
+    }
+  }
+  EXPECT_GT(unlearned, 10);
+  EXPECT_GT(scheduled, 100);
+  // Probes exercise the on-arrival path: one per window of 64 commands without an exact
+  // sample (DelayEstimator), so a handful in 400 commands.
+  EXPECT_GE(probes, 3);
+}
+
 TEST(ServerSession, StateCarriesEstimateEigenvaluesAndCounters) {
   nlohmann::json j = ConfigJson();
   j["state_rate_hz"] = 10;
   Loop loop(Config(j));
   std::vector<Publication> out;
-  loop.engine.Tick(100000, &out);
+  loop.engine->Tick(100000, &out);
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(out[0].kind, Publication::Kind::kState);
   EXPECT_EQ(out[0].message.topic, "aemc/v1/plant/p1/state");
@@ -541,7 +756,7 @@ TEST(ServerSession, StateCarriesEstimateEigenvaluesAndCounters) {
   for (int k = 0; k < 40; ++k) loop.Step();
   loop.Inject(kMeasTopic, "{\"v\":2}", 1);
   out.clear();
-  loop.engine.Tick(200000, &out);
+  loop.engine->Tick(200000, &out);
   ASSERT_EQ(out.size(), 1u);
   st = proto::decode_state(out[0].message.payload, proto::Limits{});
   ASSERT_TRUE(st.ok()) << proto::to_string(st.error());

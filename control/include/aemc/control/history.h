@@ -89,7 +89,6 @@ class CommandHistory {
   std::ptrdiff_t Active(std::int64_t t_us) const;
   void Sort();
   std::size_t capacity_;
-  int nu_;
   VecU safe_;
   std::vector<CommandEntry> entries_;
 };

@@ -39,11 +39,14 @@ struct CommandConfig {
   std::int64_t valid_us = 1000000;  ///< validity after apply_at_us [us], [1, 3600e6]
   /// Plant-side buffering added to the learned downlink offset [us], [0, 60e6].
   std::int64_t apply_margin_us = 0;
-  int horizon_steps = 0;  ///< planned commands after u; 0 = no horizon; [0, 64]
+  int horizon_steps = 0;  ///< planned commands after u; 0 = no horizon; [0, control::kMaxHorizon]
+  // "safe_u" in the file is PlantConfig::controller.safe_command: what the plant applies once a
+  // command's validity ran out; it must equal the plant's command_buffer.safe_u.
 };
 
 struct PlantConfig {
   std::string id;
+  /// safe_command is always set: command.safe_u of the file, zeros if absent.
   control::ControllerConfig controller;
   TimingConfig timing;
   ExecutionConfig execution;

@@ -20,10 +20,15 @@ namespace aemc::server {
 /// thread-safe, except unknown_plant() and unknown_topic(), and the sessions' counters.
 class Engine {
  public:
-  /// Sessions for every plant of `config`. @throws std::invalid_argument from a controller.
-  explicit Engine(const ServerConfig& config, std::int64_t start_us = 0);
+  /// Sessions for every plant of `config`; `start_us` on the steady clock. Each session's first
+  /// command has seq `first_command_seq` (the daemon: CommandSeqBaseNow(); tests and the fuzzer
+  /// keep the default, so the engine stays deterministic).
+  /// @throws std::invalid_argument from a controller.
+  explicit Engine(const ServerConfig& config, std::int64_t start_us = 0,
+                  std::uint64_t first_command_seq = 1);
   /// Sessions for config.plants[i], i in `plants`.
-  Engine(const ServerConfig& config, const std::vector<std::size_t>& plants, std::int64_t start_us);
+  Engine(const ServerConfig& config, const std::vector<std::size_t>& plants, std::int64_t start_us,
+         std::uint64_t first_command_seq = 1);
 
   /// One inbound message: its topic, payload bytes, and when it reached the server (steady
   /// clock, us); `now_us` is when it is processed. Appends what it publishes to *out. Never

@@ -93,5 +93,10 @@ class Server {
 
 /// Steady clock [us], the server's clock for recv, send and command times.
 std::int64_t SteadyNowUs();
+/// First command seq of sessions created now: the wall clock (system_clock) in microseconds
+/// since the epoch, at least 1. A restarted daemon numbers above its predecessor as long as the
+/// predecessor sent fewer commands per plant than microseconds passed since it started, and
+/// the wall clock was not set back by more than the restart took.
+std::uint64_t CommandSeqBaseNow();
 
 }  // namespace aemc::server

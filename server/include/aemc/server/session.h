@@ -10,13 +10,13 @@
 #include <vector>
 
 #include "aemc/control/controller_unit.h"
+#include "aemc/control/delay.h"
 #include "aemc/control/timing.h"
 #include "aemc/mqtt/transport.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
 #include "aemc/server/config.h"
 #include "aemc/server/counters.h"
-#include "aemc/server/echo_learner.h"
 #include "aemc/server/seq_window.h"
 
 namespace aemc::server {
@@ -31,11 +31,17 @@ struct Publication {
 
 /// Times: `recv_us` is when the message reached the server, `now_us` when it is processed and
 /// any command is sent, both on the server's steady clock [us]; plant times are the plant's.
+///
+/// Command seqs: the first command of the session has seq `first_seq`, each further one +1.
+/// The daemon passes its wall clock in microseconds since the epoch at session creation
+/// (CommandSeqBaseNow()), so a restarted server numbers above its predecessor and the plant's
+/// command buffer, which drops seq <= the highest it accepted, takes its commands at once.
 class PlantSession {
  public:
-  /// `state_rate_hz` 0 = no state topic. @throws std::invalid_argument from the controller.
+  /// `state_rate_hz` 0 = no state topic; `first_seq` >= 1 (0 is taken as 1).
+  /// @throws std::invalid_argument from the controller.
   PlantSession(const PlantConfig& config, const proto::Topics& topics, std::size_t index,
-               double state_rate_hz, std::int64_t start_us);
+               double state_rate_hz, std::int64_t start_us, std::uint64_t first_seq = 1);
 
   /// A message on {prefix}/plant/{id}/meas. Appends the command (on-measurement mode) to
   /// *out. Never throws. A rejected measurement changes nothing but the counters (and the
@@ -59,9 +65,12 @@ class PlantSession {
   const std::string& id() const { return config_.id; }
   const PlantCounters& counters() const { return counters_; }
   const control::ControllerUnit& unit() const { return unit_; }
-  const EchoLearner& learner() const { return learner_; }
+  /// Downlink offset and loop delay learned from the echoes.
+  const control::DelayEstimator& delay() const { return delay_; }
   /// Seq of the last command produced (0: none yet).
-  std::uint64_t last_command_seq() const { return cmd_seq_; }
+  std::uint64_t last_command_seq() const { return last_seq_; }
+  /// Seq the next command will have.
+  std::uint64_t next_command_seq() const { return next_seq_; }
 
  private:
   void Reject(Counter c, std::int64_t now_us, const std::string& why);
@@ -81,13 +90,14 @@ class PlantSession {
   std::string cmd_topic_, state_topic_;
   proto::Limits limits_;
   control::ControllerUnit unit_;
-  control::ControllerUnit scratch_;  // copy for rollback and horizon planning (no allocation)
+  control::ControllerUnit scratch_;  // copy for rolling back an echo (no allocation)
   std::optional<control::CounterUnwrapper> unwrapper_;
   SeqWindow window_;
-  EchoLearner learner_;
+  control::DelayEstimator delay_;
   PlantCounters counters_;
 
-  std::uint64_t cmd_seq_ = 0;
+  std::uint64_t next_seq_ = 1;  // seq of the next command
+  std::uint64_t last_seq_ = 0;  // seq of the last command, 0 = none yet
   std::uint64_t newest_seq_ = 0;     // seq of the measurement with the newest stamp
   std::int64_t newest_recv_us_ = 0;  // when it was received
   std::uint64_t unit_resyncs_ = 0;   // unit_.counters().resyncs seen so far
