@@ -3,3 +3,26 @@ find_package(benchmark REQUIRED)
 add_executable(aemc-bench-control control_bench.cpp)
 target_link_libraries(aemc-bench-control PRIVATE aemc::control benchmark::benchmark)
 aemc_target_settings(aemc-bench-control)
+
+# aemc-load: N simulated plants over MQTT against aemc-server (docs/results.md, "Daemon load").
+# It spawns mosquitto and aemc-server with the child-process helpers of aemc_test_support.
+if(TARGET aemc_mqtt AND TARGET aemc_proto AND TARGET CLI11::CLI11)
+  if(NOT TARGET aemc_test_support)
+    add_subdirectory(${PROJECT_SOURCE_DIR}/tests/support ${CMAKE_BINARY_DIR}/tests/support)
+  endif()
+  add_executable(aemc-load load.cpp load_mqtt.cpp load_support.cpp)
+  target_link_libraries(aemc-load PRIVATE aemc::proto aemc::mqtt aemc::test_support
+                                          nlohmann_json::nlohmann_json CLI11::CLI11
+                                          Threads::Threads)
+  aemc_target_settings(aemc-load)
+  # --daemon-nodelay: an LD_PRELOAD library that gives the spawned daemon's sockets TCP_NODELAY.
+  add_library(aemc-load-nodelay MODULE load_nodelay.cpp)
+  target_link_libraries(aemc-load-nodelay PRIVATE ${CMAKE_DL_LIBS})
+  set_target_properties(aemc-load-nodelay PROPERTIES
+                        LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+  aemc_target_settings(aemc-load-nodelay)
+  add_dependencies(aemc-load aemc-load-nodelay)
+  if(TARGET aemc-server)
+    add_dependencies(aemc-load aemc-server)  # spawned from the same bin/ by default
+  endif()
+endif()
