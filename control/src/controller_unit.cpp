@@ -106,6 +106,7 @@ void ControllerUnit::Initialize(const MeasurementIn& m) {
   e.state.e_channel_row = row;
   history_.Clear();
   commands_.Clear();
+  dirty_from_us_ = INT64_MAX;
   history_.Insert(0, e);
   reference_.Reset(m.t_us, e.state.x(0));
   last_T_s_ = 0.0;
@@ -161,24 +162,90 @@ void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   next->state.e_channel_row = row;
 }
 
-FeedResult ControllerUnit::Feed(const MeasurementIn& m) {
-  FeedResult r;
-  auto reject = [&](Status s, std::uint64_t* counter) {
-    ++*counter;
-    r.status = s;
-    return r;
+FeedResult ControllerUnit::Feed(const MeasurementIn& m) { return Feed(m, nullptr); }
+
+ControllerUnit::FeedPlan ControllerUnit::CheckFeed(const MeasurementIn& m) const {
+  FeedPlan p;
+  auto reject = [&](Status s, std::uint64_t Counters::*counter) {
+    p.action = FeedPlan::kReject;
+    p.status = s;
+    p.counter = counter;
+    return p;
   };
   if (m.channel < 0 || m.channel >= static_cast<int>(config_.channel_rows.size())) {
-    return reject(Status::kUnknownChannel, &counters_.rejected_unknown_channel);
+    return reject(Status::kUnknownChannel, &Counters::rejected_unknown_channel);
   }
-  if (m.y.size() != 1) return reject(Status::kWrongSize, &counters_.rejected_wrong_size);
-  if (!m.y.allFinite()) return reject(Status::kNonFinite, &counters_.rejected_non_finite);
-
+  if (m.y.size() != 1) return reject(Status::kWrongSize, &Counters::rejected_wrong_size);
+  if (!m.y.allFinite()) return reject(Status::kNonFinite, &Counters::rejected_non_finite);
   if (history_.empty()) {
-    Initialize(m);
-    ++counters_.accepted;
-    return r;
+    p.action = FeedPlan::kInitialize;
+    return p;
   }
+  // A timing reject that completes the run of consecutive ones means the plant clock was
+  // reset: re-initialise from this measurement instead.
+  const auto resync_or = [&](Status s, std::uint64_t Counters::*counter) {
+    if (config_.resync_after_rejects > 0 &&
+        consecutive_time_rejects_ + 1 >= config_.resync_after_rejects) {
+      p.action = FeedPlan::kResync;
+      return p;
+    }
+    reject(s, counter);
+    p.time_reject = true;
+    return p;
+  };
+  const std::int64_t newest = history_.back().t_us;
+  if (m.t_us > newest) {
+    const Status s = CheckInterval(newest, m.t_us, config_.interval);
+    if (s == Status::kIntervalTooLong) return resync_or(s, &Counters::rejected_interval_long);
+    if (s != Status::kOk) return reject(s, &Counters::rejected_stamp);
+    p.action = FeedPlan::kAppend;
+    p.index = history_.size();
+    return p;
+  }
+  // Late or out of order: find its place and check it against both neighbours.
+  const std::size_t i = history_.UpperBound(m.t_us);
+  for (std::size_t k = (i > 0 ? i - 1 : 0); k < history_.size() && k <= i; ++k) {
+    if (history_[k].t_us == m.t_us && history_[k].channel == m.channel) {
+      return reject(Status::kDuplicate, &Counters::duplicates);
+    }
+  }
+  if (i == 0) return resync_or(Status::kTooOld, &Counters::too_old);
+  if (CheckInterval(history_[i - 1].t_us, m.t_us, config_.interval) != Status::kOk ||
+      CheckInterval(m.t_us, history_[i].t_us, config_.interval) != Status::kOk) {
+    return reject(Status::kStampNotIncreasing, &Counters::rejected_stamp);
+  }
+  p.action = FeedPlan::kInsert;
+  p.index = i;
+  return p;
+}
+
+FeedResult ControllerUnit::Feed(const MeasurementIn& m, const EchoIn* echo) {
+  // Check phase: nothing below this line changes state until the verdict is known.
+  const FeedPlan plan = CheckFeed(m);
+  FeedResult r;
+  switch (plan.action) {
+    case FeedPlan::kReject:
+      ++(counters_.*plan.counter);
+      if (plan.time_reject) ++consecutive_time_rejects_;
+      r.status = plan.status;
+      return r;
+    case FeedPlan::kInitialize:
+      Initialize(m);
+      ++counters_.accepted;
+      return r;
+    case FeedPlan::kResync:
+      // The history is cleared: the echo refers to commands that no longer exist.
+      consecutive_time_rejects_ = 0;
+      ++counters_.resyncs;
+      ++counters_.accepted;
+      Initialize(m);
+      return r;
+    case FeedPlan::kAppend:
+    case FeedPlan::kInsert:
+      break;
+  }
+  // Commit phase.
+  if (echo != nullptr) ConfirmApplied(echo->seq, echo->t_us, m.t_us);
   if (dirty_from_us_ != INT64_MAX) {
     // An echo corrected the command history: redo the observer from there first.
     if (dirty_from_us_ < history_.back().t_us) {
@@ -187,64 +254,29 @@ FeedResult ControllerUnit::Feed(const MeasurementIn& m) {
     }
     dirty_from_us_ = INT64_MAX;
   }
-  const auto resync_or = [&](Status s, std::uint64_t* counter) {
-    if (config_.resync_after_rejects > 0 &&
-        ++consecutive_time_rejects_ >= config_.resync_after_rejects) {
-      consecutive_time_rejects_ = 0;
-      ++counters_.resyncs;
-      ++counters_.accepted;
-      Initialize(m);
-      r.status = Status::kOk;
-      return r;
-    }
-    return reject(s, counter);
-  };
-
-  const std::int64_t newest = history_.back().t_us;
-  if (m.t_us > newest) {
-    const Status s = CheckInterval(newest, m.t_us, config_.interval);
-    if (s == Status::kIntervalTooLong) return resync_or(s, &counters_.rejected_interval_long);
-    if (s != Status::kOk) return reject(s, &counters_.rejected_stamp);
-    HistoryEntry e;
-    e.t_us = m.t_us;
-    e.channel = m.channel;
-    e.y = m.y(0);
-    Step(history_.back(), &e);
-    history_.Insert(history_.size(), e);
-    consecutive_time_rejects_ = 0;
-    last_T_s_ = e.T_s;
-    r.T_s = e.T_s;
-    ++counters_.accepted;
-    return r;
-  }
-
-  // Late or out of order: find its place, check it, replay everything after it.
-  const std::size_t i = history_.UpperBound(m.t_us);
-  for (std::size_t k = (i > 0 ? i - 1 : 0); k < history_.size() && k <= i; ++k) {
-    if (history_[k].t_us == m.t_us && history_[k].channel == m.channel) {
-      return reject(Status::kDuplicate, &counters_.duplicates);
-    }
-  }
-  if (i == 0) return resync_or(Status::kTooOld, &counters_.too_old);
-  if (CheckInterval(history_[i - 1].t_us, m.t_us, config_.interval) != Status::kOk ||
-      CheckInterval(m.t_us, history_[i].t_us, config_.interval) != Status::kOk) {
-    return reject(Status::kStampNotIncreasing, &counters_.rejected_stamp);
-  }
   HistoryEntry e;
   e.t_us = m.t_us;
   e.channel = m.channel;
   e.y = m.y(0);
+  consecutive_time_rejects_ = 0;
+  ++counters_.accepted;
+  if (plan.action == FeedPlan::kAppend) {
+    Step(history_.back(), &e);
+    history_.Insert(history_.size(), e);
+    last_T_s_ = e.T_s;
+    r.T_s = e.T_s;
+    return r;
+  }
+  const std::size_t i = plan.index;
   Step(history_[i - 1], &e);
-  std::size_t j = history_.Insert(i, e);
+  const std::size_t j = history_.Insert(i, e);
   for (std::size_t k = j + 1; k < history_.size(); ++k) {
     Step(history_[k - 1], &history_[k]);
     ++r.replay_steps;
   }
-  consecutive_time_rejects_ = 0;
   last_T_s_ = history_.back().T_s;
   r.T_s = history_[j].T_s;
   r.replayed = true;
-  ++counters_.accepted;
   ++counters_.late_replayed;
   return r;
 }

@@ -448,3 +448,122 @@ TEST(EigenReport, AchievedMatchesRequested) {
 
 }  // namespace
 }  // namespace aemc::control
+
+namespace aemc::control {
+namespace {
+
+// Feed(m, &echo) against its definition: confirm, feed, and if the measurement is rejected
+// restore the unit as it was before the confirm (then feed again without the echo so the
+// rejection is counted as it would be). Random sequences mix in-order, late, duplicate,
+// too-old, too-close and too-long measurements with echoes of known, unknown and lost seqs;
+// estimates and the command history's values must agree bit for bit.
+TEST(FeedWithEcho, EqualsConfirmFeedAndRestoreOnReject) {
+  for (EsoKind kind : {EsoKind::kStatic, EsoKind::kDynamic}) {
+    for (std::uint64_t seed : {1u, 2u, 3u, 4u}) {
+      ControllerConfig cfg = MassConfig(kind, Discretization::kZoh, EigenMapping::kExact);
+      cfg.history_capacity = 16;
+      cfg.command_capacity = 32;
+      cfg.resync_after_rejects = 4;
+      ControllerUnit unit(cfg), ref(cfg);
+      std::mt19937_64 rng(seed);
+      std::uniform_int_distribution<int> pick(0, 99);
+      std::uniform_int_distribution<std::int64_t> jit(-8'000, 8'000);
+      std::vector<std::int64_t> stamps;
+      std::vector<std::pair<std::uint64_t, std::int64_t>> sent;  // seq, planned apply time
+      std::int64_t t = 1'000'000;
+      std::uint64_t seq = 0;
+      int rejected = 0, echoes = 0, burst = 0;
+      for (int k = 0; k < 600; ++k) {
+        MeasurementIn m = Meas(t, 0.01 * std::sin(0.1 * k));
+        const int c = pick(rng);
+        if (burst > 0 || (k % 150 == 149 && !stamps.empty())) {  // a plant clock reset
+          burst = burst > 0 ? burst - 1 : cfg.resync_after_rejects - 1;
+          m.t_us = stamps.front() - 5'000'000 + 40'000 * (3 - burst);
+        } else if (stamps.size() < 3 || c < 50) {  // in order
+          t += 40'000 + jit(rng);
+          m.t_us = t;
+        } else if (c < 65) {  // late, between two known stamps
+          const std::size_t i = stamps.size() - 1 - static_cast<std::size_t>(pick(rng) % 5);
+          m.t_us = stamps[i] - 15'000 - jit(rng) / 4;
+        } else if (c < 72) {  // duplicate
+          m.t_us = stamps[stamps.size() - 1 - static_cast<std::size_t>(pick(rng) % 3)];
+        } else if (c < 78) {  // too old
+          m.t_us = stamps.front() - 5'000'000;
+        } else if (c < 84) {  // too close to the newest
+          m.t_us = stamps.back() + 1;
+        } else if (c < 88) {  // interval too long
+          m.t_us = stamps.back() + 3'000'000;
+        } else {
+          t += 40'000;
+          m.t_us = t;
+        }
+        ControllerUnit::EchoIn echo;
+        bool has_echo = !sent.empty() && pick(rng) < 70;
+        if (has_echo) {
+          const int e = pick(rng);
+          if (e < 10) {
+            echo.seq = 1'000'000;  // unknown
+            echo.t_us = m.t_us;
+          } else {
+            // A recent command (or an older one, making newer ones lost), on time or late.
+            const std::size_t back = static_cast<std::size_t>(e % 4);
+            const auto& s = sent[sent.size() - 1 - std::min(back, sent.size() - 1)];
+            echo.seq = s.first;
+            echo.t_us = s.second + (e < 60 ? 0 : 7'000);
+          }
+          ++echoes;
+        }
+        const FeedResult a = unit.Feed(m, has_echo ? &echo : nullptr);
+        const ControllerUnit backup = ref;
+        if (has_echo) ref.ConfirmApplied(echo.seq, echo.t_us, m.t_us);
+        FeedResult b = ref.Feed(m);
+        if (b.status != Status::kOk) {
+          ref = backup;
+          b = ref.Feed(m);
+          ++rejected;
+        }
+        ASSERT_EQ(a.status, b.status) << k;
+        ASSERT_EQ(a.replay_steps, b.replay_steps) << k;
+        ASSERT_EQ(unit.estimate(), ref.estimate()) << "seed " << seed << " step " << k;
+        ASSERT_EQ(unit.counters().resyncs, ref.counters().resyncs) << k;
+        if (a.status == Status::kOk && unit.last_stamp_us() == m.t_us) {
+          if (!stamps.empty() && m.t_us <= stamps.back()) {  // resynced to an earlier clock
+            stamps.clear();
+            sent.clear();
+            t = m.t_us;
+          }
+          stamps.push_back(m.t_us);
+        }
+        if (a.status == Status::kOk && pick(rng) < 80 && unit.initialized()) {
+          CommandRequest req;
+          req.seq = ++seq;
+          req.t_apply_us = unit.last_stamp_us() + 20'000;
+          req.hold_s = 0.04;
+          req.valid_us = pick(rng) < 50 ? 200'000 : 0;
+          if (pick(rng) < 30) {
+            req.horizon_steps = 3;
+            req.horizon_dt_us = 40'000;
+          }
+          const CommandOut ua = unit.CommandAt(req), ub = ref.CommandAt(req);
+          ASSERT_EQ(ua.u, ub.u) << k;
+          sent.emplace_back(req.seq, req.t_apply_us);
+        }
+        ASSERT_EQ(unit.commands().size(), ref.commands().size()) << k;
+        for (std::int64_t q = unit.last_stamp_us() - 600'000; q < unit.last_stamp_us() + 400'000;
+             q += 3'000) {
+          ASSERT_EQ(unit.commands().At(q), ref.commands().At(q)) << k << " at " << q;
+        }
+        ASSERT_EQ(unit.PredictTo(unit.last_stamp_us() + 100'000),
+                  ref.PredictTo(ref.last_stamp_us() + 100'000));
+      }
+      EXPECT_GT(rejected, 100);
+      EXPECT_GT(echoes, 200);
+      EXPECT_GT(unit.counters().echo_replays, 10u);
+      EXPECT_GT(unit.counters().late_replayed, 20u);
+      EXPECT_GT(unit.counters().resyncs, 0u);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace aemc::control

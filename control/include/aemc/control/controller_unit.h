@@ -98,7 +98,18 @@ class ControllerUnit {
   /// @throws std::invalid_argument with the offending field and value.
   explicit ControllerUnit(const ControllerConfig& config);
 
-  /// Feeds one measurement. Never throws; anything but kOk leaves every state untouched.
+  /// The plant's echo carried by a measurement: command `seq` took effect at plant time t_us.
+  struct EchoIn {
+    std::uint64_t seq = 0;
+    std::int64_t t_us = 0;
+  };
+  /// Feeds one measurement together with its echo (nullptr: none). All checks run before
+  /// anything changes: the echo is confirmed (as ConfirmApplied(seq, t_us, m.t_us)) only when
+  /// the measurement is accepted, and a rejected one leaves every state untouched (counters
+  /// aside). On a resync (re-initialisation after consecutive timing rejects) the echo is
+  /// ignored: the command history is cleared. Never throws.
+  FeedResult Feed(const MeasurementIn& m, const EchoIn* echo);
+  /// Feed(m, nullptr).
   FeedResult Feed(const MeasurementIn& m);
 
   /// The command for `req`: the estimate predicted to the apply time (if configured), the
@@ -117,7 +128,8 @@ class ControllerUnit {
                      std::int64_t valid_us = 0);
 
   /// Plant echo: command `seq` took effect at t_us and was in force at sample_t_us.
-  /// Call before Feed() of the measurement that carried the echo: if the echo shows the
+  /// Prefer Feed(m, &echo), which confirms only if the measurement is accepted. Called on its
+  /// own, before Feed() of the measurement that carried the echo: if the echo shows the
   /// plant's inputs differed from what the history assumed (a command lost or late), the next
   /// Feed() first replays the observer from that time.
   void ConfirmApplied(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
@@ -146,10 +158,22 @@ class ControllerUnit {
   };
   EigenReport ReportEigenvalues() const;
   const Counters& counters() const { return counters_; }
+  /// The commands the observer and the predictions assume the plant applies.
+  const CommandHistory& commands() const { return commands_; }
   const ControllerConfig& config() const { return config_; }
   const ReferenceGenerator& reference() const { return reference_; }
 
  private:
+  // What Feed will do with a measurement, decided without changing anything.
+  struct FeedPlan {
+    enum Action : std::uint8_t { kReject, kInitialize, kResync, kAppend, kInsert };
+    Action action = kReject;
+    Status status = Status::kOk;
+    std::uint64_t Counters::*counter = nullptr;  // the reject's counter
+    bool time_reject = false;  // counts towards the resync run
+    std::size_t index = 0;     // history index to insert at
+  };
+  FeedPlan CheckFeed(const MeasurementIn& m) const;
   void Initialize(const MeasurementIn& m);
   // One ESO step from `prev` (at prev.t_us) to measurement (t_us, ch, y).
   void Step(const HistoryEntry& prev, HistoryEntry* next);
