@@ -1,12 +1,5 @@
-# Unit tests of aemc::plant (plant models, impairments, command buffer, configs).
-foreach(t rng disturbance mass rotary link json_config)
-  aemc_add_test(NAME plant_${t}_test LABEL unit SOURCES ${t}_test.cpp LIBS aemc::plant)
-endforeach()
-# Replaces global operator new to prove submit()/at() do not allocate.
-aemc_add_test(NAME plant_command_buffer_test LABEL unit
-  SOURCES command_buffer_test.cpp alloc_counter.cpp LIBS aemc::plant)
-# aemc-plant (issue 5): its logic with an in-process fake transport (unit), and the real binary
-# against a real loopback mosquitto with a scripted command publisher (integration).
+# aemc-plant: its logic with an in-process fake transport (unit), and the real binary against a
+# real loopback mosquitto with a scripted command publisher (integration).
 aemc_add_test(NAME plant_app_test LABEL unit SOURCES app_test.cpp LIBS aemc::plant_app)
 target_compile_definitions(plant_app_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 if(NOT TARGET aemc_test_support)

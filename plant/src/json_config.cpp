@@ -1,4 +1,4 @@
-// Strict JSON readers for the plant_client configs: every error names the field path.
+// Strict JSON readers for the plant library configs: every error names the field path.
 #include "aemc/plant/json_config.h"
 
 #include <cmath>

@@ -1,4 +1,4 @@
-// Sample statistics and confidence bounds shared by the plant_client statistical tests.
+// Sample statistics and confidence bounds shared by the plant library statistical tests.
 #pragma once
 
 #include <cmath>
