@@ -1,6 +1,7 @@
 # aemc_proto: the wire protocol v1 (JSON Schemas in schemas/, strict codec, topic names).
 add_library(aemc_proto
   src/codec.cpp
+  src/codec_fast.cpp
   src/messages.cpp
   src/reject.cpp
   src/topics.cpp)

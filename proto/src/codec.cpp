@@ -655,11 +655,9 @@ std::string encode(const Meas& m) {
 }
 
 std::string encode(const Cmd& c) {
-  json j = {{"v", kVersion},         {"seq", c.seq}, {"in_reply_to", c.in_reply_to},
-            {"t_us", c.t_us},        {"u", c.u},     {"apply_at_us", c.apply_at_us},
-            {"valid_us", c.valid_us}};
-  if (c.horizon) j["horizon"] = {{"dt_us", c.horizon->dt_us}, {"u", c.horizon->u}};
-  return dump(j);
+  std::string out;
+  encode(c, &out);
+  return out;
 }
 
 std::string encode(const Target& t) {

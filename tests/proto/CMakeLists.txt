@@ -20,3 +20,9 @@ set_tests_properties(proto_schema_agreement PROPERTIES LABELS unit TIMEOUT 120)
 aemc_add_test(NAME proto_controller_config_test LABEL unit
   SOURCES controller_config_test.cpp
   LIBS aemc::controller_config)
+
+# The per-message codec paths against the DOM codec; its own program because it counts the
+# heap allocations of the whole process.
+aemc_add_test(NAME proto_codec_fast_test LABEL unit
+  SOURCES codec_fast_test.cpp
+  LIBS aemc::proto)

@@ -37,6 +37,13 @@ DecodeResult<Target> decode_target(std::string_view payload, const Limits& limit
 DecodeResult<State> decode_state(std::string_view payload, const Limits& limits = Limits{});
 DecodeResult<Status> decode_status(std::string_view payload, const Limits& limits = Limits{});
 
+/// decode_meas() into a message the caller keeps between calls: true and *out overwritten (y
+/// reuses its capacity, so no allocation once it holds limits.ny values) when the payload is
+/// accepted; false and *error set (if error != nullptr) when it is rejected, with the same
+/// reason, field and detail as decode_meas(payload, limits), *out then being unspecified but
+/// valid. The per-message form of the server; never throws.
+bool decode_meas(std::string_view payload, const Limits& limits, Meas* out, DecodeError* error);
+
 /// Canonical encoding: compact JSON, keys sorted, integers as JSON integers, doubles in the
 /// shortest form that parses back to the same value, optional fields omitted when not
 /// engaged, and defaulted fields (Meas::ch == 0, Target::Mode::kPosition) omitted.
@@ -52,6 +59,8 @@ std::string encode(const Cmd& c);
 std::string encode(const Target& t);
 std::string encode(const State& s);
 std::string encode(const Status& s);
+/// encode(c) written over *out: no allocation when out's capacity suffices.
+void encode(const Cmd& c, std::string* out);
 
 /// Wire names: "position"/"velocity", "online"/"offline".
 const char* to_string(Target::Mode mode) noexcept;
