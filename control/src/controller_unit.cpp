@@ -360,7 +360,9 @@ CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
   ++counters_.commands;
   CommandEntry e;
   e.seq = req.seq;
-  e.t_us = req.t_apply_us;
+  e.ref_us = req.t_apply_us;
+  e.effect_us = req.t_apply_us;
+  e.on_arrival = req.on_arrival;
   e.u = out.u;
   e.valid_us = req.valid_us;
   e.horizon.resize(model.nu, req.horizon_steps);
@@ -389,11 +391,13 @@ CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
 }
 
 bool ControllerUnit::RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u,
-                                   std::int64_t valid_us) {
+                                   std::int64_t valid_us, bool on_arrival) {
   if (u.size() != config_.model.nu || !u.allFinite() || valid_us < 0) return false;
   CommandEntry e;
   e.seq = seq;
-  e.t_us = t_us;
+  e.ref_us = t_us;
+  e.effect_us = t_us;
+  e.on_arrival = on_arrival;
   e.u = u;
   e.valid_us = valid_us;
   e.horizon.resize(config_.model.nu, 0);

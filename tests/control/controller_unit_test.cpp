@@ -305,7 +305,8 @@ namespace {
 CommandEntry Cmd(std::uint64_t seq, std::int64_t t, double u, std::int64_t valid = 0) {
   CommandEntry e;
   e.seq = seq;
-  e.t_us = t;
+  e.ref_us = t;
+  e.effect_us = t;
   e.u = VecU::Constant(1, u);
   e.valid_us = valid;
   e.horizon.resize(1, 0);
@@ -351,6 +352,75 @@ TEST(CommandHistory, EchoMarksMissingCommandsLostAndRevivesLateOnes) {
   EXPECT_EQ(h.Confirm(2, 2600, 2700), 2000);
   EXPECT_EQ(h.At(2650)(0), 2.0);
   EXPECT_EQ(h.Confirm(99, 0, 0), INT64_MIN);
+}
+
+// A late command keeps the plant's timing: horizon and expiry count from its apply time
+// (reference), the echo moves only the effect time; a command sent on arrival is timed from
+// the echoed arrival. Expected values follow plant::CommandBuffer's stated semantics.
+TEST(CommandHistory, LateCommandKeepsReferenceOnArrivalMovesIt) {
+  auto with_horizon = [](std::uint64_t seq, std::int64_t t, bool on_arrival) {
+    CommandEntry e = Cmd(seq, t, 5.0, 10'000);
+    e.horizon.resize(1, 2);
+    e.horizon << 6.0, 7.0;
+    e.horizon_dt_us = 2000;
+    e.on_arrival = on_arrival;
+    return e;
+  };
+  CommandHistory late(16, 1);
+  late.set_safe(VecU::Constant(1, -1.0));
+  late.Record(with_horizon(1, 1000, false));
+  EXPECT_EQ(late.Confirm(1, 4000, 4000), 1000);  // took effect 3 ms late
+  EXPECT_EQ(late.At(3999)(0), -1.0);  // not yet in force
+  EXPECT_EQ(late.At(4000)(0), 6.0);   // starts at the entry due at 4000 = 1000 + 1.5 dt
+  EXPECT_EQ(late.At(5000)(0), 7.0);   // entry 1 from 1000 + 2 dt
+  EXPECT_EQ(late.At(10'999)(0), 7.0);
+  EXPECT_EQ(late.At(11'000)(0), -1.0);  // expiry from the reference, not from the effect
+  EXPECT_EQ(late.NextChange(4000), 5000);
+  EXPECT_EQ(late.NextChange(5000), 11'000);
+
+  CommandHistory arrival(16, 1);
+  arrival.set_safe(VecU::Constant(1, -1.0));
+  arrival.Record(with_horizon(1, 1000, true));
+  EXPECT_EQ(arrival.Confirm(1, 4000, 4000), 1000);
+  EXPECT_EQ(arrival.At(4000)(0), 5.0);  // timed from the arrival
+  EXPECT_EQ(arrival.At(5999)(0), 5.0);
+  EXPECT_EQ(arrival.At(6000)(0), 6.0);
+  EXPECT_EQ(arrival.At(8000)(0), 7.0);
+  EXPECT_EQ(arrival.At(13'999)(0), 7.0);
+  EXPECT_EQ(arrival.At(14'000)(0), -1.0);
+
+  // Echoed at or after its expiry: the plant rejected it, it is never in force.
+  CommandHistory expired(16, 1);
+  expired.set_safe(VecU::Constant(1, -1.0));
+  expired.Record(Cmd(1, 0, 2.0));
+  expired.Record(with_horizon(2, 1000, false));
+  expired.Confirm(2, 11'000, 12'000);
+  EXPECT_EQ(expired.At(11'000)(0), 2.0);
+}
+
+// Ties at one instant, as on the plant: a command taking effect wins over the expiry of the
+// previous one, and among commands in effect the highest seq wins.
+TEST(CommandHistory, TiesAtOneInstant) {
+  CommandHistory h(16, 1);
+  h.set_safe(VecU::Constant(1, -1.0));
+  h.Record(Cmd(1, 0, 1.0, 1000));
+  h.Record(Cmd(2, 1000, 2.0, 1000));
+  EXPECT_EQ(h.At(999)(0), 1.0);
+  EXPECT_EQ(h.At(1000)(0), 2.0);  // takes effect exactly at the previous one's expiry
+  EXPECT_EQ(h.At(2000)(0), -1.0);
+  // Seq 4 confirmed at 3000, seq 3 (lower) late at the same instant: 4 is in force.
+  h.Record(Cmd(3, 2500, 3.0));
+  h.Record(Cmd(4, 3000, 4.0));
+  h.Confirm(3, 3000, 3000);
+  h.Confirm(4, 3000, 3000);
+  EXPECT_EQ(h.At(2999)(0), -1.0);
+  EXPECT_EQ(h.At(3000)(0), 4.0);
+  // A lower seq taking effect after a higher one expired stays superseded: safe.
+  CommandHistory g(16, 1);
+  g.set_safe(VecU::Constant(1, -1.0));
+  g.Record(Cmd(2, 0, 2.0, 1000));
+  g.Record(Cmd(1, 1500, 1.0));
+  EXPECT_EQ(g.At(1500)(0), -1.0);
 }
 
 // An echo revealing a lost command makes the observer redo its steps with the inputs the plant

@@ -81,6 +81,11 @@ struct CommandRequest {
   std::int64_t valid_us = 0;      ///< validity after t_apply (0 = never expires)
   int horizon_steps = 0;          ///< 0..kMaxHorizon future commands, dt apart
   std::int64_t horizon_dt_us = 0; ///< > 0 when horizon_steps > 0
+  /// Sent with apply_at = 0: the plant times horizon and validity from its arrival, which the
+  /// echo tells (ConfirmApplied then moves the reference time too); t_apply_us is the
+  /// expected arrival. Otherwise t_apply_us is the plant's reference time and an echo only
+  /// moves the effect time (a late command keeps its planned horizon and expiry times).
+  bool on_arrival = false;
 };
 
 struct CommandOut {
@@ -123,9 +128,9 @@ class ControllerUnit {
 
   /// Records a command that someone else decided (an open-loop schedule, a fallback the plant
   /// applies): the observer and predictions use it from t_us on. Returns false (untouched) for
-  /// a wrong size or a non-finite value.
+  /// a wrong size or a non-finite value. on_arrival as in CommandRequest.
   bool RecordCommand(std::uint64_t seq, std::int64_t t_us, const VecU& u,
-                     std::int64_t valid_us = 0);
+                     std::int64_t valid_us = 0, bool on_arrival = false);
 
   /// Plant echo: command `seq` took effect at t_us and was in force at sample_t_us.
   /// Prefer Feed(m, &echo), which confirms only if the measurement is accepted. Called on its

@@ -45,23 +45,36 @@ inline constexpr int kMaxHorizon = 32;
 using HorizonMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor,
                                  kMaxInputs, kMaxHorizon>;
 
-/// A command as the plant will use it: u from its apply time, then horizon entry i from
-/// apply + (i + 1) dt while no newer command has taken effect, the last value held until
-/// apply + valid, then the safe command (architecture.md section 3, plant command buffer).
+/// A command as the plant's command buffer uses it. The plant times everything from the
+/// reference time r (the command's apply_at, or its arrival when sent with apply_at = 0,
+/// "on arrival") and applies it from the effect time max(arrival, r):
+/// - in force from effect_us while no command with a higher seq has taken effect;
+/// - value u, then horizon entry i from r + (i + 1) dt (a late command starts at the entry due
+///   at its effect time), the last value held until r + valid, then the safe command;
+/// - a command whose effect time is at or after r + valid is never in force (the plant
+///   rejects it as expired on arrival).
+/// Planned (unconfirmed) commands are assumed to arrive in time: effect_us = ref_us.
 struct CommandEntry {
   enum class State : std::uint8_t { kPlanned, kConfirmed, kLost };
   std::uint64_t seq = 0;
-  std::int64_t t_us = 0;        ///< plant time it takes effect
+  std::int64_t ref_us = 0;      ///< plant reference time r: horizon and expiry count from it
+  std::int64_t effect_us = 0;   ///< plant time it takes effect (>= ref_us on a real plant)
   VecU u;
   HorizonMat horizon;           ///< nu x H, H may be 0
   std::int64_t horizon_dt_us = 0;
   std::int64_t valid_us = 0;    ///< 0 = never expires
+  /// Sent with apply_at = 0: the plant's reference time is its arrival, which only the echo
+  /// tells, so Confirm moves ref_us too (otherwise only effect_us moves).
+  bool on_arrival = false;
   State state = State::kPlanned;
 };
 
-/// Commands sorted by apply time (and seq): the value in force at t is that of the newest
-/// non-lost command with apply time <= t, per the entry semantics above. Unconfirmed commands
-/// are assumed to arrive and apply at their planned time until an echo says otherwise.
+/// Commands sorted by effect time (and seq): the value in force at t is that of the command
+/// with the highest seq among the non-lost ones with effect time <= t (and not expired on
+/// arrival), per the entry semantics above; the safe command before the first and after its
+/// expiry. At one instant a command taking effect wins over the expiry of the previous one.
+/// Unconfirmed commands are assumed to apply at their planned time until an echo says
+/// otherwise.
 class CommandHistory {
  public:
   CommandHistory(std::size_t capacity, int nu);
@@ -70,11 +83,13 @@ class CommandHistory {
   const CommandEntry& operator[](std::size_t i) const { return entries_[i]; }
   void set_safe(const VecU& u) { safe_ = u; }
 
-  /// Adds a command. Older planned commands due at or after its apply time would be
-  /// superseded on the plant (a higher seq took effect first) and are dropped.
+  /// Adds a command (effect_us as planned, normally ref_us). Older planned commands due at or
+  /// after its effect time would be superseded on the plant (a higher seq took effect first)
+  /// and are dropped.
   void Record(const CommandEntry& e);
   /// Echo: command `seq` took effect at `t_us` and was in force at the plant's sample
-  /// `sample_t_us`. Newer commands planned before the sample had not taken effect by then
+  /// `sample_t_us`. Its effect time becomes t_us; its reference time too if it was sent on
+  /// arrival (else it stays the planned apply time, as on the plant). Newer commands planned before the sample had not taken effect by then
   /// (lost, or late): they are marked lost, and revived with their real time if a later echo
   /// confirms them. Returns the earliest plant time whose input changed (INT64_MAX if none),
   /// or INT64_MIN if `seq` is unknown.
