@@ -15,13 +15,6 @@ if(TARGET aemc_mqtt AND TARGET aemc_proto AND TARGET CLI11::CLI11)
                                           nlohmann_json::nlohmann_json CLI11::CLI11
                                           Threads::Threads)
   aemc_target_settings(aemc-load)
-  # --daemon-nodelay: an LD_PRELOAD library that gives the spawned daemon's sockets TCP_NODELAY.
-  add_library(aemc-load-nodelay MODULE load_nodelay.cpp)
-  target_link_libraries(aemc-load-nodelay PRIVATE ${CMAKE_DL_LIBS})
-  set_target_properties(aemc-load-nodelay PROPERTIES
-                        LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
-  aemc_target_settings(aemc-load-nodelay)
-  add_dependencies(aemc-load aemc-load-nodelay)
   if(TARGET aemc-server)
     add_dependencies(aemc-load aemc-server)  # spawned from the same bin/ by default
   endif()

@@ -26,3 +26,13 @@ aemc_add_test(NAME proto_controller_config_test LABEL unit
 aemc_add_test(NAME proto_codec_fast_test LABEL unit
   SOURCES codec_fast_test.cpp
   LIBS aemc::proto)
+
+# The Paho transport against a real mosquitto (socket options, reconnects).
+if(TARGET aemc_mqtt)
+  if(NOT TARGET aemc_test_support)
+    add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../support ${CMAKE_BINARY_DIR}/tests/support)
+  endif()
+  aemc_add_test(NAME proto_paho_transport_test LABEL integration TIMEOUT 90
+    SOURCES paho_transport_test.cpp
+    LIBS aemc::mqtt aemc::test_support)
+endif()

@@ -2,7 +2,9 @@
 // subscribe and publish calls made from them are Paho's non-blocking async requests.
 #include "aemc/mqtt/paho_transport.h"
 
+#include <MQTTAsync.h>
 #include <mqtt/async_client.h>
+#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <atomic>
@@ -12,6 +14,8 @@
 #include <thread>
 #include <utility>
 #include <vector>
+
+#include "broker_socket.h"
 
 namespace aemc::mqtt {
 
@@ -107,6 +111,69 @@ namespace {
   return msg;
 }
 
+// Paho's bound on publishes queued in the client (sent or not: MQTTAsync_send counts its
+// command queue whether connected or not) must stay above ours, or it refuses publishes while
+// connected with MQTTASYNC_MAX_BUFFERED_MESSAGES. The margin is for the status messages that
+// do not take a slot (online status, final message).
+constexpr std::size_t kPahoBufferMargin = 64;
+
+::mqtt::create_options CreateOptions(const ClientOptions& o) {
+  ::mqtt::create_options c(MQTTVERSION_5);
+  c.set_max_buffered_messages(static_cast<int>(o.max_inflight + kPahoBufferMargin));
+  // A stale command is worse than none: nothing is queued while disconnected.
+  c.set_send_while_disconnected(false);
+  return c;
+}
+
+// Refused publishes and failed deliveries, logged at most once per second per reason with a
+// count of the ones in between. Off the hot path: only failures take its lock.
+class RefusalLog {
+ public:
+  explicit RefusalLog(std::string client_id) : client_id_(std::move(client_id)) {}
+
+  /// `code`: Paho's return code (< 0), or one of ours (kOwn*).
+  void Report(int code, const char* what, const std::string& topic) {
+    const auto now = std::chrono::steady_clock::now();
+    std::lock_guard<std::mutex> lock(mu_);
+    Slot* slot = nullptr;
+    for (Slot& s : slots_) {
+      if (s.code == code) slot = &s;
+    }
+    if (slot == nullptr) {
+      slots_.push_back(Slot{code, now, 0});
+      slot = &slots_.back();
+    }
+    if (now < slot->next) {
+      ++slot->suppressed;
+      return;
+    }
+    spdlog::warn("{}: {} on {} (code {}: {}){}", client_id_, what, topic, code, Meaning(code),
+                 slot->suppressed > 0
+                     ? fmt::format("; {} more like it in the last second", slot->suppressed)
+                     : std::string());
+    slot->suppressed = 0;
+    slot->next = now + std::chrono::seconds(1);
+  }
+
+  static constexpr int kOwnBackpressure = 1;
+
+ private:
+  struct Slot {
+    int code;
+    std::chrono::steady_clock::time_point next;
+    std::uint64_t suppressed;
+  };
+  static const char* Meaning(int code) {
+    if (code == kOwnBackpressure) return "max_inflight publishes not yet completed";
+    const char* s = MQTTAsync_strerror(code);
+    return s != nullptr ? s : "unknown";
+  }
+
+  const std::string client_id_;
+  std::mutex mu_;
+  std::vector<Slot> slots_;
+};
+
 // In-flight publishes are counted per connection generation in one atomic word
 // (generation << 32 | count): a connect starts a new generation at zero, so completions that
 // the library never reports for a dead connection cannot leak slots.
@@ -118,7 +185,9 @@ class PahoTransport final : public Transport {
       : options_((options.Validate(), options)),
         publish_listener_(this),
         subscribe_listener_(this),
-        client_(options_.uri, options_.client_id, ::mqtt::create_options(MQTTVERSION_5)) {
+        client_(options_.uri, options_.client_id, CreateOptions(options_)),
+        refusals_(options_.client_id) {
+    nodelay_ = options_.tcp_nodelay && detail::ParseBrokerEndpoint(options_.uri, &endpoint_);
     BuildConnectOptions();
     client_.set_connected_handler([this](const std::string& cause) { OnConnected(cause); });
     client_.set_connection_lost_handler([this](const std::string& cause) { OnLost(cause); });
@@ -128,7 +197,10 @@ class PahoTransport final : public Transport {
     client_.set_message_callback([this](::mqtt::const_message_ptr m) { OnMessage(m); });
   }
 
-  ~PahoTransport() override { Stop(std::nullopt, std::chrono::milliseconds(1000)); }
+  ~PahoTransport() override {
+    Stop(std::nullopt, std::chrono::milliseconds(1000));
+    detail::ReleaseConnection(this);
+  }
 
   void SetMessageHandler(MessageHandler handler) override { on_message_ = std::move(handler); }
   void SetConnectionHandler(ConnectionHandler handler) override {
@@ -173,6 +245,7 @@ class PahoTransport final : public Transport {
     std::uint32_t gen = 0;
     if (!AcquireSlot(&gen)) {
       ++c_backpressure_;
+      refusals_.Report(RefusalLog::kOwnBackpressure, "publish refused", message.topic);
       return PublishResult::kBackpressure;
     }
     try {
@@ -180,9 +253,16 @@ class PahoTransport final : public Transport {
                       publish_listener_);
     } catch (const ::mqtt::exception& e) {
       ReleaseSlot(gen);
-      if (e.get_return_code() == MQTTASYNC_DISCONNECTED) {
+      const int rc = e.get_return_code();
+      if (rc == MQTTASYNC_DISCONNECTED) {
+        // The connection went down under us: the loss is logged once, not each publish.
         ++c_not_connected_;
         return PublishResult::kNotConnected;
+      }
+      refusals_.Report(rc, "publish refused by Paho", message.topic);
+      if (rc == MQTTASYNC_MAX_BUFFERED_MESSAGES || rc == MQTTASYNC_MAX_MESSAGES_INFLIGHT) {
+        ++c_backpressure_;
+        return PublishResult::kBackpressure;
       }
       ++c_error_;
       return PublishResult::kError;
@@ -217,6 +297,7 @@ class PahoTransport final : public Transport {
       // Shutting down anyway: the broker fires the will if the disconnect did not get through.
     }
     connected_ = false;
+    detail::ReleaseConnection(this);
     try {
       client_.disable_callbacks();
     } catch (const ::mqtt::exception&) {
@@ -235,6 +316,7 @@ class PahoTransport final : public Transport {
     c.connection_losses = c_losses_.load();
     c.connect_failures = c_connect_failures_.load();
     c.subscribe_failures = c_subscribe_failures_.load();
+    c.nodelay_failures = c_nodelay_failures_.load();
     return c;
   }
 
@@ -246,6 +328,7 @@ class PahoTransport final : public Transport {
     void on_failure(const ::mqtt::token& tok) override {
       ++t_->c_delivery_failures_;
       t_->ReleaseSlot(Gen(tok));
+      t_->refusals_.Report(tok.get_return_code(), "delivery failed", "a publish");
     }
 
    private:
@@ -347,6 +430,11 @@ class PahoTransport final : public Transport {
       online = online_;
     }
     ++c_connects_;
+    if (nodelay_ && detail::SetNoDelayOnNewConnection(this, endpoint_) == 0) {
+      ++c_nodelay_failures_;
+      spdlog::warn("{}: could not set TCP_NODELAY on the connection to {}", options_.client_id,
+                   options_.uri);
+    }
     for (const auto& s : subs) SubscribeOne(s.first, s.second);
     if (online) Publish(*online);
     cv_.notify_all();
@@ -358,6 +446,7 @@ class PahoTransport final : public Transport {
       std::lock_guard<std::mutex> lock(mu_);
       if (!connected_.exchange(false)) return;  // connection-lost and disconnected both fire
     }
+    detail::ReleaseConnection(this);
     ++c_losses_;
     if (on_connection_ && !stopping_.load()) on_connection_(false, cause);
   }
@@ -399,6 +488,9 @@ class PahoTransport final : public Transport {
   PublishListener publish_listener_;
   SubscribeListener subscribe_listener_;
   ::mqtt::async_client client_;
+  RefusalLog refusals_;
+  bool nodelay_ = false;
+  detail::BrokerEndpoint endpoint_;
   ::mqtt::connect_options connect_options_;
   MessageHandler on_message_;
   ConnectionHandler on_connection_;
@@ -415,7 +507,7 @@ class PahoTransport final : public Transport {
 
   std::atomic<std::uint64_t> c_published_{0}, c_not_connected_{0}, c_backpressure_{0}, c_error_{0},
       c_delivery_failures_{0}, c_received_{0}, c_connects_{0}, c_losses_{0}, c_connect_failures_{0},
-      c_subscribe_failures_{0};
+      c_subscribe_failures_{0}, c_nodelay_failures_{0};
 };
 
 }  // namespace

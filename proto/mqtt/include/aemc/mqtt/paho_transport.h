@@ -35,7 +35,13 @@ struct ClientOptions {
   /// Last will, normally the retained "offline" status.
   std::optional<Message> will;
   /// Publishes handed over and not yet completed; beyond it Publish() drops (kBackpressure).
+  /// Paho's own bound on queued publishes (max_buffered_messages, 100 by default, which
+  /// refused publishes while connected) is set above it, so this one is the bound in force.
   std::size_t max_inflight = 4096;
+  /// TCP_NODELAY on the broker connection, set on every connect: without it a command waits
+  /// for the ACK of the previous segment (Nagle) that the broker delays (delayed ACK), up to
+  /// 40 ms on Linux. Only for tcp:// and ssl:// style uris (ws:// too: the same socket).
+  bool tcp_nodelay = true;
 
   /// Throws std::invalid_argument naming the member and its value when a member is out of
   /// range or inconsistent (TLS for a tcp:// uri, a password without a username, ...).

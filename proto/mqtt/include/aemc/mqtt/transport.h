@@ -25,7 +25,7 @@ struct Message {
 enum class PublishResult : std::uint8_t {
   kOk,            ///< handed to the client library (QoS 0: sent at most once)
   kNotConnected,  ///< no connection at the moment; dropped
-  kBackpressure,  ///< ClientOptions::max_inflight publishes still in flight; dropped
+  kBackpressure,  ///< too many publishes still in flight (ours or the library's bound); dropped
   kError,         ///< refused by the client library (bad topic, QoS, too large); dropped
 };
 
@@ -44,6 +44,7 @@ struct TransportCounters {
   std::uint64_t connection_losses = 0;
   std::uint64_t connect_failures = 0;    ///< failed attempts of the initial connect
   std::uint64_t subscribe_failures = 0;  ///< refused (re)subscriptions
+  std::uint64_t nodelay_failures = 0;    ///< connects whose socket did not get TCP_NODELAY
 };
 
 /// A connection to one broker. Publish(), connected() and counters() are thread-safe; the

@@ -1,0 +1,138 @@
+// The Paho transport against a real mosquitto: TCP_NODELAY on the broker connection's socket
+// after the first connect and after a reconnect, with one and with several connections to the
+// same broker in the process.
+#include <dirent.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "aemc/mqtt/paho_transport.h"
+#include "aemc/test/mosquitto_broker.h"
+
+namespace aemc::mqtt {
+namespace {
+
+using std::chrono::milliseconds;
+using std::chrono::seconds;
+
+// TCP_NODELAY of every socket of this process connected to 127.0.0.1:port, found independently
+// of the transport (from the kernel's side: getpeername, getsockopt).
+std::vector<int> NoDelayOfSocketsTo(int port) {
+  std::vector<int> out;
+  DIR* dir = ::opendir("/proc/self/fd");
+  if (dir == nullptr) return out;
+  while (const dirent* e = ::readdir(dir)) {
+    if (e->d_name[0] < '0' || e->d_name[0] > '9') continue;
+    const int fd = std::atoi(e->d_name);
+    struct stat st {};
+    if (::fstat(fd, &st) != 0 || !S_ISSOCK(st.st_mode)) continue;
+    sockaddr_in peer{};
+    socklen_t len = sizeof peer;
+    if (::getpeername(fd, reinterpret_cast<sockaddr*>(&peer), &len) != 0) continue;
+    if (peer.sin_family != AF_INET || ntohs(peer.sin_port) != port) continue;
+    int on = -1;
+    socklen_t olen = sizeof on;
+    if (::getsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &on, &olen) != 0) continue;
+    out.push_back(on != 0 ? 1 : 0);
+  }
+  ::closedir(dir);
+  return out;
+}
+
+std::unique_ptr<Transport> Connected(const test::MosquittoBroker& b, const std::string& id) {
+  ClientOptions o;
+  o.uri = b.uri();
+  o.client_id = id;
+  o.reconnect_min_s = 1;
+  o.reconnect_max_s = 1;
+  auto t = MakePahoTransport(o);
+  t->Start();
+  EXPECT_TRUE(t->WaitConnected(seconds(10)));
+  return t;
+}
+
+// Waits until `n` sockets to the broker exist and all have TCP_NODELAY (the connected callback
+// sets it right after WaitConnected can return).
+bool AllNoDelay(int port, std::size_t n) {
+  for (int k = 0; k < 200; ++k) {
+    const auto s = NoDelayOfSocketsTo(port);
+    bool all = s.size() == n;
+    for (int v : s) all = all && v == 1;
+    if (all) return true;
+    std::this_thread::sleep_for(milliseconds(10));
+  }
+  return false;
+}
+
+TEST(PahoTransport, SetsTcpNoDelayOnConnectAndReconnect) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  auto t = Connected(broker, "nodelay-1");
+  EXPECT_TRUE(AllNoDelay(broker.port(), 1)) << "TCP_NODELAY not set after the first connect";
+  broker.Kill();
+  std::this_thread::sleep_for(milliseconds(300));
+  broker.Start();
+  for (int k = 0; k < 120 && t->counters().connects < 2; ++k) {
+    std::this_thread::sleep_for(milliseconds(100));
+  }
+  ASSERT_GE(t->counters().connects, 2u) << "no reconnect";
+  EXPECT_TRUE(AllNoDelay(broker.port(), 1)) << "TCP_NODELAY not set after the reconnect";
+  EXPECT_EQ(t->counters().nodelay_failures, 0u);
+  t->Stop(std::nullopt, seconds(2));
+}
+
+TEST(PahoTransport, SetsTcpNoDelayWithSeveralConnectionsToTheSameBroker) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  std::vector<std::unique_ptr<Transport>> ts;
+  for (int k = 0; k < 3; ++k) ts.push_back(Connected(broker, "nodelay-w" + std::to_string(k)));
+  EXPECT_TRUE(AllNoDelay(broker.port(), 3));
+  // One goes away and comes back: its new socket gets it too, the others keep theirs.
+  ts[1]->Stop(std::nullopt, seconds(2));
+  ts[1] = Connected(broker, "nodelay-w1");
+  EXPECT_TRUE(AllNoDelay(broker.port(), 3));
+  for (auto& t : ts) EXPECT_EQ(t->counters().nodelay_failures, 0u);
+}
+
+// Paho's default bound of 100 queued publishes refused bursts while connected (N=300 plants
+// answered at once); the transport sizes it above max_inflight, so only its own bound refuses.
+TEST(PahoTransport, ABurstWhileConnectedIsNotRefused) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  auto t = Connected(broker, "burst");
+  int ok = 0;
+  for (int k = 0; k < 1000; ++k) {
+    ok += t->Publish("x/burst", std::string(200, 'x'), 0, false) == PublishResult::kOk;
+  }
+  EXPECT_EQ(ok, 1000);
+  const TransportCounters c = t->counters();
+  EXPECT_EQ(c.publish_backpressure, 0u);
+  EXPECT_EQ(c.publish_error, 0u);
+  t->Stop(std::nullopt, seconds(3));
+}
+
+TEST(PahoTransport, NoDelayCanBeTurnedOff) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  ClientOptions o;
+  o.uri = broker.uri();
+  o.client_id = "nodelay-off";
+  o.tcp_nodelay = false;
+  auto t = MakePahoTransport(o);
+  t->Start();
+  ASSERT_TRUE(t->WaitConnected(seconds(10)));
+  std::this_thread::sleep_for(milliseconds(100));
+  EXPECT_EQ(NoDelayOfSocketsTo(broker.port()), std::vector<int>{0});
+}
+
+}  // namespace
+}  // namespace aemc::mqtt
