@@ -73,6 +73,18 @@ bool CommandBuffer::valid(const Command& cmd) const {
   return true;
 }
 
+bool CommandBuffer::valid(const CommandView& cmd) const {
+  if (cmd.nu != config_.nu || cmd.u == nullptr) return false;
+  if (!std::all_of(cmd.u, cmd.u + cmd.nu, [](double x) { return std::isfinite(x); })) return false;
+  if (cmd.apply_at_us < 0 || cmd.valid_us <= 0) return false;
+  if (cmd.horizon_len > config_.max_horizon) return false;
+  if (cmd.horizon_len > 0 && cmd.horizon == nullptr) return false;
+  if (cmd.horizon_dt_us < 0 || (cmd.horizon_len > 0 && cmd.horizon_dt_us == 0)) return false;
+  const double* h_end = cmd.horizon + cmd.horizon_len * cmd.nu;
+  return cmd.horizon_len == 0 ||
+         std::all_of(cmd.horizon, h_end, [](double x) { return std::isfinite(x); });
+}
+
 std::int64_t CommandBuffer::entry_time(const Slot& s, std::size_t index) const {
   return detail::saturating_add(s.ref_us,
                                 detail::saturating_mul(static_cast<std::int64_t>(index), s.dt_us));
@@ -181,24 +193,41 @@ const std::vector<double>& CommandBuffer::at(std::int64_t t_us) {
 
 SubmitResult CommandBuffer::submit(const Command& cmd, std::int64_t arrival_us) {
   advance(arrival_us);
-  const std::int64_t arrival = now_us_;
   if (!valid(cmd)) {
     ++counters_.invalid;
     return SubmitResult::kInvalid;
   }
-  if (has_accepted_ && cmd.seq <= highest_seq_) {
+  return accept(cmd.seq, cmd.apply_at_us, cmd.u.data(), cmd.horizon_dt_us, cmd.horizon_u.size(),
+                cmd.valid_us, now_us_, [&](std::size_t i) { return cmd.horizon_u[i].data(); });
+}
+
+SubmitResult CommandBuffer::submit(const CommandView& cmd, std::int64_t arrival_us) {
+  advance(arrival_us);
+  if (!valid(cmd)) {
+    ++counters_.invalid;
+    return SubmitResult::kInvalid;
+  }
+  return accept(cmd.seq, cmd.apply_at_us, cmd.u, cmd.horizon_dt_us, cmd.horizon_len,
+                cmd.valid_us, now_us_, [&](std::size_t i) { return cmd.horizon + i * cmd.nu; });
+}
+
+template <typename Entry>
+SubmitResult CommandBuffer::accept(std::uint64_t seq, std::int64_t apply_at_us, const double* u,
+                                   std::int64_t dt_us, std::size_t horizon_len,
+                                   std::int64_t valid_us, std::int64_t arrival, Entry entry) {
+  if (has_accepted_ && seq <= highest_seq_) {
     ++counters_.stale;
     return SubmitResult::kStale;
   }
-  const std::int64_t ref = cmd.apply_at_us != 0 ? cmd.apply_at_us : arrival;
-  const std::int64_t expiry = detail::saturating_add(ref, cmd.valid_us);
+  const std::int64_t ref = apply_at_us != 0 ? apply_at_us : arrival;
+  const std::int64_t expiry = detail::saturating_add(ref, valid_us);
   if (arrival >= expiry) {
     ++counters_.expired;
     return SubmitResult::kExpired;
   }
   ++counters_.accepted;
   has_accepted_ = true;
-  highest_seq_ = cmd.seq;
+  highest_seq_ = seq;
 
   std::size_t free = slots_.size();
   if (pending() >= config_.max_pending) {  // full: drop the least recent waiting command
@@ -217,18 +246,19 @@ SubmitResult CommandBuffer::submit(const Command& cmd, std::int64_t arrival_us) 
     }
   }
   Slot& s = slots_[free];
-  s.seq = cmd.seq;
+  s.seq = seq;
   s.ref_us = ref;
   s.effect_us = std::max(arrival, ref);
   s.expiry_us = expiry;
-  s.dt_us = cmd.horizon_dt_us;
-  s.horizon_len = cmd.horizon_u.size();
-  s.late = cmd.apply_at_us != 0 && arrival > cmd.apply_at_us;
+  s.dt_us = dt_us;
+  s.horizon_len = horizon_len;
+  s.late = apply_at_us != 0 && arrival > apply_at_us;
   s.pending = true;
-  std::copy(cmd.u.begin(), cmd.u.end(), s.values.begin());
+  const auto nu = static_cast<std::ptrdiff_t>(config_.nu);
+  std::copy(u, u + nu, s.values.begin());
   for (std::size_t i = 0; i < s.horizon_len; ++i) {
-    std::copy(cmd.horizon_u[i].begin(), cmd.horizon_u[i].end(),
-              s.values.begin() + static_cast<std::ptrdiff_t>((i + 1) * config_.nu));
+    const double* row = entry(i);
+    std::copy(row, row + nu, s.values.begin() + static_cast<std::ptrdiff_t>(i + 1) * nu);
   }
   process(arrival);  // takes effect now if due now
   return SubmitResult::kAccepted;

@@ -1,5 +1,6 @@
-// Event-driven simulation: plant sampling, uplink and downlink impairments, controller,
-// plant-side command buffer; metrics from the true state against the reference profile.
+// Event-driven simulation: plant sampling, uplink and downlink impairments, controller, and
+// the plant side of the loop as a loop::PlantStation; metrics from the true state against the
+// reference profile.
 #include "aemc/sim/runner.h"
 
 #include <algorithm>
@@ -10,7 +11,7 @@
 #include <ostream>
 #include <queue>
 
-#include "aemc/plant/command_buffer.h"
+#include "aemc/loop/plant_station.h"
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rotary.h"
@@ -51,6 +52,31 @@ struct Stats {
     ++n;
   }
   double Rms() const { return n ? std::sqrt(sum2 / static_cast<double>(n)) : kNaN; }
+};
+
+// The mass as the station's model: integrated to each change of the force.
+class MassModel : public loop::PlantModel {
+ public:
+  explicit MassModel(plant::MassPlant& p) : p_(p) {}
+  void AdvanceTo(std::int64_t t_us) override { p_.advance_to(t_us); }
+  void SetInput(const std::vector<double>& u) override { p_.set_force(u[0]); }
+
+ private:
+  plant::MassPlant& p_;
+};
+
+// The rotary plant as the station's model. The run loop integrates it itself, encoder event by
+// encoder event, and stops it at every station event (NextEventUs()), so the plant is already
+// at the station's time whenever the station calls; the torque then acts from that exact
+// instant (at an edge: the eq. 22 synchronisation).
+class RotaryModel : public loop::PlantModel {
+ public:
+  explicit RotaryModel(plant::RotaryPlant& p) : p_(p) {}
+  void AdvanceTo(std::int64_t) override {}
+  void SetInput(const std::vector<double>& u) override { p_.set_torque(u[0]); }
+
+ private:
+  plant::RotaryPlant& p_;
 };
 
 }  // namespace
@@ -105,12 +131,17 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   plant::MassPlant mass_plant(mc);
   plant::RotaryPlant rotary_plant(rc);
   plant::Link uplink(up), downlink(down);
-  plant::CommandBufferConfig bc = s.command_buffer;
-  bc.nu = 1;
-  plant::CommandBuffer buffer(bc);
   plant::Rng sampling_rng(Mix(opt.seed, 5) ^ s.sampling_seed);
 
   const std::int64_t off = s.plant_clock_offset_us;  // plant clock = sim clock + off
+  MassModel mass_model(mass_plant);
+  RotaryModel rotary_model(rotary_plant);
+  loop::StationConfig station_config;
+  station_config.buffer = s.command_buffer;
+  station_config.buffer.nu = 1;
+  station_config.clock_offset_us = off;
+  loop::PlantStation station(station_config,
+                             mass ? static_cast<loop::PlantModel*>(&mass_model) : &rotary_model);
   const std::int64_t end_us = static_cast<std::int64_t>(std::llround(s.duration_s * 1e6));
 
   std::priority_queue<Event, std::vector<Event>, std::greater<Event>> q;
@@ -136,7 +167,6 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   std::map<std::uint64_t, double> truth_at_seq;
   std::vector<std::int64_t> delivered_stamps;
   std::vector<bool> delivered_seen;
-  std::uint64_t next_seq = 1;
   double last_change_s = 0.0;
   bool first_step_seen = false;
   double step_start_s = 0, step_target = 0, step_size = 0, settled_since = kNaN;
@@ -144,20 +174,11 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   std::uint64_t cmds_sent = 0;
   bool finite = true;
 
-  auto apply_buffer = [&](std::int64_t t_sim) {
-    const std::vector<double>& u = buffer.at(t_sim + off);
-    if (mass) {
-      mass_plant.advance_to(t_sim);
-      mass_plant.set_force(u[0]);
-    }
-    return u[0];
-  };
-
   auto send_command = [&](const std::optional<CmdPacket>& c, std::int64_t t_sim) {
     if (!c) return;
     ++cmds_sent;
-    if (!mass) {  // rotary: no network, the command acts at the tick (eq. 22)
-      rotary_plant.set_torque(c->u);
+    if (!mass) {  // rotary: no network, the command arrives and acts at the tick (eq. 22)
+      station.OnCommand(*c, t_sim);
       return;
     }
     const std::size_t i = cmd_store.size();
@@ -225,28 +246,37 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   auto wall_last = wall0;
   std::int64_t now = 0;
   while (now <= end_us) {
-    // Next event: the queue, or the plant's own encoder events (rotary), or a buffer change.
+    // Next event: the queue, or a change of the command in force (the station's own events:
+    // a pending command taking effect, a horizon step, an expiry), or the plant's own encoder
+    // events (rotary).
     std::int64_t t_next = q.empty() ? end_us + 1 : q.top().t_us;
+    const std::int64_t station_next = station.NextEventUs();
     if (mass) {
-      const std::int64_t bc_next = buffer.next_change_us();
-      if (bc_next != INT64_MAX && bc_next - off < t_next && bc_next - off >= now) {
-        now = bc_next - off;
-        apply_buffer(now);
+      if (station_next < t_next && station_next >= now) {
+        now = station_next;
+        station.Advance(now);
         continue;
       }
     } else {
-      const auto ev = rotary_plant.next_event(std::min(t_next, end_us));
+      const std::int64_t limit = std::min({t_next, end_us, station_next});
+      const auto ev = rotary_plant.next_event(limit);
       if (ev) {
         now = ev->t_us;
         const plant::RotaryState st = rotary_plant.true_state();
-        MeasPacket m;
-        m.seq = next_seq++;
-        m.has_ticks = true;
-        m.ticks = ev->raw_counter;
-        m.y = ev->y_rad;
+        MeasPacket m = station.SampleTicks(now, ev->raw_counter,
+                                           control::VecY::Constant(1, ev->y_rad));
+        // No network and no clock of its own beyond the encoder timer: the paper's rotary
+        // controller gets no echo (commands act at the tick that answered them).
+        m.has_applied = false;
         delivered_stamps.push_back(static_cast<std::int64_t>(std::llround(ev->t_s * 1e6)));
-        record(now, m.seq, m.y, st.theta_rad, st.omega_rad_s, st.torque_Nm, false);
+        record(now, m.seq, ev->y_rad, st.theta_rad, st.omega_rad_s, st.torque_Nm,
+               station.applied().fallback);
         send_command(ctl->OnMeasurement(m, now), now);
+        continue;
+      }
+      if (station_next <= limit && station_next < t_next && station_next >= now) {
+        now = station_next;  // the plant stopped there: e.g. an expiry between two edges
+        station.Advance(now);
         continue;
       }
     }
@@ -256,24 +286,16 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
     now = e.t_us;
     switch (e.kind) {
       case EvKind::kSample: {
-        const double u = apply_buffer(now);
+        station.Advance(now);  // the force in force at the sample, then the sensor
+        const double u = station.input()[0];
         const double y = mass_plant.sample(now);
         const plant::MassState st = mass_plant.true_state();
-        MeasPacket m;
-        m.seq = next_seq++;
-        m.t_us = now + off;
-        m.y = y;
-        const plant::AppliedCommand& a = buffer.applied();
-        if (a.has_command) {
-          m.has_applied = true;
-          m.applied_seq = a.seq;
-          m.applied_t_us = a.t_us;
-        }
+        const MeasPacket m = station.Sample(now, control::VecY::Constant(1, y));
         const std::size_t i = meas_store.size();
         meas_store.push_back(m);
         delivered_seen.push_back(false);
         for (std::int64_t t : uplink.submit(now, m.seq)) push(t, EvKind::kMeasArrive, i);
-        record(now, m.seq, y, st.p_m, st.v_m_s, u, a.fallback);
+        record(now, m.seq, y, st.p_m, st.v_m_s, u, station.applied().fallback);
         std::int64_t dt = s.sample_period_us;
         if (s.sample_jitter_us > 0) {
           dt += static_cast<std::int64_t>(sampling_rng.uniform01() *
@@ -291,20 +313,9 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
         send_command(ctl->OnMeasurement(m, now), now);
         break;
       }
-      case EvKind::kCmdArrive: {
-        const CmdPacket& c = cmd_store[e.index];
-        plant::Command pc;
-        pc.seq = c.seq;
-        pc.apply_at_us = c.apply_at_us;
-        pc.u = {c.u};
-        pc.valid_us = c.valid_us;
-        pc.horizon_dt_us = c.horizon_dt_us;
-        for (double h : c.horizon) pc.horizon_u.push_back({h});
-        mass_plant.advance_to(now);
-        buffer.submit(pc, now + off);
-        apply_buffer(now);
+      case EvKind::kCmdArrive:
+        station.OnCommand(cmd_store[e.index], now);
         break;
-      }
       case EvKind::kTick:
         send_command(ctl->OnTick(now), now);
         push(now + period_us, EvKind::kTick, 0);
@@ -345,7 +356,7 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   sum.downlink_submitted = downlink.counters().submitted;
   sum.downlink_dropped = downlink.counters().dropped;
   sum.commands_sent = cmds_sent;
-  const auto& bcnt = buffer.counters();
+  const auto& bcnt = station.counters();
   sum.commands_applied = bcnt.accepted - bcnt.superseded - bcnt.overflow;
   sum.stale = bcnt.stale;
   sum.expired = bcnt.expired;

@@ -38,6 +38,21 @@ struct Command {
   std::int64_t valid_us = 0;
 };
 
+/// The same command without owning storage: u is `nu` values, the horizon `horizon_len`
+/// entries of `nu` values each, stored one after the other (a column-major nu x H matrix).
+/// Hosts with fixed-capacity types (the loop core's Eigen messages) submit through it without
+/// allocating.
+struct CommandView {
+  std::uint64_t seq = 0;
+  std::int64_t apply_at_us = 0;
+  const double* u = nullptr;
+  std::size_t nu = 0;
+  std::int64_t horizon_dt_us = 0;
+  const double* horizon = nullptr;
+  std::size_t horizon_len = 0;
+  std::int64_t valid_us = 0;
+};
+
 enum class SubmitResult {
   kAccepted,
   kStale,    ///< seq <= the highest seq accepted so far
@@ -97,6 +112,7 @@ class CommandBuffer {
 
   /// Offers a command that arrived at plant time arrival_us.
   SubmitResult submit(const Command& cmd, std::int64_t arrival_us);
+  SubmitResult submit(const CommandView& cmd, std::int64_t arrival_us);
 
   /// Advances to t_us and returns the command in force then (size nu; the reference stays
   /// valid until the next call of a non-const member).
@@ -113,6 +129,10 @@ class CommandBuffer {
   /// there and call at().
   std::int64_t next_change_us() const;
   std::size_t pending() const;
+  /// Whether any command was accepted, and the highest seq accepted (0 before): a command with
+  /// a seq not above it will be rejected as stale.
+  bool has_accepted() const { return has_accepted_; }
+  std::uint64_t highest_seq() const { return highest_seq_; }
 
  private:
   struct Slot {
@@ -128,6 +148,12 @@ class CommandBuffer {
   };
 
   bool valid(const Command& cmd) const;
+  bool valid(const CommandView& cmd) const;
+  // The part of submit() after validation; `entry(i)` gives horizon entry i (nu values).
+  template <typename Entry>
+  SubmitResult accept(std::uint64_t seq, std::int64_t apply_at_us, const double* u,
+                      std::int64_t dt_us, std::size_t horizon_len, std::int64_t valid_us,
+                      std::int64_t arrival, Entry entry);
   void advance(std::int64_t t_us);
   void process(std::int64_t t_us);
   void activate(std::size_t slot, std::int64_t t_us);
