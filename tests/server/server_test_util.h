@@ -1,14 +1,18 @@
-// Shared pieces of the server tests: a configuration builder and a deterministic plant model
-// of the loop's timing (own clock, constant delays, the plant-side apply rule).
+// Shared pieces of the server tests: a configuration builder and a deterministic plant side of
+// the loop (own clock, constant delays, the real plant station).
 #pragma once
 
 #include <algorithm>
 #include <cstdint>
+#include <functional>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <queue>
 #include <string>
 #include <vector>
 
+#include "aemc/loop/plant_station.h"
 #include "aemc/proto/codec.h"
 #include "aemc/server/config.h"
 
@@ -48,10 +52,10 @@ inline ServerConfig Config(const nlohmann::json& j = ConfigJson()) { return Pars
 
 /// The timing of a plant on its own clock: plant time = server time + clock_offset_us;
 /// measurements every period, reaching the server after uplink_us; commands reach the plant
-/// downlink_us after they are sent and take effect at max(arrival, apply_at_us) (apply_at 0:
-/// on arrival), the highest seq that has taken effect being in force and echoed. Like the
-/// plant's command buffer, a command whose seq is not above every seq accepted before is
-/// dropped as stale (counted).
+/// downlink_us after they are sent. The plant half is the real one, a loop::PlantStation (its
+/// command buffer: apply at max(arrival, apply_at_us), apply_at 0 on arrival, horizon steps,
+/// expiry to the safe command, stale seqs dropped; its echo and its seq), with no model: the
+/// measured output is the field `y`.
 class LoopSim {
  public:
   std::int64_t clock_offset_us = -3000000;  // plant clock 3 s behind the server's
@@ -68,55 +72,94 @@ class LoopSim {
     std::int64_t recv_us = 0;  // server clock
   };
 
+  LoopSim() : station_(StationConfig(), nullptr) {}
+
   /// The next measurement, with the echo of the command in force at its sample.
   Sample Next() {
     Sample s;
-    s.seq = ++seq_;
-    s.t_us = t0_plant_us + static_cast<std::int64_t>(s.seq) * period_us;
+    s.t_us = t0_plant_us + static_cast<std::int64_t>(station_.next_seq()) * period_us;
     s.recv_us = s.t_us - clock_offset_us + uplink_us;
-    UpdateApplied(s.t_us);
-    proto::Meas m;
-    m.seq = s.seq;
-    m.t_us = s.t_us;
-    m.y = {y};
-    if (applied_) m.applied = applied_;
-    s.payload = proto::encode(m);
+    // The commands that have reached the plant by then, in their order of arrival.
+    while (!in_flight_.empty() && in_flight_.top().arrival_us <= s.t_us) {
+      station_.OnCommand(in_flight_.top().cmd, in_flight_.top().arrival_us);
+      in_flight_.pop();
+    }
+    const loop::Measurement m = station_.Sample(s.t_us, control::VecY::Constant(1, y));
+    s.seq = m.seq;
+    proto::Meas pm;
+    pm.seq = m.seq;
+    pm.t_us = m.t_us;
+    pm.y = {m.y(0)};
+    if (m.has_applied) pm.applied = proto::Applied{m.applied.seq, m.applied.t_us};
+    s.payload = proto::encode(pm);
     return s;
   }
 
-  /// A command the server published (decoded).
+  /// A command the server published (decoded): it reaches the plant downlink_us later.
   void OnCommand(const proto::Cmd& c) {
-    if (c.seq <= highest_accepted_) {
-      ++stale_;
-      return;
-    }
-    highest_accepted_ = c.seq;
-    const std::int64_t arrival = c.t_us + downlink_us + clock_offset_us;
-    pending_.push_back({c.seq, c.apply_at_us > 0 ? std::max(arrival, c.apply_at_us) : arrival});
-  }
-
-  const std::optional<proto::Applied>& applied() const { return applied_; }
-  std::uint64_t seq() const { return seq_; }
-  /// Commands dropped because their seq was not above the highest accepted.
-  std::uint64_t stale() const { return stale_; }
-
- private:
-  void UpdateApplied(std::int64_t t_us) {
-    for (auto it = pending_.begin(); it != pending_.end();) {
-      if (it->second <= t_us) {
-        if (!applied_ || it->first > applied_->seq)
-          applied_ = proto::Applied{it->first, it->second};
-        it = pending_.erase(it);
-      } else {
-        ++it;
+    InFlight f;
+    f.arrival_us = c.t_us + downlink_us + clock_offset_us;
+    f.order = order_++;
+    f.cmd.seq = c.seq;
+    f.cmd.in_reply_to = c.in_reply_to;
+    f.cmd.t_us = c.t_us;
+    f.cmd.apply_at_us = c.apply_at_us;
+    f.cmd.u = Eigen::Map<const control::VecU>(c.u.data(), static_cast<Eigen::Index>(c.u.size()));
+    f.cmd.valid_us = c.valid_us;
+    if (c.horizon) {
+      f.cmd.horizon_dt_us = c.horizon->dt_us;
+      const auto h = static_cast<Eigen::Index>(c.horizon->u.size());
+      f.cmd.horizon.resize(static_cast<Eigen::Index>(c.u.size()), h);
+      for (Eigen::Index k = 0; k < h; ++k) {
+        const std::vector<double>& col = c.horizon->u[static_cast<std::size_t>(k)];
+        for (Eigen::Index i = 0; i < f.cmd.horizon.rows(); ++i) {
+          f.cmd.horizon(i, k) = static_cast<std::size_t>(i) < col.size()
+                                    ? col[static_cast<std::size_t>(i)]
+                                    : std::numeric_limits<double>::quiet_NaN();
+        }
       }
     }
+    in_flight_.push(std::move(f));
   }
-  std::uint64_t seq_ = 0;
-  std::uint64_t highest_accepted_ = 0;
-  std::uint64_t stale_ = 0;
-  std::optional<proto::Applied> applied_;
-  std::vector<std::pair<std::uint64_t, std::int64_t>> pending_;  // seq, effect time
+
+  /// The command that last took effect (still named after it ran out of validity, when the
+  /// plant is on its safe command and echoes nothing).
+  std::optional<proto::Applied> applied() const {
+    const plant::AppliedCommand& a = station_.applied();
+    if (!a.has_command) return std::nullopt;
+    return proto::Applied{a.seq, a.t_us};
+  }
+  std::uint64_t seq() const { return station_.next_seq() - 1; }
+  /// Commands dropped, or still in flight and certain to be dropped, because their seq is not
+  /// above the highest the plant accepted.
+  std::uint64_t stale() const {
+    std::uint64_t n = station_.counters().stale;
+    const plant::CommandBuffer& b = station_.buffer();
+    if (!b.has_accepted()) return n;
+    auto q = in_flight_;
+    for (; !q.empty(); q.pop()) n += q.top().cmd.seq <= b.highest_seq() ? 1 : 0;
+    return n;
+  }
+  const loop::PlantStation& station() const { return station_; }
+
+ private:
+  struct InFlight {
+    std::int64_t arrival_us = 0;  // plant clock
+    std::uint64_t order = 0;
+    loop::Command cmd;
+    bool operator>(const InFlight& o) const {
+      return arrival_us != o.arrival_us ? arrival_us > o.arrival_us : order > o.order;
+    }
+  };
+  // Host time is the plant clock (offset 0); one output, one input, the safe command 0.
+  static loop::StationConfig StationConfig() {
+    loop::StationConfig c;
+    c.buffer.nu = 1;
+    return c;
+  }
+  loop::PlantStation station_;
+  std::priority_queue<InFlight, std::vector<InFlight>, std::greater<InFlight>> in_flight_;
+  std::uint64_t order_ = 0;
 };
 
 }  // namespace aemc::server::testing
