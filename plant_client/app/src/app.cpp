@@ -14,13 +14,14 @@
 #include <utility>
 #include <vector>
 
-#include "aemc/plant/command_buffer.h"
+#include "aemc/loop/plant_station.h"
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rng.h"
 #include "aemc/plant/rotary.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
+#include "plant_side.h"
 
 namespace aemc::plant_app {
 
@@ -61,7 +62,7 @@ struct UpItem {
 struct DownItem {
   std::int64_t t_us;  // delivery time, plant time
   std::uint64_t order;
-  plant::Command cmd;
+  loop::Command cmd;
   bool operator>(const DownItem& o) const {
     return t_us != o.t_us ? t_us > o.t_us : order > o.order;
   }
@@ -211,7 +212,10 @@ struct PlantApp::Impl {
   std::optional<plant::RotaryPlant> rotary;
   plant::Link uplink;
   plant::Link downlink;
-  plant::CommandBuffer buffer;
+  // The plant half of the loop: command buffer, echo and seq, driving the model above.
+  loop::StationConfig station_config;
+  std::optional<PlantModels> model;
+  std::optional<loop::PlantStation> station;
   plant::Rng sampling_rng;
 
   // Inbox, shared with the transport's thread.
@@ -229,7 +233,6 @@ struct PlantApp::Impl {
   MinQueue<UpItem> up_q;
   MinQueue<DownItem> down_q;
   std::uint64_t order = 0;
-  std::uint64_t next_seq = 1;
   std::int64_t next_sample_us = 0;
   double u_in_force = 0.0;
   plant::AppliedCommand prev_applied;
@@ -268,9 +271,12 @@ plant::LinkConfig Seeded(plant::LinkConfig l, std::uint64_t seed, std::uint64_t 
   return l;
 }
 
-plant::CommandBufferConfig Checked(const PlantAppConfig& c) {
+loop::StationConfig Checked(const PlantAppConfig& c) {
   c.Validate();
-  return c.command_buffer;
+  loop::StationConfig s;
+  s.buffer = c.command_buffer;
+  s.clock_offset_us = c.plant_clock_offset_us;
+  return s;
 }
 
 }  // namespace
@@ -286,7 +292,7 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
       off(c.plant_clock_offset_us),
       uplink(Seeded(c.uplink, c.seed, 3)),
       downlink(Seeded(c.downlink, c.seed, 4)),
-      buffer(Checked(c)),
+      station_config(Checked(c)),
       sampling_rng(plant::derive_seed(c.seed, 5) ^ c.sampling.seed),
       late_hist(kLateBins + 1, 0),
       limiter(c.reject_log_interval_s) {
@@ -302,6 +308,8 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
     r.seed = plant::derive_seed(c.seed, 2) ^ r.seed;
     rotary.emplace(r);
   }
+  model.emplace(mass ? &*mass : nullptr, rotary ? &*rotary : nullptr);
+  station.emplace(station_config, &*model);
   if (!options.trace_csv.empty()) {
     tracing = true;
     trace_samples = OpenTrace(options.trace_csv);
@@ -359,8 +367,8 @@ PlantApp::Impl::Next PlantApp::Impl::NextEvent(std::int64_t limit) const {
   };
   if (!local_in.empty()) consider(std::max(PlantTimeOf(local_in.front().at), last_t), Ev::kInbound);
   if (!down_q.empty()) consider(down_q.top().t_us, Ev::kDown);
-  const std::int64_t change = buffer.next_change_us();
-  if (change != kNever) consider(std::max(change - off, last_t), Ev::kBuffer);
+  const std::int64_t change = station->NextEventUs();
+  if (change != kNever) consider(std::max(change, last_t), Ev::kBuffer);
   if (mass) consider(next_sample_us, Ev::kSample);
   if (!up_q.empty()) consider(up_q.top().t_us, Ev::kUp);
   if (rotary) {
@@ -448,14 +456,9 @@ void PlantApp::Impl::AdvancePlantTo(std::int64_t t) {
 }
 
 void PlantApp::Impl::ApplyBuffer(std::int64_t t) {
-  AdvancePlantTo(t);
-  const std::vector<double>& u = buffer.at(t + off);
-  u_in_force = u[0];
-  if (mass) {
-    mass->set_force(u_in_force);
-  } else {
-    rotary->set_torque(u_in_force);
-  }
+  AdvancePlantTo(t);  // the rotary plant's edges before t are samples
+  station->Advance(t);
+  u_in_force = station->input()[0];
   CheckChange(t);
 }
 
@@ -471,7 +474,7 @@ bool PlantApp::Impl::CheckValidity(std::uint64_t seq, std::int64_t clock_us, con
 }
 
 void PlantApp::Impl::CheckChange(std::int64_t t) {
-  const plant::AppliedCommand& a = buffer.applied();
+  const plant::AppliedCommand& a = station->applied();
   const plant::AppliedCommand& p = prev_applied;
   if (a.has_command == p.has_command && a.seq == p.seq && a.horizon_index == p.horizon_index &&
       a.fallback == p.fallback && a.since_us == p.since_us) {
@@ -526,10 +529,12 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
 void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
                               std::optional<std::uint32_t> ticks) {
   ++sum.samples;
-  const std::uint64_t seq = next_seq++;
-  const plant::AppliedCommand& a = buffer.applied();
+  const control::VecY yv = control::VecY::Constant(1, y);
+  const loop::Measurement lm = ticks ? station->SampleTicks(t, *ticks, yv) : station->Sample(t, yv);
+  const std::uint64_t seq = lm.seq;
+  const plant::AppliedCommand& a = station->applied();
   // The echo names the command in force; on the safe command there is none.
-  const bool in_force = a.has_command && !a.fallback;
+  const bool in_force = lm.has_applied;
   if (in_force) CheckValidity(a.seq, t + off, "at a sample");
   if (last_sample_t) {
     last_ti_s = static_cast<double>(t - *last_sample_t) * 1e-6;
@@ -548,16 +553,7 @@ void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
     ++track_n;
   }
 
-  proto::Meas m;
-  m.seq = seq;
-  if (ticks) {
-    m.ticks = *ticks;
-  } else {
-    m.t_us = t + off;
-  }
-  m.y = {y};
-  if (in_force) m.applied = proto::Applied{a.seq, a.t_us};
-  std::string payload = proto::encode(m);
+  std::string payload = proto::encode(ToProto(lm));
   const plant::Deliveries d = uplink.submit(t, seq);
   HarvestLink(uplink, sum.uplink, tracing ? &trace_up : nullptr);
   for (std::size_t i = 0; i < d.size(); ++i) {
@@ -688,15 +684,7 @@ void PlantApp::Impl::HandleCommand(const mqtt::Message& msg, std::int64_t t) {
   }
   ++sum.commands.decoded;
   const proto::Cmd& c = r.value();
-  plant::Command pc;
-  pc.seq = c.seq;
-  pc.apply_at_us = c.apply_at_us;
-  pc.u = c.u;
-  pc.valid_us = c.valid_us;
-  if (c.horizon) {
-    pc.horizon_dt_us = c.horizon->dt_us;
-    pc.horizon_u = c.horizon->u;
-  }
+  const loop::Command pc = ToLoop(c);
   const plant::Deliveries d = downlink.submit(t, c.seq);
   HarvestLink(downlink, sum.downlink, tracing ? &trace_down : nullptr);
   for (std::size_t i = 0; i < d.size(); ++i) down_q.push(DownItem{d[i], order++, pc});
@@ -732,7 +720,7 @@ void PlantApp::Impl::HandleDown(const DownItem& d) {
   AdvancePlantTo(d.t_us);
   ++sum.downlink.delivered;
   const std::int64_t clock = d.t_us + off;
-  const plant::SubmitResult res = buffer.submit(d.cmd, clock);
+  const plant::SubmitResult res = station->OnCommand(d.cmd, d.t_us);
   if (res == plant::SubmitResult::kAccepted) {
     const std::int64_t ref = d.cmd.apply_at_us != 0 ? d.cmd.apply_at_us : clock;
     expiry_by_seq[d.cmd.seq] = ref + d.cmd.valid_us;
@@ -783,7 +771,7 @@ void PlantApp::Impl::WriteStatusLine() {
 }
 
 void PlantApp::Impl::LogCounters() {
-  const plant::CommandBufferCounters& b = buffer.counters();
+  const plant::CommandBufferCounters& b = station->counters();
   spdlog::info(
       "t {:.1f} s: samples {}, published {}, uplink dropped {}, commands received {} "
       "rejected {} accepted {} stale {} expired {}, downlink dropped {}, fallbacks {}, "
@@ -847,7 +835,7 @@ Summary PlantApp::Impl::Run() {
   next_housekeeping = start;
   end_us = config.duration_s > 0 ? static_cast<std::int64_t>(std::llround(config.duration_s * 1e6))
                                  : kNever;
-  prev_applied = buffer.applied();
+  prev_applied = station->applied();
   ApplyBuffer(0);  // the safe command until the first command
   std::string stopped_by = "stop";
   std::int64_t t_final = 0;
@@ -901,7 +889,7 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
   sum.duration_s = static_cast<double>(t_final) * 1e-6;
   if (in_fallback) sum.fallback.total_s += static_cast<double>(t_final - fallback_since) * 1e-6;
   if (!had_command) sum.fallback.waiting_s = sum.duration_s;
-  sum.fallback.at_end = buffer.applied().fallback;
+  sum.fallback.at_end = station->applied().fallback;
   sum.uplink.pending_at_end = up_q.size();
   while (!up_q.empty()) {
     const UpItem& u = up_q.top();
@@ -916,7 +904,7 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
     s->duplicated = link->counters().duplicated;
     s->reordered = link->counters().reordered;
   }
-  const plant::CommandBufferCounters& b = buffer.counters();
+  const plant::CommandBufferCounters& b = station->counters();
   sum.commands.accepted = b.accepted;
   sum.commands.stale = b.stale;
   sum.commands.invalid = b.invalid;
