@@ -1,6 +1,8 @@
 // ControllerUnit: validation, ESO steps with replay, prediction and the command.
 #include "aemc/control/controller_unit.h"
 
+#include "small_kernels.h"
+
 #include <cmath>
 #include <vector>
 #include <sstream>
@@ -112,24 +114,33 @@ void ControllerUnit::Initialize(const MeasurementIn& m) {
   last_T_s_ = 0.0;
 }
 
+const DiscreteModel& ControllerUnit::Discrete(std::int64_t dt_us, Discretization method) const {
+  const std::uint64_t h =
+      (static_cast<std::uint64_t>(dt_us) ^ (static_cast<std::uint64_t>(method) << 40)) *
+      0x9E3779B97F4A7C15ull;
+  const std::size_t set = static_cast<std::size_t>(h >> (64 - DiscCache::kSetBits));
+  auto& ways = disc_cache_.sets[set];
+  for (auto& w : ways) {
+    if (w.dt_us == dt_us && w.method == method) return w.dm;
+  }
+  std::uint8_t& victim = disc_cache_.victim[set];
+  auto& w = ways[victim];
+  victim ^= 1;
+  w.dt_us = dt_us;
+  w.method = method;
+  Discretize(config_.model, static_cast<double>(dt_us) * 1e-6, method, &w.dm);
+  return w.dm;
+}
+
 void ControllerUnit::InputResponse(std::int64_t ta_us, std::int64_t tb_us, Discretization method,
                                    VecX* du) const {
   const int n = config_.model.n();
   du->setZero(n);
-  DiscreteModel dm;
-  for (std::int64_t t = ta_us; t < tb_us;) {
-    const std::int64_t t_next = std::min(commands_.NextChange(t), tb_us);
-    const VecU u = commands_.At(t);
-    Discretize(config_.model, static_cast<double>(t_next - t) * 1e-6, method, &dm);
-    if (method == Discretization::kEuler) {
-      *du += dm.Gamma * u;  // eq. 3: B_i = T B, summed over the pieces
-    } else {
-      const VecX prev = *du;
-      du->noalias() = dm.Phi * prev;
-      *du += dm.Gamma * u;
-    }
-    t = t_next;
-  }
+  commands_.ForEachPiece(ta_us, tb_us, [&](std::int64_t t0, std::int64_t t1, const double* u) {
+    const DiscreteModel& dm = Discrete(t1 - t0, method);
+    // Euler: eq. 3, B_i = T B summed over the pieces; ZOH: du = Phi du + Gamma u.
+    internal::InputPiece(method == Discretization::kEuler ? nullptr : &dm.Phi, dm.Gamma, u, du);
+  });
 }
 
 void ControllerUnit::ReplayFrom(std::int64_t t_us) {
@@ -142,7 +153,12 @@ void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   const double T = static_cast<double>(next->t_us - prev.t_us) * 1e-6;
   next->T_s = T;
   EsoGains g;
-  eso_.ComputeGains(T, prev.state.e_channel_row, &g);
+  if (const EsoGains* hit = eso_cache_.Find(T, prev.state.e_channel_row)) {
+    g = *hit;
+  } else {
+    eso_.ComputeGains(T, prev.state.e_channel_row, &g);
+    *eso_cache_.Insert(T, prev.state.e_channel_row) = g;
+  }
   if (!g.ok) {
     ++counters_.placement_failures;
     g = eso_gains_;  // keep the previous gains
@@ -151,10 +167,10 @@ void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   }
   counters_.eso_clamped += g.clamped > 0 ? 1 : 0;
   if (T >= eq14_limit_s_) ++counters_.eq14_violations;
-  DiscreteModel dm;
-  Discretize(config_.model, T, config_.eso.discretization, &dm);
   VecX du;
   InputResponse(prev.t_us, next->t_us, config_.eso.discretization, &du);
+  // After InputResponse, whose own look-ups may evict cache entries.
+  const DiscreteModel& dm = Discrete(next->t_us - prev.t_us, config_.eso.discretization);
   next->state = prev.state;
   eso_.Propagate(dm, g, du, &next->state);
   const int row = config_.channel_rows[static_cast<std::size_t>(next->channel)];
@@ -263,6 +279,7 @@ FeedResult ControllerUnit::Feed(const MeasurementIn& m, const EchoIn* echo) {
   if (plan.action == FeedPlan::kAppend) {
     Step(history_.back(), &e);
     history_.Insert(history_.size(), e);
+    commands_.PruneBefore(history_[0].t_us);
     last_T_s_ = e.T_s;
     r.T_s = e.T_s;
     return r;
@@ -274,6 +291,7 @@ FeedResult ControllerUnit::Feed(const MeasurementIn& m, const EchoIn* echo) {
     Step(history_[k - 1], &history_[k]);
     ++r.replay_steps;
   }
+  commands_.PruneBefore(history_[0].t_us);
   last_T_s_ = history_.back().T_s;
   r.T_s = history_[j].T_s;
   r.replayed = true;
@@ -293,8 +311,8 @@ VecX ControllerUnit::PredictTo(std::int64_t t_us) const {
   const std::int64_t t0 = history_.back().t_us;
   VecX du;
   InputResponse(t0, t_us, Discretization::kZoh, &du);
-  DiscreteModel dm;
-  Discretize(config_.model, static_cast<double>(t_us - t0) * 1e-6, Discretization::kZoh, &dm);
+  const DiscreteModel& dm =
+      Discrete(t_us - t0, Discretization::kZoh);
   VecX out = dm.Phi * x;
   out += du;
   return out;
@@ -327,7 +345,12 @@ CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
   if (!(T > 0.0)) T = config_.interval.max_interval_s;  // only one measurement so far
   out.hold_s = T;
   ControlGains g;
-  law_.ComputeGains(T, &g);
+  if (const ControlGains* hit = law_cache_.Find(T, 0)) {
+    g = *hit;
+  } else {
+    law_.ComputeGains(T, &g);
+    *law_cache_.Insert(T, 0) = g;
+  }
   if (!g.ok) {
     ++counters_.placement_failures;
     g = control_gains_;
@@ -370,10 +393,14 @@ CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
     // Closed-loop prediction: propagate under each command, then the law at the next step.
     const double dt = static_cast<double>(req.horizon_dt_us) * 1e-6;
     ControlGains gh;
-    law_.ComputeGains(dt, &gh);
+    if (const ControlGains* hit = law_cache_.Find(dt, 0)) {
+      gh = *hit;
+    } else {
+      law_.ComputeGains(dt, &gh);
+      *law_cache_.Insert(dt, 0) = gh;
+    }
     if (!gh.ok) gh = g;
-    DiscreteModel dm;
-    Discretize(model, dt, Discretization::kZoh, &dm);
+    const DiscreteModel& dm = Discrete(req.horizon_dt_us, Discretization::kZoh);
     VecX x = out.x_pred;
     VecU u = out.u;
     for (int k = 0; k < req.horizon_steps; ++k) {

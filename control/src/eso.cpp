@@ -1,6 +1,8 @@
 // Per-interval ESO gain design and propagation.
 #include "aemc/control/eso.h"
 
+#include "small_kernels.h"
+
 #include <sstream>
 #include <stdexcept>
 
@@ -57,8 +59,7 @@ void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
 
 void Eso::Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du,
                     EsoState* s) const {
-  const VecX x = s->x;
-  s->x.noalias() = dm.Phi * x;
+  internal::MulVec(dm.Phi, &s->x);
   s->x += du + g.L * s->e + g.Lp * s->p;
   if (config_.kind == EsoKind::kDynamic) s->p = (1.0 - g.beta) * s->p + s->e;
 }

@@ -637,3 +637,163 @@ TEST(FeedWithEcho, EqualsConfirmFeedAndRestoreOnReject) {
 
 }  // namespace
 }  // namespace aemc::control
+
+namespace aemc::control {
+namespace {
+
+// The plain definition of the command history's semantics (a linear scan over every
+// record), to check the ring with its running marks and binary searches against.
+class NaiveHistory {
+ public:
+  explicit NaiveHistory(std::size_t capacity) : capacity_(capacity) {}
+  void set_safe(const VecU& u) { safe_ = u; }
+  void Record(const CommandEntry& e) {
+    for (std::size_t i = v_.size(); i-- > 0;) {
+      if (v_[i].effect_us < e.effect_us) break;
+      if (v_[i].seq < e.seq && v_[i].state == CommandEntry::State::kPlanned) {
+        v_.erase(v_.begin() + static_cast<std::ptrdiff_t>(i));
+      }
+    }
+    if (v_.size() == capacity_) v_.erase(v_.begin());
+    v_.push_back(e);
+    Sort();
+  }
+  std::int64_t Confirm(std::uint64_t seq, std::int64_t t, std::int64_t sample) {
+    std::int64_t changed = INT64_MAX;
+    bool found = false;
+    for (auto& e : v_) {
+      if (e.seq == seq) {
+        found = true;
+        if (e.effect_us != t || e.state == CommandEntry::State::kLost ||
+            (e.on_arrival && e.ref_us != t)) {
+          changed = std::min({changed, e.effect_us, t});
+        }
+        e.effect_us = t;
+        if (e.on_arrival) e.ref_us = t;
+        e.state = CommandEntry::State::kConfirmed;
+      } else if (e.seq > seq && e.effect_us <= sample &&
+                 e.state == CommandEntry::State::kPlanned) {
+        e.state = CommandEntry::State::kLost;
+        changed = std::min(changed, e.effect_us);
+      }
+    }
+    if (!found) return INT64_MIN;
+    Sort();
+    return changed;
+  }
+  const CommandEntry* Active(std::int64_t t) const {
+    const CommandEntry* best = nullptr;
+    for (const auto& e : v_) {
+      if (e.effect_us > t || e.state == CommandEntry::State::kLost) continue;
+      if (e.valid_us > 0 && e.effect_us >= e.ref_us + e.valid_us) continue;
+      if (best == nullptr || e.seq > best->seq) best = &e;
+    }
+    return best;
+  }
+  VecU At(std::int64_t t) const {
+    const CommandEntry* e = Active(t);
+    if (e == nullptr || (e->valid_us > 0 && t >= e->ref_us + e->valid_us)) return safe_;
+    const std::int64_t H = e->horizon.cols();
+    if (H == 0 || t < e->ref_us) return e->u;
+    const std::int64_t k = std::min<std::int64_t>((t - e->ref_us) / e->horizon_dt_us, H);
+    return k == 0 ? VecU(e->u) : VecU(e->horizon.col(k - 1));
+  }
+
+ private:
+  void Sort() {
+    std::stable_sort(v_.begin(), v_.end(), [](const CommandEntry& a, const CommandEntry& b) {
+      return a.effect_us != b.effect_us ? a.effect_us < b.effect_us : a.seq < b.seq;
+    });
+  }
+  std::size_t capacity_;
+  VecU safe_ = VecU::Zero(1);
+  std::vector<CommandEntry> v_;
+};
+
+// Random records (horizons, validities, on-arrival, out-of-order apply times) and echoes
+// (on time, late, of lost, older and unknown seqs): the ring agrees with the plain definition
+// at every microsecond where anything can change, and its pieces are those of NextChange/At.
+TEST(CommandHistory, RingMatchesThePlainDefinition) {
+  for (std::uint64_t seed : {5u, 6u, 7u}) {
+    std::mt19937_64 rng(seed);
+    std::uniform_int_distribution<int> pick(0, 99);
+    CommandHistory ring(24, 1);
+    NaiveHistory naive(24);
+    ring.set_safe(VecU::Constant(1, -1.0));
+    naive.set_safe(VecU::Constant(1, -1.0));
+    std::int64_t now = 0;
+    std::uint64_t seq = 0;
+    std::vector<std::pair<std::uint64_t, std::int64_t>> sent;
+    for (int step = 0; step < 400; ++step) {
+      now += 10'000;
+      if (pick(rng) < 70) {
+        CommandEntry e;
+        e.seq = ++seq;
+        e.ref_us = now + 20'000 + 1'000 * (pick(rng) % 30) - 10'000;
+        e.effect_us = e.ref_us;
+        e.u = VecU::Constant(1, static_cast<double>(seq));
+        e.valid_us = pick(rng) < 50 ? 5'000 * (1 + pick(rng) % 10) : 0;
+        const int H = pick(rng) < 40 ? 1 + pick(rng) % 4 : 0;
+        e.horizon.resize(1, H);
+        for (int k = 0; k < H; ++k) e.horizon(0, k) = static_cast<double>(seq) + 0.1 * (k + 1);
+        e.horizon_dt_us = H > 0 ? 2'000 + 1'000 * (pick(rng) % 5) : 0;
+        e.on_arrival = pick(rng) < 30;
+        ring.Record(e);
+        naive.Record(e);
+        sent.emplace_back(e.seq, e.ref_us);
+      }
+      if (!sent.empty() && pick(rng) < 60) {
+        const int c = pick(rng);
+        std::uint64_t s = 0;
+        std::int64_t t = 0;
+        if (c < 10) {
+          s = 999'999;
+        } else {
+          const auto& x = sent[sent.size() - 1 - std::min<std::size_t>(
+                                                     static_cast<std::size_t>(c % 6), sent.size() - 1)];
+          s = x.first;
+          t = x.second + (c < 50 ? 0 : 1'000 * (c % 9));
+        }
+        const std::int64_t sample = t + 1'000 * (pick(rng) % 20);
+        ASSERT_EQ(ring.Confirm(s, t, sample), naive.Confirm(s, t, sample)) << step;
+      }
+      for (std::int64_t t = now - 60'000; t < now + 80'000; t += 500) {
+        ASSERT_EQ(ring.At(t), naive.At(t)) << "seed " << seed << " step " << step << " t " << t;
+      }
+      // Pieces: the same as stepping with NextChange and At.
+      std::int64_t expect_t = now - 60'000;
+      ring.ForEachPiece(now - 60'000, now + 80'000,
+                        [&](std::int64_t t0, std::int64_t t1, const double* u) {
+                          ASSERT_EQ(t0, expect_t);
+                          ASSERT_EQ(t1, std::min(ring.NextChange(t0), now + 80'000));
+                          ASSERT_EQ(u[0], ring.At(t0)(0));
+                          expect_t = t1;
+                        });
+      ASSERT_EQ(expect_t, now + 80'000);
+    }
+  }
+}
+
+// Pruning drops only what cannot matter: after PruneBefore(t) the values from t on are the
+// same as without it, also after further echoes of recent commands.
+TEST(CommandHistory, PruneKeepsEverythingFromThePruneTime) {
+  CommandHistory a(64, 1), b(64, 1);
+  std::int64_t t = 0;
+  for (std::uint64_t s = 1; s <= 40; ++s) {
+    CommandEntry e = Cmd(s, t += 10'000, static_cast<double>(s), s % 3 == 0 ? 15'000 : 0);
+    a.Record(e);
+    b.Record(e);
+    if (s > 2) {  // the command two back applied 0.5 ms late
+      ASSERT_EQ(a.Confirm(s - 2, static_cast<std::int64_t>(s - 2) * 10'000 + 500, t),
+                b.Confirm(s - 2, static_cast<std::int64_t>(s - 2) * 10'000 + 500, t));
+    }
+    const std::int64_t oldest = t - 150'000;
+    b.PruneBefore(oldest);
+    for (std::int64_t q = oldest; q < t + 50'000; q += 250) ASSERT_EQ(a.At(q), b.At(q)) << q;
+  }
+  EXPECT_LT(b.size(), 20u);
+  EXPECT_EQ(a.size(), 40u);
+}
+
+}  // namespace
+}  // namespace aemc::control

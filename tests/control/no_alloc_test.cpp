@@ -3,6 +3,7 @@
 // counting global operator new catches std:: containers too.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <atomic>
 #include <cstdlib>
 #include <new>
@@ -96,6 +97,68 @@ TEST(NoAlloc, GuardsDetectAllocations) {
         m.setZero();
       },
       "");
+}
+
+// The paths added with the ring histories: a full command history (no echo, nothing pruned),
+// then echoes through Feed(m, &echo) that confirm (late) commands and prune, commands with a
+// horizon and a validity, commands sent on arrival, late replays and rejected measurements.
+TEST(NoAlloc, FullHistoryEchoHorizonAndReplay) {
+  ControllerConfig c;
+  c.model = MakeMassModel(50.0);
+  c.eso.eigenvalues_rad_s = {-4.0, -5.0, -6.0};
+  c.law.eigenvalues_rad_s = {-1.0, -1.5};
+  c.command_capacity = 128;  // more than the 64 measurements reach back: pruning can work
+  ControllerUnit unit(c);
+  MeasurementIn m;
+  m.y = VecY::Constant(1, 0.0);
+  unit.Feed(m);
+  unit.SetTarget(0, 1.0, TargetMode::kPosition);
+  CommandRequest req;
+  req.hold_s = 0.04;
+  req.valid_us = 300'000;
+  req.horizon_steps = 8;
+  req.horizon_dt_us = 40'000;
+  std::uint64_t seq = 0, last_cmd = 0;
+  std::array<std::int64_t, 16> planned{};  // apply times of the CommandAt seqs
+  auto cycle = [&](int k, bool echo) {
+    m.t_us = k * 40'000 + (k % 3) * 5'000;
+    m.y(0) = 0.001 * k;
+    ControllerUnit::EchoIn e;  // the command before the newest one, applied 0.3 ms late
+    e.seq = last_cmd > 2 ? last_cmd - 2 : 1;
+    e.t_us = planned[e.seq % planned.size()] + 300;
+    while (e.seq > 1 && planned[e.seq % planned.size()] + 300 > m.t_us) {
+      --e.seq;
+      e.t_us = planned[e.seq % planned.size()] + 300;
+    }
+    unit.Feed(m, echo ? &e : nullptr);
+    req.seq = last_cmd = ++seq;
+    req.t_apply_us = m.t_us + 100'000;
+    planned[req.seq % planned.size()] = req.t_apply_us;
+    req.on_arrival = k % 4 == 0;
+    unit.CommandAt(req);
+    if (k % 5 == 0) unit.RecordCommand(++seq, m.t_us + 120'000, VecU::Constant(1, 0.5), 0, true);
+    if (k % 10 == 0) {  // a late packet: replay; and a rejected duplicate
+      MeasurementIn late = m;
+      late.t_us -= 20'000;
+      unit.Feed(late, echo ? &e : nullptr);
+      unit.Feed(late, echo ? &e : nullptr);
+    }
+  };
+  int k = 1;
+  for (; k < 150; ++k) cycle(k, false);  // fills the command history
+  ASSERT_EQ(unit.commands().size(), unit.commands().capacity());
+  Eigen::internal::set_is_malloc_allowed(false);
+  g_allocations = 0;
+  g_counting = true;
+  for (; k < 250; ++k) cycle(k, false);  // full history, replays
+  for (; k < 450; ++k) cycle(k, true);   // echoes confirm, replay and prune
+  g_counting = false;
+  Eigen::internal::set_is_malloc_allowed(true);
+  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_GT(unit.counters().echo_replays, 10u);
+  EXPECT_GT(unit.counters().late_replayed, 20u);
+  EXPECT_GT(unit.counters().duplicates, 20u);
+  EXPECT_LT(unit.commands().size(), unit.commands().capacity());  // pruned
 }
 
 TEST(NoAlloc, StaticZoh) { RunLoop(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact); }

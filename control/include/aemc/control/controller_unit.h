@@ -1,6 +1,7 @@
 // The asynchronous EMC unit of one plant: the facade the daemon and the simulator share.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <vector>
@@ -169,6 +170,52 @@ class ControllerUnit {
   const ReferenceGenerator& reference() const { return reference_; }
 
  private:
+  // Results of pure functions of (T, key) kept for recent T: intervals repeat (fixed rates,
+  // the hold, the horizon step, commands spaced like the measurements, and every step of a
+  // replay), and the designs are deterministic, so a hit is bit-identical. Replaced round
+  // robin; look-ups try the entry after the latest hit first, since the pieces of a
+  // prediction come back in the order they were inserted.
+  template <typename V, int N>
+  struct TCache {
+    std::array<double, N> T{};
+    std::array<int, N> key{};
+    std::array<V, N> value{};
+    int used = 0, next = 0;
+    mutable int last = 0;
+    const V* Find(double t, int k) const {
+      for (int n = 0, i = (last + 1) % N; n < used; ++n, i = (i + 1) % N) {
+        const auto j = static_cast<std::size_t>(i);
+        if (i < used && T[j] == t && key[j] == k) {
+          last = i;
+          return &value[j];
+        }
+      }
+      return nullptr;
+    }
+    V* Insert(double t, int k) {
+      const auto i = static_cast<std::size_t>(next);
+      last = next;
+      next = (next + 1) % N;
+      if (used < N) ++used;
+      T[i] = t;
+      key[i] = k;
+      return &value[i];
+    }
+  };
+  // Discretisations by interval in whole microseconds (every interval here is a difference of
+  // plant stamps): two-way set-associative on a Fibonacci hash, O(1). A returned reference
+  // stays valid until the next call.
+  struct DiscCache {
+    static constexpr int kSetBits = 5;
+    struct Way {
+      std::int64_t dt_us = -1;
+      Discretization method = Discretization::kZoh;
+      DiscreteModel dm;
+    };
+    std::array<std::array<Way, 2>, 1u << kSetBits> sets;
+    std::array<std::uint8_t, 1u << kSetBits> victim{};
+  };
+  const DiscreteModel& Discrete(std::int64_t dt_us, Discretization method) const;
   // What Feed will do with a measurement, decided without changing anything.
   struct FeedPlan {
     enum Action : std::uint8_t { kReject, kInitialize, kResync, kAppend, kInsert };
@@ -201,6 +248,9 @@ class ControllerUnit {
   double eq14_limit_s_ = 0.0;
   int consecutive_time_rejects_ = 0;
   std::int64_t dirty_from_us_ = INT64_MAX;
+  mutable DiscCache disc_cache_;
+  TCache<EsoGains, 16> eso_cache_;   // key: channel row of the pending innovation
+  TCache<ControlGains, 8> law_cache_;
 };
 
 }  // namespace aemc::control
