@@ -6,7 +6,7 @@
 #include <cmath>
 #include <stdexcept>
 
-#include "aemc/control/delay.h"
+#include "aemc/loop/server_loop.h"
 
 namespace aemc::sim {
 
@@ -23,16 +23,18 @@ std::vector<std::complex<double>> ToStd(const control::CVecX& v) {
   return out;
 }
 
-/// Asynchronous EMC over ControllerUnit. Variants:
+/// Asynchronous EMC: the daemon's own loop (loop::ServerLoop), fed the typed messages the
+/// simulated links deliver. Variants:
 ///  - kFull: real stamps, prediction to the apply time learned from the echo (this project);
-///  - kNoComp: real stamps, no prediction, apply on arrival;
-///  - kFixed: ignores stamps (every interval is the nominal period), no prediction.
+///  - kNoComp: real stamps, no prediction, every command applied on arrival;
+///  - kFixed: ignores stamps (every interval is the nominal period) and echoes, no prediction.
 class EmcController final : public SimController {
  public:
   enum class Variant { kFull, kNoComp, kFixed };
 
-  EmcController(const Scenario& s, Variant v)
-      : s_(s), variant_(v), unit_(Config(s, v)), unwrap_(Bits(s), TickS(s)) {}
+  EmcController(const Scenario& s, Variant v) : s_(s), variant_(v), loop_(Config(s, v)) {
+    loop_.StartSchedule(0);
+  }
 
   std::string name() const override {
     switch (variant_) {
@@ -44,137 +46,88 @@ class EmcController final : public SimController {
   }
 
   std::optional<CmdPacket> OnMeasurement(const MeasPacket& m, std::int64_t now_us) override {
-    std::int64_t stamp = m.t_us;
-    if (m.has_ticks) {
-      std::int64_t ticks = 0;
-      if (!unwrap_.Unwrap(m.ticks, now_us, &ticks)) return std::nullopt;
-      stamp = unwrap_.ToMicros(ticks);
-    }
+    const MeasPacket* in = &m;
+    MeasPacket fixed;
     if (variant_ == Variant::kFixed) {
       // Ignore the stamps: the k-th measurement received is taken to be k nominal periods in.
-      stamp = static_cast<std::int64_t>(received_) *
-              static_cast<std::int64_t>(std::llround(s_.design.nominal_period_s * 1e6));
+      fixed = m;
+      fixed.has_ticks = false;
+      fixed.t_us = static_cast<std::int64_t>(received_) *
+                   static_cast<std::int64_t>(std::llround(s_.design.nominal_period_s * 1e6));
+      fixed.has_applied = false;  // plant-clock echo times mean nothing on that axis
+      in = &fixed;
     }
     ++received_;
-    if (m.has_applied && variant_ == Variant::kFull) {
-      unit_.ConfirmApplied(m.applied_seq, m.applied_t_us, stamp);
-      delay_.OnEcho(m.applied_seq, m.applied_t_us);
-    }
-    MeasurementIn in;
-    in.t_us = stamp;
-    in.y = control::VecY::Constant(1, m.y);
-    const auto r = unit_.Feed(in);
-    if (r.status != Status::kOk) return std::nullopt;
-    if (stamp >= newest_stamp_) {
-      newest_stamp_ = stamp;
-      newest_seq_ = m.seq;
-      newest_rx_us_ = now_us;
-    }
-    if (pending_target_) {
-      unit_.SetTarget(PlantNow(now_us), *pending_target_, s_.target_mode);
-      pending_target_.reset();
-    }
-    if (s_.server.periodic) return std::nullopt;
-    return Command(now_us, m.seq);
+    CmdPacket c;
+    const loop::MeasResult r = loop_.OnMeasurement(*in, now_us, now_us, &c);
+    if (!r.command) return std::nullopt;
+    return c;
   }
 
   std::optional<CmdPacket> OnTick(std::int64_t now_us) override {
-    if (!unit_.initialized()) return std::nullopt;
-    return Command(now_us, newest_seq_);
+    CmdPacket c;
+    if (!loop_.Tick(now_us, &c)) return std::nullopt;
+    return c;
   }
 
   void SetTarget(double r, std::int64_t now_us) override {
-    if (!unit_.initialized()) {
-      pending_target_ = r;
-      return;
-    }
-    unit_.SetTarget(PlantNow(now_us), r, s_.target_mode);
+    loop::Target t;
+    t.r = r;
+    t.mode = s_.target_mode;
+    loop_.SetTarget(t, now_us);
   }
 
   Belief belief() const override {
+    const control::ControllerUnit& unit = loop_.unit();
     Belief b;
-    b.has_estimate = unit_.initialized();
-    const control::VecX x = unit_.estimate();
-    b.stamp_us = unit_.last_stamp_us();
-    b.meas_seq = newest_seq_;
+    b.has_estimate = unit.initialized();
+    const control::VecX x = unit.estimate();
+    b.stamp_us = unit.last_stamp_us();
+    b.meas_seq = loop_.newest_seq();
     b.position = x(0);
     b.rate = x(1);
     b.disturbance = x(2);
-    b.last_interval_s = unit_.last_interval_s();
-    b.loop_delay_s = delay_.loop_delay_s();
-    b.eso_eigs = ToStd(unit_.eso_eigenvalues());
-    b.ctl_eigs = ToStd(unit_.control_eigenvalues());
+    b.last_interval_s = unit.last_interval_s();
+    b.loop_delay_s = loop_.delay().loop_delay_s();
+    b.eso_eigs = ToStd(unit.eso_eigenvalues());
+    b.ctl_eigs = ToStd(unit.control_eigenvalues());
     return b;
   }
 
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override {
     std::vector<std::pair<std::string, std::uint64_t>> out;
-    unit_.counters().ForEach([&](const char* n, std::uint64_t v) { out.emplace_back(n, v); });
+    loop_.unit().counters().ForEach([&](const char* n, std::uint64_t v) { out.emplace_back(n, v); });
     return out;
   }
 
  private:
-  static control::ControllerConfig Config(const Scenario& s, Variant v) {
-    control::ControllerConfig c = EmcConfig(s);
-    c.predict_to_apply = v == Variant::kFull;
-    return c;
-  }
-  static int Bits(const Scenario& s) { return s.rotary.timer_bits; }
-  static double TickS(const Scenario& s) {
-    return static_cast<double>(s.rotary.timer_base_us) * 1e-6;
-  }
-
-  // Plant time now, from the newest stamp and the server time elapsed since it arrived.
-  std::int64_t PlantNow(std::int64_t now_us) const {
-    return newest_stamp_ + (now_us - newest_rx_us_);
-  }
-
-  std::optional<CmdPacket> Command(std::int64_t now_us, std::uint64_t in_reply_to) {
-    CmdPacket c;
-    c.seq = ++seq_;
-    c.in_reply_to = in_reply_to;
-    c.t_us = now_us;
-    c.valid_us = s_.server.valid_us;
-    std::int64_t t_apply;
-    if (variant_ == Variant::kFull && delay_.learned()) {
-      c.apply_at_us = delay_.ApplyAt(now_us, s_.server.apply_margin_us);
-      // A probe (apply on arrival) takes effect when it arrives.
-      t_apply = c.apply_at_us != 0 ? c.apply_at_us : delay_.ExpectedArrival(now_us);
-    } else {
-      c.apply_at_us = 0;  // on arrival
-      t_apply = PlantNow(now_us);
+  static loop::LoopConfig Config(const Scenario& s, Variant v) {
+    loop::LoopConfig c;
+    c.controller = EmcConfig(s);
+    c.controller.predict_to_apply = v == Variant::kFull;
+    if (s.plant == PlantKind::kRotary && v != Variant::kFixed) {
+      c.timing.mode = loop::TimingConfig::Mode::kCounter;
+      c.timing.counter_bits = s.rotary.timer_bits;
+      c.timing.tick_s = static_cast<double>(s.rotary.timer_base_us) * 1e-6;
     }
-    control::CommandRequest req;
-    req.t_apply_us = t_apply;
-    req.hold_s = s_.server.periodic ? s_.server.period_s : 0.0;
-    req.seq = c.seq;
-    req.valid_us = s_.server.valid_us;
-    if (variant_ == Variant::kFull) {
-      req.horizon_steps = s_.server.horizon_steps;
-      req.horizon_dt_us = s_.server.horizon_dt_us;
+    if (s.server.periodic) {
+      c.execution.mode = loop::ExecutionConfig::Mode::kPeriodic;
+      c.execution.period_s = s.server.period_s;
     }
-    const CommandOut out = unit_.CommandAt(req);
-    if (out.status != Status::kOk) return std::nullopt;
-    c.u = out.u(0);
-    if (req.horizon_steps > 0) {
-      c.horizon_dt_us = req.horizon_dt_us;
-      for (Eigen::Index k = 0; k < out.horizon.cols(); ++k) c.horizon.push_back(out.horizon(0, k));
+    c.command.valid_us = s.server.valid_us;
+    c.command.apply_margin_us = s.server.apply_margin_us;
+    c.command.always_on_arrival = v != Variant::kFull;
+    if (v == Variant::kFull) {
+      c.command.horizon_steps = s.server.horizon_steps;
+      c.command.horizon_dt_us = s.server.horizon_dt_us;
     }
-    delay_.OnSent(c.seq, now_us, newest_stamp_, c.apply_at_us);
     return c;
   }
 
   const Scenario& s_;
   Variant variant_;
-  ControllerUnit unit_;
-  control::CounterUnwrapper unwrap_;
-  control::DelayEstimator delay_;
+  loop::ServerLoop loop_;
   std::uint64_t received_ = 0;
-  std::uint64_t seq_ = 0;
-  std::int64_t newest_stamp_ = INT64_MIN;
-  std::uint64_t newest_seq_ = 0;
-  std::int64_t newest_rx_us_ = 0;
-  std::optional<double> pending_target_;
 };
 
 /// Common part of the fixed-sample-time baselines: the same reference profile as EMC, on the
@@ -186,14 +139,15 @@ class FixedRateBase : public SimController {
         h_(s.design.nominal_period_s), b0_(1.0 / s.design.model_gain) {}
 
   std::optional<CmdPacket> OnMeasurement(const MeasPacket& m, std::int64_t now_us) override {
-    if (!std::isfinite(m.y)) return std::nullopt;
+    if (m.y.size() < 1 || !std::isfinite(m.y(0))) return std::nullopt;
+    const double y = m.y(0);
     if (!started_) {
       started_ = true;
-      ref_.Reset(now_us, m.y);
-      Init(m.y);
+      ref_.Reset(now_us, y);
+      Init(y);
       if (pending_target_) ref_.SetTarget(now_us, *pending_target_, s_.target_mode);
     } else {
-      Update(m.y);
+      Update(y);
     }
     last_seq_ = m.seq;
     ++received_;
@@ -237,7 +191,7 @@ class FixedRateBase : public SimController {
     c.apply_at_us = 0;
     c.valid_us = s_.server.valid_us;
     u_prev_ = Saturate(Law(ref_.At(now_us)));
-    c.u = u_prev_;
+    c.u = control::VecU::Constant(1, u_prev_);
     return c;
   }
   bool started_ = false;

@@ -5,7 +5,7 @@ if(NOT TARGET aemc_test_support)
 endif()
 
 aemc_add_test(NAME server_unit_test LABEL unit
-  SOURCES config_test.cpp session_test.cpp server_test.cpp timing_test.cpp
+  SOURCES config_test.cpp session_test.cpp server_test.cpp
   LIBS aemc::server)
 target_compile_definitions(server_unit_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 

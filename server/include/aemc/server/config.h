@@ -10,39 +10,18 @@
 #include <vector>
 
 #include "aemc/control/controller_unit.h"
+#include "aemc/loop/server_loop.h"
 #include "aemc/mqtt/paho_transport.h"
 
 namespace aemc::server {
 
-/// How a plant stamps its measurements.
-struct TimingConfig {
-  enum class Mode : std::uint8_t {
-    kStamp,    ///< `t_us` on the plant clock
-    kCounter,  ///< raw `ticks` of a free-running counter, unwrapped by the server
-  };
-  Mode mode = Mode::kStamp;
-  int counter_bits = 16;  ///< [1, 32] (ticks are at most 32 bits on the wire)
-  double tick_s = 1e-4;   ///< counter tick [s], (0, 1]
-};
-
-/// When commands are computed.
-struct ExecutionConfig {
-  enum class Mode : std::uint8_t {
-    kOnMeasurement,  ///< one command per accepted measurement
-    kPeriodic,       ///< one command every period_s from the newest estimate (the paper's T_con)
-  };
-  Mode mode = Mode::kOnMeasurement;
-  double period_s = 0.04;  ///< (0, 10], periodic mode only
-};
-
-struct CommandConfig {
-  std::int64_t valid_us = 1000000;  ///< validity after apply_at_us [us], [1, 3600e6]
-  /// Plant-side buffering added to the learned downlink offset [us], [0, 60e6].
-  std::int64_t apply_margin_us = 0;
-  int horizon_steps = 0;  ///< planned commands after u; 0 = no horizon; [0, control::kMaxHorizon]
-  // "safe_u" in the file is PlantConfig::controller.safe_command: what the plant applies once a
-  // command's validity ran out; it must equal the plant's command_buffer.safe_u.
-};
+/// How a plant stamps its measurements, when commands are computed, and what they carry: the
+/// loop core's settings (aemc/loop/server_loop.h documents every field and range).
+using TimingConfig = loop::TimingConfig;
+using ExecutionConfig = loop::ExecutionConfig;
+/// "safe_u" in the file is PlantConfig::controller.safe_command: what the plant applies once a
+/// command's validity ran out; it must equal the plant's command_buffer.safe_u.
+using CommandConfig = loop::CommandConfig;
 
 struct PlantConfig {
   std::string id;

@@ -1,6 +1,6 @@
-// One plant's session: validates its messages, runs its controller unit and produces the
-// commands and states to publish. Single-threaded; the clock is passed in, so it is
-// deterministic.
+// One plant's session: decode -> the loop core (loop::ServerLoop) -> encode, with the
+// daemon's counters, rate-limited logs and the state topic. Single-threaded; the clock is
+// passed in, so it is deterministic.
 #pragma once
 
 #include <cstdint>
@@ -11,13 +11,12 @@
 
 #include "aemc/control/controller_unit.h"
 #include "aemc/control/delay.h"
-#include "aemc/control/timing.h"
+#include "aemc/loop/server_loop.h"
 #include "aemc/mqtt/transport.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
 #include "aemc/server/config.h"
 #include "aemc/server/counters.h"
-#include "aemc/server/seq_window.h"
 
 namespace aemc::server {
 
@@ -64,50 +63,38 @@ class PlantSession {
   const PlantConfig& config() const { return config_; }
   const std::string& id() const { return config_.id; }
   const PlantCounters& counters() const { return counters_; }
-  const control::ControllerUnit& unit() const { return unit_; }
+  /// The loop core this session wraps.
+  const loop::ServerLoop& loop() const { return loop_; }
+  const control::ControllerUnit& unit() const { return loop_.unit(); }
   /// Downlink offset and loop delay learned from the echoes.
-  const control::DelayEstimator& delay() const { return delay_; }
+  const control::DelayEstimator& delay() const { return loop_.delay(); }
   /// Seq of the last command produced (0: none yet).
-  std::uint64_t last_command_seq() const { return last_seq_; }
+  std::uint64_t last_command_seq() const { return loop_.last_command_seq(); }
   /// Seq the next command will have.
-  std::uint64_t next_command_seq() const { return next_seq_; }
+  std::uint64_t next_command_seq() const { return loop_.next_command_seq(); }
 
  private:
   void Reject(Counter c, std::int64_t now_us, const std::string& why);
-  // Session-level timing rejections; true when they add up to a plant restart (and the
-  // session was reset, so the measurement goes on to the controller).
-  bool TimingReject(Counter c, std::int64_t now_us, const std::string& why);
-  // Feed with the echo confirmed first, but only kept if the controller accepts.
-  control::FeedResult FeedWithEcho(const control::MeasurementIn& in,
-                                   const std::optional<proto::Applied>& applied);
-  void ApplyTarget(std::int64_t plant_t_us);
-  void MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to, std::int64_t reply_stamp_us,
-                   std::vector<Publication>* out);
-  std::int64_t PlantNow(std::int64_t now_us) const;
+  void RejectLoop(const loop::MeasResult& r, std::int64_t now_us);
+  // Loop counters that the session mirrors (resyncs, targets applied).
+  void SyncCounters();
+  void Publish(const loop::Command& c, std::vector<Publication>* out);
 
   PlantConfig config_;
   std::size_t index_;
   std::string cmd_topic_, state_topic_;
   proto::Limits limits_;
-  control::ControllerUnit unit_;
-  control::ControllerUnit scratch_;  // copy for rolling back an echo (no allocation)
-  std::optional<control::CounterUnwrapper> unwrapper_;
-  SeqWindow window_;
-  control::DelayEstimator delay_;
+  loop::ServerLoop loop_;
   PlantCounters counters_;
-
-  std::uint64_t next_seq_ = 1;  // seq of the next command
-  std::uint64_t last_seq_ = 0;  // seq of the last command, 0 = none yet
-  std::uint64_t newest_seq_ = 0;     // seq of the measurement with the newest stamp
-  std::int64_t newest_recv_us_ = 0;  // when it was received
-  std::uint64_t unit_resyncs_ = 0;   // unit_.counters().resyncs seen so far
-  int consecutive_timing_rejects_ = 0;
-  std::optional<proto::Target> target_;
+  loop::LoopCounters mirrored_;  // loop counters already added to counters_
+  // Reused per message, so the hot path keeps their storage.
+  proto::Meas wire_meas_;
+  loop::Measurement meas_;
+  loop::Command cmd_;
+  proto::Cmd wire_cmd_;
 
   std::int64_t state_period_us_ = 0;  // 0 = off
   std::int64_t next_state_us_ = 0;
-  std::int64_t period_us_ = 0;  // periodic execution, 0 = on measurement
-  std::int64_t next_command_us_ = 0;
 
   std::int64_t log_allowed_us_ = 0;  // rate limit for rejection logs
   std::uint64_t log_suppressed_ = 0;

@@ -7,33 +7,15 @@
 #include <string>
 #include <vector>
 
+#include "aemc/loop/messages.h"
 #include "aemc/sim/scenario.h"
 
 namespace aemc::sim {
 
-/// A measurement as it reaches the controller (protocol v1 `meas` content).
-struct MeasPacket {
-  std::uint64_t seq = 0;
-  std::int64_t t_us = 0;        ///< plant-clock stamp (mass)
-  bool has_ticks = false;       ///< rotary: the raw hardware counter instead of t_us
-  std::uint64_t ticks = 0;
-  double y = 0.0;
-  bool has_applied = false;     ///< echo of the command in force at the sample
-  std::uint64_t applied_seq = 0;
-  std::int64_t applied_t_us = 0;
-};
-
-/// A command as the controller sends it (protocol v1 `cmd` content).
-struct CmdPacket {
-  std::uint64_t seq = 0;
-  std::uint64_t in_reply_to = 0;
-  std::int64_t t_us = 0;        ///< server clock
-  std::int64_t apply_at_us = 0; ///< plant clock, 0 = on arrival
-  double u = 0.0;
-  std::int64_t valid_us = 0;
-  std::int64_t horizon_dt_us = 0;
-  std::vector<double> horizon;   ///< u at apply + (k+1) dt
-};
+/// A measurement as it reaches the controller and a command as the controller sends it: the
+/// loop core's typed protocol v1 messages, the same the daemon's loop takes and gives.
+using MeasPacket = loop::Measurement;
+using CmdPacket = loop::Command;
 
 /// What a controller believes, for traces and the estimation metric.
 struct Belief {

@@ -7,7 +7,7 @@
 #include <utility>
 #include <vector>
 
-namespace aemc::server {
+namespace aemc::loop {
 
 class SeqWindow {
  public:
@@ -33,4 +33,4 @@ class SeqWindow {
   std::vector<std::pair<std::uint64_t, std::int64_t>> entries_;  // sorted by seq
 };
 
-}  // namespace aemc::server
+}  // namespace aemc::loop

@@ -1,11 +1,11 @@
 // SeqWindow: a sorted vector of (seq, stamp), small enough that insertion by move is cheap.
-#include "aemc/server/seq_window.h"
+#include "aemc/loop/seq_window.h"
 
 #include <algorithm>
 #include <stdexcept>
 #include <string>
 
-namespace aemc::server {
+namespace aemc::loop {
 
 SeqWindow::SeqWindow(std::size_t capacity) : capacity_(capacity) {
   if (capacity < 2) {
@@ -35,4 +35,4 @@ void SeqWindow::Insert(std::uint64_t seq, std::int64_t t_us) {
   if (entries_.size() > capacity_) entries_.erase(entries_.begin());
 }
 
-}  // namespace aemc::server
+}  // namespace aemc::loop

@@ -3,12 +3,12 @@
 // through the session, in session_test.cpp.
 #include <gtest/gtest.h>
 
-#include "aemc/server/seq_window.h"
+#include "aemc/loop/seq_window.h"
 
-namespace aemc::server {
+namespace aemc::loop {
 namespace {
 
-TEST(ServerSeqWindow, DuplicatesOrderAndAge) {
+TEST(LoopSeqWindow, DuplicatesOrderAndAge) {
   SeqWindow w(3);
   EXPECT_EQ(w.Check(5, 500), SeqWindow::Verdict::kNew);
   w.Insert(5, 500);
@@ -29,4 +29,4 @@ TEST(ServerSeqWindow, DuplicatesOrderAndAge) {
 }
 
 }  // namespace
-}  // namespace aemc::server
+}  // namespace aemc::loop

@@ -1,0 +1,152 @@
+// The server side of one plant's loop, clock-free and JSON-free: typed measurement (with its
+// echo) in, command or a reject reason out. Seq window, echo confirmation (kept only when the
+// measurement is accepted), delay learning, plant-restart resync, horizon and expiry. The daemon
+// wraps it with decode/encode and MQTT (server/ PlantSession); the simulator with simulated
+// links; so every simulated figure is a figure of the daemon's code.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+
+#include "aemc/control/controller_unit.h"
+#include "aemc/control/delay.h"
+#include "aemc/control/timing.h"
+#include "aemc/loop/messages.h"
+#include "aemc/loop/seq_window.h"
+
+namespace aemc::loop {
+
+/// How a plant stamps its measurements.
+struct TimingConfig {
+  enum class Mode : std::uint8_t {
+    kStamp,    ///< `t_us` on the plant clock
+    kCounter,  ///< raw `ticks` of a free-running counter, unwrapped by the server
+  };
+  Mode mode = Mode::kStamp;
+  int counter_bits = 16;  ///< [1, 32] (ticks are at most 32 bits on the wire)
+  double tick_s = 1e-4;   ///< counter tick [s], (0, 1]
+};
+
+/// When commands are computed.
+struct ExecutionConfig {
+  enum class Mode : std::uint8_t {
+    kOnMeasurement,  ///< one command per accepted measurement
+    kPeriodic,       ///< one command every period_s from the newest estimate (the paper's T_con)
+  };
+  Mode mode = Mode::kOnMeasurement;
+  double period_s = 0.04;  ///< (0, 10], periodic mode only
+};
+
+struct CommandConfig {
+  std::int64_t valid_us = 1000000;  ///< validity after apply_at_us [us], [1, 3600e6]
+  /// Plant-side buffering added to the learned downlink offset [us], [0, 60e6].
+  std::int64_t apply_margin_us = 0;
+  int horizon_steps = 0;  ///< planned commands after u; 0 = no horizon; [0, control::kMaxHorizon]
+  /// Spacing of the horizon entries [us]; 0 = the interval K is designed for (the hold).
+  std::int64_t horizon_dt_us = 0;
+  /// Never use the learned downlink offset: every command "on arrival", predicted to the
+  /// stamp it answers (the async-emc-nocomp ablation; not for deployments).
+  bool always_on_arrival = false;
+};
+
+struct LoopConfig {
+  /// safe_command must equal the plant's command_buffer.safe_u.
+  control::ControllerConfig controller;
+  TimingConfig timing;
+  ExecutionConfig execution;
+  CommandConfig command;
+};
+
+/// What became of a measurement. Every reject leaves the loop's state untouched, except the
+/// run of consecutive timing rejects that detects a plant restart.
+enum class MeasOutcome : std::uint8_t {
+  kAccepted,
+  kTimingMode,      ///< `ticks` for a stamp-mode plant or `t_us` for a counter one
+  kTicksOutOfRange, ///< `ticks` does not fit the configured counter width
+  kDuplicateSeq,    ///< seq seen before
+  kTooOldSeq,       ///< below every seq of a full seq window
+  kStampBackwards,  ///< stamp order contradicts seq order
+  kController,      ///< the controller refused it: MeasResult::status says why
+};
+const char* to_string(MeasOutcome o) noexcept;
+
+struct MeasResult {
+  MeasOutcome outcome = MeasOutcome::kAccepted;
+  control::Status status = control::Status::kOk;  ///< kController: the controller's reason
+  std::int64_t t_us = 0;      ///< sample instant on the plant clock (after unwrapping)
+  bool replayed = false;      ///< accepted out of order, history replayed
+  bool restarted = false;     ///< the loop concluded the plant restarted and re-initialised
+  bool command = false;       ///< a command was written (on-measurement mode)
+  bool accepted() const { return outcome == MeasOutcome::kAccepted; }
+};
+
+/// Loop-level counts (the controller's own are in unit().counters()).
+struct LoopCounters {
+  std::uint64_t resyncs = 0;           ///< plant restarts detected
+  std::uint64_t commands = 0;          ///< commands produced
+  std::uint64_t targets_applied = 0;
+};
+
+class ServerLoop {
+ public:
+  /// Command seqs start at `first_seq` (>= 1; 0 is taken as 1).
+  /// @throws std::invalid_argument from the controller.
+  explicit ServerLoop(const LoopConfig& config, std::uint64_t first_seq = 1);
+
+  /// A measurement received at server time `recv_us` and processed at `now_us` (server steady
+  /// clock). In on-measurement mode an accepted measurement writes its command to *cmd
+  /// (result.command). Never throws, never allocates.
+  MeasResult OnMeasurement(const Measurement& m, std::int64_t recv_us, std::int64_t now_us,
+                           Command* cmd);
+  /// Periodic mode: writes the command due at now_us, if one is (true). A plant silent for
+  /// longer than the longest accepted interval gets none (its validity and fallback take over).
+  bool Tick(std::int64_t now_us, Command* cmd);
+  /// When Tick() has a command due next (INT64_MAX: never, on-measurement mode).
+  std::int64_t next_command_us() const { return period_us_ > 0 ? next_command_us_ : INT64_MAX; }
+  /// Starts the periodic schedule at now_us (the first command one period later).
+  void StartSchedule(std::int64_t now_us);
+
+  /// An operator target at server time now_us: applied at the corresponding plant time, or at
+  /// the first measurement. False (target kept for later) if it cannot be applied yet.
+  bool SetTarget(const Target& t, std::int64_t now_us);
+
+  /// Plant time corresponding to server time now_us (newest stamp + time since it arrived).
+  std::int64_t PlantNow(std::int64_t now_us) const;
+
+  const LoopConfig& config() const { return config_; }
+  const control::ControllerUnit& unit() const { return unit_; }
+  const control::DelayEstimator& delay() const { return delay_; }
+  const LoopCounters& counters() const { return counters_; }
+  std::uint64_t last_command_seq() const { return last_seq_; }
+  std::uint64_t next_command_seq() const { return next_seq_; }
+  /// Seq and arrival of the measurement with the newest stamp.
+  std::uint64_t newest_seq() const { return newest_seq_; }
+  std::int64_t newest_recv_us() const { return newest_recv_us_; }
+
+ private:
+  bool MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to, std::int64_t reply_stamp_us,
+                   Command* cmd);
+  void ApplyTarget(std::int64_t plant_t_us);
+  // A seq/stamp contradiction; true when they add up to a plant restart (state reset).
+  bool TimingReject();
+  void ResetForRestart();
+
+  LoopConfig config_;
+  control::ControllerUnit unit_;
+  std::optional<control::CounterUnwrapper> unwrapper_;
+  SeqWindow window_;
+  control::DelayEstimator delay_;
+  LoopCounters counters_;
+  std::optional<Target> target_;
+
+  std::uint64_t next_seq_ = 1;
+  std::uint64_t last_seq_ = 0;
+  std::uint64_t newest_seq_ = 0;
+  std::int64_t newest_recv_us_ = 0;
+  std::uint64_t unit_resyncs_ = 0;
+  int consecutive_timing_rejects_ = 0;
+  std::int64_t period_us_ = 0;
+  std::int64_t next_command_us_ = 0;
+};
+
+}  // namespace aemc::loop

@@ -1,0 +1,236 @@
+// ServerLoop: seq and stamp checks -> echo -> controller -> command; targets; restart resync.
+#include "aemc/loop/server_loop.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace aemc::loop {
+
+namespace {
+
+std::size_t WindowFor(const control::ControllerConfig& c) {
+  return std::max<std::size_t>(64, 2 * c.history_capacity);
+}
+
+}  // namespace
+
+const char* to_string(MeasOutcome o) noexcept {
+  switch (o) {
+    case MeasOutcome::kAccepted: return "accepted";
+    case MeasOutcome::kTimingMode: return "timing_mode";
+    case MeasOutcome::kTicksOutOfRange: return "ticks_out_of_range";
+    case MeasOutcome::kDuplicateSeq: return "duplicate_seq";
+    case MeasOutcome::kTooOldSeq: return "too_old_seq";
+    case MeasOutcome::kStampBackwards: return "stamp_backwards";
+    case MeasOutcome::kController: return "controller";
+  }
+  return "?";
+}
+
+ServerLoop::ServerLoop(const LoopConfig& config, std::uint64_t first_seq)
+    : config_(config),
+      unit_(config.controller),
+      window_(WindowFor(config.controller)),
+      next_seq_(std::max<std::uint64_t>(1, first_seq)) {
+  if (config_.timing.mode == TimingConfig::Mode::kCounter) {
+    unwrapper_.emplace(config_.timing.counter_bits, config_.timing.tick_s);
+  }
+  if (config_.execution.mode == ExecutionConfig::Mode::kPeriodic) {
+    period_us_ = std::max<std::int64_t>(1, std::llround(config_.execution.period_s * 1e6));
+  }
+}
+
+void ServerLoop::StartSchedule(std::int64_t now_us) { next_command_us_ = now_us + period_us_; }
+
+void ServerLoop::ResetForRestart() {
+  ++counters_.resyncs;
+  window_.Clear();
+  delay_.Reset();
+}
+
+bool ServerLoop::TimingReject() {
+  const int limit = config_.controller.resync_after_rejects;
+  if (limit > 0 && ++consecutive_timing_rejects_ >= limit) {
+    // As many consecutive seq/stamp contradictions as the controller takes to conclude that
+    // the plant clock was reset: the plant restarted (seq and clock from scratch). Forget the
+    // seqs and the echo statistics; the controller re-initialises on its own.
+    consecutive_timing_rejects_ = 0;
+    ResetForRestart();
+    if (unwrapper_) unwrapper_->Reset();
+    return true;
+  }
+  return false;
+}
+
+MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
+                                     std::int64_t now_us, Command* cmd) {
+  MeasResult r;
+  // Sample instant on the plant clock. The unwrapper is advanced on a copy, kept only if the
+  // controller accepts the measurement.
+  std::optional<control::CounterUnwrapper> unwrapper;
+  if (!unwrapper_) {
+    if (m.has_ticks) {
+      r.outcome = MeasOutcome::kTimingMode;
+      return r;
+    }
+    r.t_us = m.t_us;
+  } else {
+    if (!m.has_ticks) {
+      r.outcome = MeasOutcome::kTimingMode;
+      return r;
+    }
+    unwrapper = unwrapper_;
+    std::int64_t ticks = 0;
+    if (!unwrapper->Unwrap(m.ticks, recv_us, &ticks)) {
+      r.outcome = MeasOutcome::kTicksOutOfRange;
+      return r;
+    }
+    r.t_us = unwrapper->ToMicros(ticks);
+  }
+
+  MeasOutcome seq_verdict = MeasOutcome::kAccepted;
+  switch (window_.Check(m.seq, r.t_us)) {
+    case SeqWindow::Verdict::kNew: break;
+    case SeqWindow::Verdict::kDuplicate: seq_verdict = MeasOutcome::kDuplicateSeq; break;
+    case SeqWindow::Verdict::kTooOld: seq_verdict = MeasOutcome::kTooOldSeq; break;
+    case SeqWindow::Verdict::kStampBackwards: seq_verdict = MeasOutcome::kStampBackwards; break;
+  }
+  if (seq_verdict != MeasOutcome::kAccepted) {
+    if (!TimingReject()) {
+      r.outcome = seq_verdict;
+      return r;
+    }
+    r.restarted = true;
+    if (unwrapper) {
+      // The unwrapper was reset: redo the unwrap from scratch.
+      unwrapper = unwrapper_;
+      std::int64_t ticks = 0;
+      unwrapper->Unwrap(m.ticks, recv_us, &ticks);
+      r.t_us = unwrapper->ToMicros(ticks);
+    }
+  }
+
+  control::MeasurementIn in;
+  in.t_us = r.t_us;
+  in.channel = m.channel;
+  in.y = m.y;
+  const bool was_initialized = unit_.initialized();
+  // The echo reaches the command history before the step that integrates over it, and only
+  // if the controller accepts the measurement.
+  const control::ControllerUnit::EchoIn echo{m.applied.seq, m.applied.t_us};
+  const control::FeedResult fr = unit_.Feed(in, m.has_applied ? &echo : nullptr);
+  if (fr.status != control::Status::kOk) {
+    r.outcome = MeasOutcome::kController;
+    r.status = fr.status;
+    return r;
+  }
+
+  // Accepted: commit.
+  consecutive_timing_rejects_ = 0;
+  if (unwrapper) unwrapper_ = unwrapper;
+  bool reinitialized = !was_initialized;
+  if (unit_.counters().resyncs != unit_resyncs_) {
+    unit_resyncs_ = unit_.counters().resyncs;
+    ResetForRestart();
+    reinitialized = true;
+    r.restarted = true;
+  }
+  window_.Insert(m.seq, r.t_us);
+  r.replayed = fr.replayed;
+  if (r.t_us == unit_.last_stamp_us()) {
+    newest_seq_ = m.seq;
+    newest_recv_us_ = recv_us;
+  }
+  if (m.has_applied && !reinitialized) delay_.OnEcho(m.applied.seq, m.applied.t_us);
+  // A (re-)initialised unit starts at rest on this measurement: give it the target again.
+  if (reinitialized && target_) ApplyTarget(r.t_us);
+  if (period_us_ == 0 && cmd != nullptr) {
+    r.command = MakeCommand(now_us, m.seq, r.t_us, cmd);
+  }
+  return r;
+}
+
+std::int64_t ServerLoop::PlantNow(std::int64_t now_us) const {
+  return unit_.last_stamp_us() + std::max<std::int64_t>(0, now_us - newest_recv_us_);
+}
+
+void ServerLoop::ApplyTarget(std::int64_t plant_t_us) {
+  const Target& t = *target_;
+  control::ReferenceLimits lim = config_.controller.reference;
+  if (t.v_max) lim.v_max = *t.v_max;
+  if (t.a_max) lim.a_max = *t.a_max;
+  if (unit_.SetReferenceLimits(plant_t_us, lim) && unit_.SetTarget(plant_t_us, t.r, t.mode)) {
+    ++counters_.targets_applied;
+  }
+}
+
+bool ServerLoop::SetTarget(const Target& t, std::int64_t now_us) {
+  target_ = t;
+  if (!unit_.initialized()) return false;
+  const std::uint64_t before = counters_.targets_applied;
+  ApplyTarget(PlantNow(now_us));
+  return counters_.targets_applied != before;
+}
+
+bool ServerLoop::MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to,
+                             std::int64_t reply_stamp_us, Command* cmd) {
+  if (!unit_.initialized()) return false;
+  // Apply time on the plant clock: learned offset + margin. "On arrival" (0) before the first
+  // exact echo, predicting to the stamp answered (nothing better is known yet), and for a probe
+  // (no exact echo for a window of commands), predicting to the expected arrival.
+  std::int64_t apply_at_us = 0;
+  std::int64_t t_apply_us = reply_stamp_us;
+  if (delay_.learned() && !config_.command.always_on_arrival) {
+    apply_at_us = std::max<std::int64_t>(
+        0, delay_.ApplyAt(now_us, config_.command.apply_margin_us));  // a plant time is >= 0
+    t_apply_us = apply_at_us != 0 ? apply_at_us : delay_.ExpectedArrival(now_us);
+  }
+  // K is designed for the hold interval: the period in periodic mode, else the newest T_i (the
+  // longest accepted interval after a single measurement, as the unit does).
+  double hold_s = period_us_ > 0 ? config_.execution.period_s : unit_.last_interval_s();
+  if (!(hold_s > 0.0)) hold_s = config_.controller.interval.max_interval_s;
+  control::CommandRequest req;
+  req.t_apply_us = t_apply_us;
+  req.hold_s = hold_s;
+  req.seq = next_seq_;
+  req.valid_us = config_.command.valid_us;
+  req.on_arrival = apply_at_us == 0;  // the plant times it from its arrival
+  req.horizon_steps = config_.command.horizon_steps;
+  req.horizon_dt_us = 0;
+  if (req.horizon_steps > 0) {
+    req.horizon_dt_us = config_.command.horizon_dt_us > 0
+                            ? config_.command.horizon_dt_us
+                            : std::max<std::int64_t>(1, std::llround(hold_s * 1e6));
+  }
+  // One call: the unit records u with its validity and horizon in its command history, so the
+  // observer follows what the plant buffer does when later commands are lost or this expires.
+  const control::CommandOut c = unit_.CommandAt(req);
+  if (c.status != control::Status::kOk) return false;
+  last_seq_ = next_seq_++;
+  ++counters_.commands;
+
+  cmd->seq = last_seq_;
+  cmd->in_reply_to = in_reply_to;
+  cmd->t_us = now_us;
+  cmd->apply_at_us = apply_at_us;
+  cmd->u = c.u;
+  cmd->valid_us = config_.command.valid_us;
+  cmd->horizon_dt_us = req.horizon_dt_us;
+  cmd->horizon = c.horizon;
+  delay_.OnSent(cmd->seq, now_us, reply_stamp_us, apply_at_us);
+  return true;
+}
+
+bool ServerLoop::Tick(std::int64_t now_us, Command* cmd) {
+  if (period_us_ == 0 || now_us < next_command_us_) return false;
+  next_command_us_ += period_us_;
+  if (next_command_us_ <= now_us) next_command_us_ = now_us + period_us_;  // fell behind
+  // Silent plant (no measurement for the longest accepted interval): stop commanding on a
+  // stale estimate and let the plant's validity and fallback take over.
+  const bool fresh =
+      now_us - newest_recv_us_ <= std::llround(config_.controller.interval.max_interval_s * 1e6);
+  if (!unit_.initialized() || !fresh) return false;
+  return MakeCommand(now_us, newest_seq_, unit_.last_stamp_us(), cmd);
+}
+
+}  // namespace aemc::loop

@@ -1,0 +1,187 @@
+// ServerLoop against PlantStation in closed loop (constant delays, noise-free double
+// integrator): tracking, the learned delay, the no-trace rule for rejected input, periodic
+// mode and restarts. Expected numbers are from the loop's definition (delays add up; an exact
+// model with no noise converges to the target), never from a previous run.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "loop_test_util.h"
+
+namespace aemc::loop {
+namespace {
+
+using testing::ClosedLoop;
+using testing::MassLoopConfig;
+
+Target PositionTarget(double r) {
+  Target t;
+  t.r = r;
+  return t;
+}
+
+TEST(ServerLoop, TracksATargetOverTheTableTwoDelayAndLearnsTheDelay) {
+  ClosedLoop loop(MassLoopConfig());
+  loop.server.SetTarget(PositionTarget(10.0), 0);  // kept until the first measurement
+  loop.RunUntil(60000000);
+  // The reference reaches 10 m after ~22.5 s (v_max 0.5, a_max 0.2); noise-free exact model:
+  // the estimate and the mass converge on it.
+  EXPECT_NEAR(loop.plant.position(), 10.0, 0.02);
+  EXPECT_NEAR(loop.plant.velocity(), 0.0, 0.01);
+  // Sample to actuation, the shortest over the window: uplink + downlink for the on-arrival
+  // probes; scheduled commands add the 20 ms margin and up to one period.
+  const double delay = loop.server.delay().loop_delay_s();
+  EXPECT_NEAR(delay, 0.83, 1e-6);
+  // Commands applied on time once learned: only the first on-arrival ones are late; none
+  // expires (a new one takes over every 40 ms, validity 300 ms).
+  const plant::CommandBufferCounters& b = loop.station.buffer().counters();
+  EXPECT_EQ(b.expired, 0u);
+  EXPECT_EQ(b.fallbacks, 0u);
+  EXPECT_EQ(loop.rejected, 0u);
+  EXPECT_EQ(loop.server.last_command_seq(), loop.commands);
+}
+
+TEST(ServerLoop, RejectedMeasurementWithAnEchoLeavesNoTrace) {
+  // Two identical loops; one also gets measurements the loop must reject, each carrying an
+  // echo that would change the command history (a command lost, an unknown seq): a NaN output
+  // with the next seq and a newer stamp, and a duplicate seq. Every later command, the
+  // estimate and the plant must be bit-identical.
+  ClosedLoop a(MassLoopConfig()), b(MassLoopConfig());
+  a.server.SetTarget(PositionTarget(5.0), 0);
+  b.server.SetTarget(PositionTarget(5.0), 0);
+  a.RunUntil(5000000);
+  b.RunUntil(5000000);
+  ASSERT_GT(a.server.last_command_seq(), 3u);
+  Measurement bad;
+  bad.seq = a.station.next_seq();  // the seq the next real sample takes: no trace allowed
+  bad.t_us = a.server.unit().last_stamp_us() + 40000;
+  bad.y = control::VecY::Constant(1, std::nan(""));
+  bad.has_applied = true;
+  bad.applied = Applied{a.server.last_command_seq() - 3, bad.t_us - 500000};  // newer ones lost
+  Command c;
+  MeasResult r = a.server.OnMeasurement(bad, a.now_us, a.now_us, &c);
+  EXPECT_EQ(r.outcome, MeasOutcome::kController);
+  EXPECT_EQ(r.status, control::Status::kNonFinite);
+  EXPECT_FALSE(r.command);
+  bad.y = control::VecY::Constant(1, 1.0);
+  bad.seq = a.server.newest_seq();  // seen before
+  bad.applied = Applied{a.server.last_command_seq() + 77, bad.t_us - 10};
+  r = a.server.OnMeasurement(bad, a.now_us, a.now_us, &c);
+  EXPECT_EQ(r.outcome, MeasOutcome::kDuplicateSeq);
+  a.RunUntil(20000000);
+  b.RunUntil(20000000);
+  EXPECT_EQ(a.server.last_command_seq(), b.server.last_command_seq());
+  EXPECT_EQ(a.plant.position(), b.plant.position());
+  EXPECT_EQ(a.server.unit().estimate(), b.server.unit().estimate());
+  EXPECT_EQ(a.server.delay().offset_down_us(), b.server.delay().offset_down_us());
+}
+
+TEST(ServerLoop, DuplicateAndBackwardSeqsAreRejectedUntilTheyProveARestart) {
+  LoopConfig cfg = MassLoopConfig();
+  cfg.controller.resync_after_rejects = 3;
+  ServerLoop loop(cfg);
+  Command c;
+  Measurement m;
+  m.y = control::VecY::Constant(1, 0.0);
+  for (int k = 1; k <= 10; ++k) {
+    m.seq = static_cast<std::uint64_t>(k);
+    m.t_us = 1000000 + k * 40000;
+    ASSERT_TRUE(loop.OnMeasurement(m, m.t_us, m.t_us, &c).accepted());
+  }
+  m.seq = 5;  // seen before
+  EXPECT_EQ(loop.OnMeasurement(m, 0, 0, &c).outcome, MeasOutcome::kDuplicateSeq);
+  m.seq = 11;
+  m.t_us = 1000000;  // newer seq, older stamp than seq 10
+  EXPECT_EQ(loop.OnMeasurement(m, 0, 0, &c).outcome, MeasOutcome::kStampBackwards);
+  EXPECT_EQ(loop.counters().resyncs, 0u);
+  // The plant restarted: seqs from 1 and its clock from its epoch. The seq window gives up
+  // first (its third contradiction in a row), the controller after as many too-old stamps.
+  int samples = 0;
+  MeasResult r;
+  r.outcome = MeasOutcome::kDuplicateSeq;
+  for (int k = 1; k <= 10 && !r.accepted(); ++k) {
+    m.seq = static_cast<std::uint64_t>(k);
+    m.t_us = k * 40000;
+    r = loop.OnMeasurement(m, 0, 0, &c);
+    samples = k;
+  }
+  EXPECT_TRUE(r.accepted());
+  EXPECT_TRUE(r.restarted);
+  EXPECT_LE(samples, 1 + cfg.controller.resync_after_rejects);
+  EXPECT_EQ(loop.unit().last_stamp_us(), m.t_us);
+}
+
+TEST(ServerLoop, PeriodicModeStopsCommandingASilentPlant) {
+  LoopConfig cfg = MassLoopConfig();
+  cfg.execution.mode = ExecutionConfig::Mode::kPeriodic;
+  cfg.execution.period_s = 0.04;
+  ServerLoop loop(cfg);
+  loop.StartSchedule(0);
+  Command c;
+  EXPECT_EQ(loop.next_command_us(), 40000);
+  EXPECT_FALSE(loop.Tick(40000, &c));  // nothing measured yet
+  Measurement m;
+  m.seq = 1;
+  m.t_us = 5000000;
+  m.y = control::VecY::Constant(1, 1.0);
+  const MeasResult r = loop.OnMeasurement(m, 50000, 50000, &c);
+  EXPECT_TRUE(r.accepted());
+  EXPECT_FALSE(r.command);  // periodic: commands come from Tick
+  EXPECT_TRUE(loop.Tick(80000, &c));
+  EXPECT_EQ(c.in_reply_to, 1u);
+  // Silent for longer than max_interval_s (2 s): no command on a stale estimate.
+  EXPECT_FALSE(loop.Tick(50000 + 2000000 + 40000, &c));
+}
+
+TEST(ServerLoop, AlwaysOnArrivalNeverSchedulesAhead) {
+  LoopConfig cfg = MassLoopConfig();
+  cfg.command.always_on_arrival = true;
+  ClosedLoop loop(cfg);
+  loop.RunUntil(10000000);
+  ASSERT_GT(loop.commands, 0u);
+  EXPECT_TRUE(loop.server.delay().learned());  // echoes are still learned from
+  const plant::CommandBufferCounters& b = loop.station.buffer().counters();
+  EXPECT_EQ(b.late_applied, 0u);  // apply_at 0: never "late"
+}
+
+TEST(ServerLoop, HorizonSpacingDefaultsToTheHoldInterval) {
+  LoopConfig cfg = MassLoopConfig();
+  cfg.command.horizon_steps = 4;
+  ServerLoop loop(cfg);
+  Command c;
+  Measurement m;
+  m.y = control::VecY::Constant(1, 0.0);
+  for (int k = 1; k <= 3; ++k) {
+    m.seq = static_cast<std::uint64_t>(k);
+    m.t_us = k * 40000;
+    loop.OnMeasurement(m, m.t_us, m.t_us, &c);
+  }
+  EXPECT_EQ(c.horizon.cols(), 4);
+  EXPECT_EQ(c.horizon_dt_us, 40000);  // the newest T_i
+  cfg.command.horizon_dt_us = 25000;
+  ServerLoop fixed(cfg);
+  m.seq = 1;
+  fixed.OnMeasurement(m, 0, 0, &c);
+  EXPECT_EQ(c.horizon_dt_us, 25000);
+}
+
+TEST(ServerLoop, TimingModeMismatchIsRejected) {
+  LoopConfig cfg = MassLoopConfig();
+  cfg.timing.mode = TimingConfig::Mode::kCounter;
+  ServerLoop loop(cfg);
+  Command c;
+  Measurement m;
+  m.seq = 1;
+  m.t_us = 1000;
+  m.y = control::VecY::Constant(1, 0.0);
+  EXPECT_EQ(loop.OnMeasurement(m, 0, 0, &c).outcome, MeasOutcome::kTimingMode);
+  m.has_ticks = true;
+  m.ticks = 1u << 16;  // does not fit 16 bits
+  EXPECT_EQ(loop.OnMeasurement(m, 0, 0, &c).outcome, MeasOutcome::kTicksOutOfRange);
+  m.ticks = 100;
+  EXPECT_TRUE(loop.OnMeasurement(m, 0, 0, &c).accepted());
+  EXPECT_EQ(loop.unit().last_stamp_us(), 100 * 100);  // 0.1 ms ticks
+}
+
+}  // namespace
+}  // namespace aemc::loop
