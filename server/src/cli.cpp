@@ -78,7 +78,7 @@ int RunMain(int argc, char** argv) {
   }
 
   // Signals are taken by a dedicated thread with sigtimedwait(); every other thread (Paho's,
-  // the workers) inherits the blocked mask.
+  // the workers' timers) inherits the blocked mask.
   sigset_t signals;
   sigemptyset(&signals);
   sigaddset(&signals, SIGINT);
@@ -87,10 +87,10 @@ int RunMain(int argc, char** argv) {
   ::signal(SIGPIPE, SIG_IGN);
 
   try {
-    std::unique_ptr<mqtt::Transport> transport = mqtt::MakePahoTransport(client);
     ServerOptions options;
     options.require_broker = require_broker;
-    Server server(config, *transport, options);
+    // One connection per worker, client ids <client_id>-w<k>.
+    Server server(config, PahoTransportFactory(client), options);
     if (!server.Start()) return kExitNoBroker;
     std::atomic<bool> done{false};
     std::thread waiter([&] {

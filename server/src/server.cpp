@@ -1,15 +1,17 @@
-// Server: transport callbacks enqueue, workers process and publish, the main thread reports.
+// Server: each worker's engine on its connection's delivery thread, a timer per worker, the
+// main thread reports.
 #include "aemc/server/server.h"
 
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
-#include <deque>
 #include <functional>
 #include <limits>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <thread>
 
+#include "aemc/mqtt/paho_transport.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
 #include "aemc/server/engine.h"
@@ -51,103 +53,142 @@ std::string StatusPayload(const ServerConfig& c, proto::Status::State state, std
 
 }  // namespace
 
-// One worker thread: a queue of inbound messages and the Engine of its plants.
+// One worker: the Engine of its plants, run on its connection's delivery thread, and a timer
+// thread for the engine's timed work; mu_ serialises the two.
 class Server::Worker {
  public:
-  struct Inbound {
-    std::string topic;
-    std::string payload;
-    std::int64_t recv_us = 0;
-    bool retained = false;
-  };
-
-  Worker(const ServerConfig& config, const std::vector<std::size_t>& plants,
-         mqtt::Transport& transport, std::size_t capacity, std::int64_t start_us,
+  Worker(Server& server, std::size_t index, const std::vector<std::size_t>& plants,
+         std::unique_ptr<mqtt::Transport> transport, std::int64_t start_us,
          std::uint64_t first_seq)
-      : engine_(config, plants, start_us, first_seq), transport_(transport), capacity_(capacity) {}
-
-  ~Worker() { StopAndJoin(); }
-
-  void Start() {
-    thread_ = std::thread([this] { Loop(); });
+      : server_(server),
+        index_(index),
+        engine_(server.config_, plants, start_us, first_seq),
+        transport_(std::move(transport)) {
+    if (!transport_) throw std::invalid_argument("worker " + std::to_string(index) + ": no transport");
+    out_.reserve(16);
   }
 
-  /// Called on the transport's thread: must not block beyond the queue lock.
-  bool Push(Inbound&& m) {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (stop_ || queue_.size() >= capacity_) return false;
-      queue_.push_back(std::move(m));
+  ~Worker() { StopTimer(); }
+
+  /// Subscriptions and handlers; `watch_all`: every plant's topics instead of its own.
+  void SetUp(bool watch_all) {
+    transport_->SetMessageHandler([this](mqtt::Message&& m) { OnMessage(m); });
+    transport_->SetConnectionHandler([this](bool connected, const std::string& cause) {
+      server_.OnConnection(index_, connected, cause);
+    });
+    const proto::Topics& topics = engine_.topics();
+    if (watch_all) {
+      transport_->Subscribe(topics.plant_filter(proto::TopicKind::kMeas), 0);
+      transport_->Subscribe(topics.plant_filter(proto::TopicKind::kTarget), 1);
+      filter_others_ = server_.workers_.size() > 1;
+      return;
     }
-    cv_.notify_one();
-    return true;
+    for (std::size_t i = 0; i < engine_.size(); ++i) {
+      transport_->Subscribe(topics.meas(engine_.session(i).id()), 0);
+      transport_->Subscribe(topics.target(engine_.session(i).id()), 1);
+    }
   }
 
-  /// Processes what is queued, then ends the thread.
-  void StopAndJoin() {
+  void StartTimer() {
+    timer_ = std::thread([this] { TimerLoop(); });
+  }
+
+  /// Ends the timer thread; afterwards no message is handled (stopping_ is set first).
+  void StopTimer() {
     {
       std::lock_guard<std::mutex> lock(mu_);
       stop_ = true;
     }
     cv_.notify_one();
-    if (thread_.joinable()) thread_.join();
+    if (timer_.joinable()) timer_.join();
   }
 
+  /// Waits for a message being handled to finish (the caller has set stopping_).
+  void Fence() { std::lock_guard<std::mutex> lock(mu_); }
+
   const Engine& engine() const { return engine_; }
+  mqtt::Transport& transport() { return *transport_; }
 
  private:
-  void Loop() {
-    std::deque<Inbound> batch;
+  // The connection's delivery thread.
+  void OnMessage(const mqtt::Message& m) {
+    const std::int64_t recv_us = SteadyNowUs();
+    if (filter_others_ && !Mine(m.topic)) return;  // its owner gets it on its own connection
+    std::lock_guard<std::mutex> lock(mu_);
+    if (server_.stopping_.load(std::memory_order_relaxed)) {
+      server_.dropped_stopping_.fetch_add(1, std::memory_order_relaxed);
+      return;
+    }
+    engine_.Handle(m.topic, m.payload, recv_us, SteadyNowUs(), m.retained, &out_);
+    Flush();
+    if (engine_.next_deadline_us() < timer_wake_us_) cv_.notify_one();
+  }
+
+  // For the control connection's wildcard: false for a declared plant of another worker.
+  bool Mine(std::string_view topic) const {
+    const std::string_view prefix = server_.config_.topic_prefix;
+    if (topic.size() <= prefix.size() + 7 || topic.compare(0, prefix.size(), prefix) != 0 ||
+        topic.compare(prefix.size(), 7, "/plant/") != 0) {
+      return true;  // not a plant topic: counted here
+    }
+    const std::string_view rest = topic.substr(prefix.size() + 7);
+    const std::size_t owner = server_.DeclaredOwner(rest.substr(0, rest.find('/')));
+    return owner == index_ || owner == static_cast<std::size_t>(-1);
+  }
+
+  void TimerLoop() {
     std::unique_lock<std::mutex> lock(mu_);
-    for (;;) {
-      if (queue_.empty()) {
-        if (stop_) break;
-        // engine_ is only touched by this thread; its deadline needs no lock.
-        const auto deadline = ToTimePoint(engine_.next_deadline_us());
-        cv_.wait_until(lock, deadline, [this] { return !queue_.empty() || stop_; });
-      }
-      batch.swap(queue_);
-      lock.unlock();
-      for (Inbound& m : batch) {
-        engine_.Handle(m.topic, m.payload, m.recv_us, SteadyNowUs(), m.retained, &out_);
-        Flush();
-      }
-      batch.clear();
+    while (!stop_) {
+      timer_wake_us_ = engine_.next_deadline_us();
+      cv_.wait_until(lock, ToTimePoint(timer_wake_us_));
+      if (stop_) break;
       const std::int64_t now = SteadyNowUs();
       if (now >= engine_.next_deadline_us()) {
         engine_.Tick(now, &out_);
         Flush();
       }
-      lock.lock();
     }
   }
 
+  // With mu_ held.
   void Flush() {
     for (const Publication& p : out_) {
       // States are for watchers: none while disconnected, and no failure counted for them.
-      if (p.kind == Publication::Kind::kState && !transport_.connected()) continue;
-      engine_.OnPublished(p, transport_.Publish(p.message) == mqtt::PublishResult::kOk);
+      if (p.kind == Publication::Kind::kState && !transport_->connected()) continue;
+      engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
     }
     out_.clear();
   }
 
+  Server& server_;
+  const std::size_t index_;
+  bool filter_others_ = false;
+  std::mutex mu_;  // engine_, out_, timer_wake_us_, stop_
   Engine engine_;
-  mqtt::Transport& transport_;
-  std::size_t capacity_;
+  std::unique_ptr<mqtt::Transport> transport_;
   std::vector<Publication> out_;
-  std::mutex mu_;
   std::condition_variable cv_;
-  std::deque<Inbound> queue_;
+  std::int64_t timer_wake_us_ = std::numeric_limits<std::int64_t>::min();
   bool stop_ = false;
-  std::thread thread_;
+  std::thread timer_;
 };
 
-Server::Server(ServerConfig config, mqtt::Transport& transport, ServerOptions options)
-    : config_(std::move(config)), transport_(transport), options_(options) {
+TransportFactory PahoTransportFactory(mqtt::ClientOptions base) {
+  return [base = std::move(base)](std::size_t worker) {
+    mqtt::ClientOptions o = base;
+    o.client_id = base.client_id + "-w" + std::to_string(worker);
+    if (worker != 0) o.will.reset();
+    return mqtt::MakePahoTransport(o);
+  };
+}
+
+Server::Server(ServerConfig config, const TransportFactory& make_transport, ServerOptions options)
+    : config_(std::move(config)), options_(options) {
   const proto::Topics topics(config_.topic_prefix);
   status_topic_ = topics.server_status(config_.server_id);
   counters_topic_ = config_.topic_prefix + "/server/" + config_.server_id + "/counters";
-  const std::size_t n = static_cast<std::size_t>(std::max(1, config_.workers));
+  const std::size_t n = std::max<std::size_t>(
+      1, std::min(static_cast<std::size_t>(std::max(1, config_.workers)), config_.plants.size()));
   std::vector<std::vector<std::size_t>> share(n);
   for (std::size_t i = 0; i < config_.plants.size(); ++i) {
     share[i % n].push_back(i);
@@ -158,71 +199,66 @@ Server::Server(ServerConfig config, mqtt::Transport& transport, ServerOptions op
   // Sessions are created now: their command seqs start at the wall clock (us since the epoch).
   const std::uint64_t first_seq = CommandSeqBaseNow();
   for (std::size_t w = 0; w < n; ++w) {
-    workers_.push_back(std::make_unique<Worker>(config_, share[w], transport_,
-                                                options_.queue_capacity, start, first_seq));
+    workers_.push_back(
+        std::make_unique<Worker>(*this, w, share[w], make_transport(w), start, first_seq));
   }
 }
 
 Server::~Server() { Stop(); }
 
-std::size_t Server::WorkerOf(std::string_view plant_id) const {
+std::size_t Server::DeclaredOwner(std::string_view plant_id) const {
   const auto it = std::lower_bound(
       worker_of_.begin(), worker_of_.end(), plant_id,
       [](const std::pair<std::string, std::size_t>& e, std::string_view k) { return e.first < k; });
   if (it != worker_of_.end() && it->first == plant_id) return it->second;
-  return std::hash<std::string_view>{}(plant_id) % workers_.size();
+  return static_cast<std::size_t>(-1);
 }
 
-void Server::OnMessage(mqtt::Message&& m) {
-  const std::int64_t recv_us = SteadyNowUs();
-  if (stopping_.load()) {
-    dropped_stopping_.fetch_add(1, std::memory_order_relaxed);
-    return;
-  }
-  // Route by the plant id level; anything unparsable goes to worker 0, which counts it.
-  std::size_t w = 0;
-  const std::string_view prefix = config_.topic_prefix;
-  const std::string_view t = m.topic;
-  if (t.size() > prefix.size() + 7 && t.compare(0, prefix.size(), prefix) == 0 &&
-      t.compare(prefix.size(), 7, "/plant/") == 0) {
-    const std::string_view rest = t.substr(prefix.size() + 7);
-    w = WorkerOf(rest.substr(0, rest.find('/')));
-  }
-  Worker::Inbound in{std::move(m.topic), std::move(m.payload), recv_us, m.retained};
-  if (!workers_[w]->Push(std::move(in))) queue_dropped_.fetch_add(1, std::memory_order_relaxed);
+std::size_t Server::WorkerOf(std::string_view plant_id) const {
+  const std::size_t w = DeclaredOwner(plant_id);
+  return w == static_cast<std::size_t>(-1) ? 0 : w;
 }
 
-void Server::OnConnection(bool connected, const std::string& cause) {
+mqtt::Transport& Server::transport(std::size_t k) { return workers_.at(k)->transport(); }
+
+void Server::OnConnection(std::size_t worker, bool connected, const std::string& cause) {
   {
     std::lock_guard<std::mutex> lock(run_mu_);
-    if (connection_events_.size() < 64) connection_events_.emplace_back(connected, cause);
+    if (connection_events_.size() < 64) connection_events_.push_back({worker, connected, cause});
   }
   run_cv_.notify_all();
 }
 
 bool Server::Start() {
   if (started_.exchange(true)) return true;
-  const proto::Topics topics(config_.topic_prefix);
-  transport_.SetMessageHandler([this](mqtt::Message&& m) { OnMessage(std::move(m)); });
-  transport_.SetConnectionHandler(
-      [this](bool connected, const std::string& cause) { OnConnection(connected, cause); });
-  transport_.Subscribe(topics.plant_filter(proto::TopicKind::kMeas), 0);
-  transport_.Subscribe(topics.plant_filter(proto::TopicKind::kTarget), 1);
-  transport_.SetOnlineMessage(mqtt::Message{
+  for (std::size_t w = 0; w < workers_.size(); ++w) {
+    workers_[w]->SetUp(w == 0 && (options_.watch_undeclared_plants || workers_.size() == 1));
+  }
+  workers_[0]->transport().SetOnlineMessage(mqtt::Message{
       status_topic_, StatusPayload(config_, proto::Status::State::kOnline, SteadyNowUs()), 1, true,
       0});
-  for (auto& w : workers_) w->Start();
-  transport_.Start();
-  spdlog::info("aemc-server {} ({}): {} plant(s) on {} worker(s), prefix {}", Version(),
-               config_.server_id, config_.plants.size(), workers_.size(), config_.topic_prefix);
-  if (options_.require_broker && !transport_.WaitConnected(options_.broker_wait)) {
-    spdlog::error("no connection to the broker {} within {} ms", config_.broker.uri,
-                  options_.broker_wait.count());
-    stopping_ = true;
-    for (auto& w : workers_) w->StopAndJoin();
-    transport_.Stop(std::nullopt, std::chrono::milliseconds(500));
-    stopped_ = true;
-    return false;
+  for (auto& w : workers_) w->StartTimer();
+  for (auto& w : workers_) w->transport().Start();
+  spdlog::info("aemc-server {} ({}): {} plant(s) on {} worker(s), one connection each, prefix {}",
+               Version(), config_.server_id, config_.plants.size(), workers_.size(),
+               config_.topic_prefix);
+  if (options_.require_broker) {
+    const auto deadline = std::chrono::steady_clock::now() + options_.broker_wait;
+    bool all = true;
+    for (auto& w : workers_) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+          deadline - std::chrono::steady_clock::now());
+      all = w->transport().WaitConnected(std::max(std::chrono::milliseconds(0), left)) && all;
+    }
+    if (!all) {
+      spdlog::error("no connection to the broker {} within {} ms", config_.broker.uri,
+                    options_.broker_wait.count());
+      stopping_ = true;
+      for (auto& w : workers_) w->StopTimer();
+      for (auto& w : workers_) w->transport().Stop(std::nullopt, std::chrono::milliseconds(500));
+      stopped_ = true;
+      return false;
+    }
   }
   return true;
 }
@@ -246,26 +282,28 @@ void Server::Run() {
   while (!stop_requested_) {
     run_cv_.wait_until(lock, next,
                        [this] { return stop_requested_ || !connection_events_.empty(); });
-    std::vector<std::pair<bool, std::string>> events;
+    std::vector<ConnectionEvent> events;
     events.swap(connection_events_);
     lock.unlock();
     for (const auto& e : events) {
-      if (e.first) {
-        spdlog::info("connected to {} ({})", config_.broker.uri, e.second);
+      if (e.connected) {
+        spdlog::info("connected to {} (worker {}: {})", config_.broker.uri, e.worker, e.cause);
       } else {
-        spdlog::warn("no connection to {}: {}", config_.broker.uri,
-                     e.second.empty() ? "connection lost" : e.second);
+        spdlog::warn("no connection to {} (worker {}): {}", config_.broker.uri, e.worker,
+                     e.cause.empty() ? "connection lost" : e.cause);
       }
     }
     if (report && std::chrono::steady_clock::now() >= next) {
       const ServerCounters c = counters();
       spdlog::info(
-          "server: unknown_plant={} unknown_topic={} queue_dropped={} published={} "
-          "not_connected={} backpressure={} connects={} losses={}",
-          c.unknown_plant, c.unknown_topic, c.queue_dropped, c.transport.published,
-          c.transport.publish_not_connected, c.transport.publish_backpressure, c.transport.connects,
-          c.transport.connection_losses);
-      transport_.Publish(counters_topic_, CountersJson(SteadyNowUs()), 0, false);
+          "server: unknown_plant={} unknown_topic={} published={} not_connected={} "
+          "backpressure={} publish_error={} delivery_failures={} received={} connects={} "
+          "losses={} nodelay_failures={}",
+          c.unknown_plant, c.unknown_topic, c.transport.published,
+          c.transport.publish_not_connected, c.transport.publish_backpressure,
+          c.transport.publish_error, c.transport.delivery_failures, c.transport.received,
+          c.transport.connects, c.transport.connection_losses, c.transport.nodelay_failures);
+      workers_[0]->transport().Publish(counters_topic_, CountersJson(SteadyNowUs()), 0, false);
     }
     if (std::chrono::steady_clock::now() >= next) {
       next += period;
@@ -279,9 +317,15 @@ void Server::Run() {
 void Server::Stop() {
   if (!started_.load() || stopped_.exchange(true)) return;
   stopping_ = true;
-  for (auto& w : workers_) w->StopAndJoin();  // drains: queued measurements still answered
-  transport_.Publish(counters_topic_, CountersJson(SteadyNowUs()), 0, false);
-  transport_.Stop(
+  // A message being handled finishes (its command goes out); none is handled after.
+  for (auto& w : workers_) w->Fence();
+  for (auto& w : workers_) w->StopTimer();
+  workers_[0]->transport().Publish(counters_topic_, CountersJson(SteadyNowUs()), 0, false);
+  // The control connection last, so its offline status is the last word.
+  for (std::size_t k = workers_.size(); k-- > 1;) {
+    workers_[k]->transport().Stop(std::nullopt, options_.stop_timeout);
+  }
+  workers_[0]->transport().Stop(
       mqtt::Message{status_topic_,
                     StatusPayload(config_, proto::Status::State::kOffline, SteadyNowUs()), 1, true,
                     0},
@@ -296,9 +340,21 @@ ServerCounters Server::counters() const {
     c.unknown_plant += w->engine().unknown_plant();
     c.unknown_topic += w->engine().unknown_topic();
   }
-  c.queue_dropped = queue_dropped_.load();
   c.dropped_stopping = dropped_stopping_.load();
-  c.transport = transport_.counters();
+  for (const auto& w : workers_) {
+    const mqtt::TransportCounters t = w->transport().counters();
+    c.transport.published += t.published;
+    c.transport.publish_not_connected += t.publish_not_connected;
+    c.transport.publish_backpressure += t.publish_backpressure;
+    c.transport.publish_error += t.publish_error;
+    c.transport.delivery_failures += t.delivery_failures;
+    c.transport.received += t.received;
+    c.transport.connects += t.connects;
+    c.transport.connection_losses += t.connection_losses;
+    c.transport.connect_failures += t.connect_failures;
+    c.transport.subscribe_failures += t.subscribe_failures;
+    c.transport.nodelay_failures += t.nodelay_failures;
+  }
   return c;
 }
 
@@ -320,7 +376,8 @@ std::string Server::CountersJson(std::int64_t now_us) const {
                  {"connects", c.transport.connects},
                  {"connection_losses", c.transport.connection_losses},
                  {"connect_failures", c.transport.connect_failures},
-                 {"subscribe_failures", c.transport.subscribe_failures}};
+                 {"subscribe_failures", c.transport.subscribe_failures},
+                 {"nodelay_failures", c.transport.nodelay_failures}};
   nlohmann::json plants = nlohmann::json::object();
   for (const auto& w : workers_) {
     const Engine& e = w->engine();

@@ -42,12 +42,11 @@ nlohmann::json DaemonJson(const MosquittoBroker& broker) {
   return j;
 }
 
-// The library in-process with the real Paho transport.
+// The library in-process with the real Paho transport, one connection per worker.
 class Daemon {
  public:
   explicit Daemon(const ServerConfig& c)
-      : transport_(mqtt::MakePahoTransport(MakeClientOptions(c))),
-        server_(std::make_unique<Server>(c, *transport_)) {
+      : server_(std::make_unique<Server>(c, PahoTransportFactory(MakeClientOptions(c)))) {
     EXPECT_TRUE(server_->Start());
     runner_ = std::thread([this] { server_->Run(); });
   }
@@ -62,7 +61,6 @@ class Daemon {
   Server& server() { return *server_; }
 
  private:
-  std::unique_ptr<mqtt::Transport> transport_;
   std::unique_ptr<Server> server_;
   std::thread runner_;
 };
@@ -148,6 +146,47 @@ TEST(ServerIntegration, MeasurementInCommandOutWithExpiryThenEchoLearned) {
   ASSERT_TRUE(c2.has_value());
   EXPECT_EQ(c2->seq, c1.value().seq + 1);
   EXPECT_EQ(c2->apply_at_us - c2->t_us, (1100000 - c1.value().t_us) + 20000);
+}
+
+// Two workers, two connections (client ids <id>-w0 and <id>-w1, so the broker keeps both): each
+// plant is answered once, by its own worker, and an undeclared one is counted by worker 0.
+TEST(ServerIntegration, OneConnectionPerWorker) {
+  MosquittoBroker broker;
+  broker.Start();
+  auto client = Client(broker, "it-plant");
+  nlohmann::json j = DaemonJson(broker);
+  j["plants"].push_back(j["plants"][0]);
+  j["plants"][1]["id"] = "p2";
+  j["counters_log_period_s"] = 0.2;
+  Daemon d(testing::Config(j));
+  WaitOnline(*client);
+  ASSERT_EQ(d.server().workers(), 2u);
+  std::size_t mark = client->Mark();
+  client->Publish(kMeas, Meas(1, 1000000));
+  client->Publish("aemc/v1/plant/p2/meas", Meas(1, 1000000));
+  client->Publish("aemc/v1/plant/ghost/meas", Meas(1, 1000000));
+  ASSERT_TRUE(WaitCmd(*client, mark, 1));
+  ASSERT_TRUE(client->WaitFor(
+      [](const ReceivedMessage& m) { return m.topic == "aemc/v1/plant/p2/cmd"; }, seconds(5),
+      mark));
+  auto unknown = [](const ReceivedMessage& m) {
+    if (m.topic != kCounters) return false;
+    const auto c = nlohmann::json::parse(m.payload, nullptr, false);
+    return !c.is_discarded() && c["server"]["unknown_plant"] == 1;
+  };
+  EXPECT_TRUE(client->WaitFor(unknown, seconds(5), mark)) << "unknown_plant never counted";
+  std::this_thread::sleep_for(milliseconds(200));
+  int p1 = 0, p2 = 0;
+  for (const auto& m : client->Messages()) {
+    p1 += m.topic == kCmd;
+    p2 += m.topic == "aemc/v1/plant/p2/cmd";
+  }
+  EXPECT_EQ(p1, 1);
+  EXPECT_EQ(p2, 1);
+  const ServerCounters c = d.server().counters();
+  EXPECT_EQ(c.transport.connects, 2u);  // no client id clash: nobody was kicked out
+  EXPECT_EQ(c.transport.connection_losses, 0u);
+  EXPECT_EQ(c.transport.nodelay_failures, 0u);
 }
 
 TEST(ServerIntegration, TargetChangesTheCommandAndARestartedDaemonResumesIt) {

@@ -1,5 +1,5 @@
-// The threaded Server over an in-process fake transport: subscriptions, online/offline status,
-// per-plant order across workers, publish failures, draining on Stop.
+// The Server over an in-process fake broker (one fake connection per worker): subscriptions,
+// online/offline status, per-plant order across workers, publish failures, draining on Stop.
 #include "aemc/server/server.h"
 
 #include <gtest/gtest.h>
@@ -17,7 +17,7 @@ namespace {
 
 using testing::Config;
 using testing::ConfigJson;
-using testing::FakeTransport;
+using testing::FakeBroker;
 
 std::string MeasPayload(std::uint64_t seq, std::int64_t t_us, double y = 0.0) {
   proto::Meas m;
@@ -38,10 +38,10 @@ std::vector<proto::Cmd> Commands(const std::vector<mqtt::Message>& pub, const st
 }
 
 TEST(ServerRuntime, SubscribesPublishesStatusAndAnswers) {
-  FakeTransport t;
-  Server s(Config(), t);
+  FakeBroker t;
+  Server s(Config(), t.Factory());
   ASSERT_TRUE(s.Start());
-  const auto subs = t.Subscriptions();
+  const auto subs = t.connection(0).Subscriptions();
   ASSERT_EQ(subs.size(), 2u);
   EXPECT_EQ(subs[0], std::make_pair(std::string("aemc/v1/plant/+/meas"), 0));
   EXPECT_EQ(subs[1], std::make_pair(std::string("aemc/v1/plant/+/target"), 1));
@@ -71,10 +71,10 @@ TEST(ServerRuntime, SubscribesPublishesStatusAndAnswers) {
 }
 
 TEST(ServerRuntime, KeepsEachPlantsOrderAcrossWorkers) {
-  FakeTransport t;
+  FakeBroker t;
   const std::vector<std::string> ids = {"a", "b", "c", "d", "e"};
   const std::uint64_t clock_before = CommandSeqBaseNow();
-  Server s(Config(ConfigJson(ids)), t);
+  Server s(Config(ConfigJson(ids)), t.Factory());
   const std::uint64_t clock_after = CommandSeqBaseNow();
   ASSERT_TRUE(s.Start());
   EXPECT_NE(s.WorkerOf("a"), s.WorkerOf("b"));  // round robin over the 2 workers
@@ -112,11 +112,13 @@ TEST(ServerRuntime, KeepsEachPlantsOrderAcrossWorkers) {
 }
 
 TEST(ServerRuntime, CountsUnknownPlantsAndPublishFailures) {
-  FakeTransport t;
-  Server s(Config(), t);
+  FakeBroker t;
+  Server s(Config(), t.Factory());
   ASSERT_TRUE(s.Start());
   t.Inject("aemc/v1/plant/ghost/meas", MeasPayload(1, 1000000));
-  t.Inject("aemc/v1/elsewhere", "{}");
+  // Delivered by the plant wildcard, but not a valid plant id: an unknown topic. (The fake,
+  // like a broker, delivers only what a subscription matches.)
+  t.Inject("aemc/v1/plant/bad.id/meas", "{}");
   t.set_refuse(true);
   t.Inject("aemc/v1/plant/p1/meas", MeasPayload(1, 1000000));
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
@@ -137,8 +139,8 @@ TEST(ServerRuntime, CountsUnknownPlantsAndPublishFailures) {
 }
 
 TEST(ServerRuntime, StopDrainsWhatWasQueued) {
-  FakeTransport t;
-  Server s(Config(), t);
+  FakeBroker t;
+  Server s(Config(), t.Factory());
   ASSERT_TRUE(s.Start());
   const int n = 500;
   for (int k = 1; k <= n; ++k) {
@@ -154,22 +156,79 @@ TEST(ServerRuntime, StopDrainsWhatWasQueued) {
   EXPECT_EQ(s.counters().dropped_stopping, 1u);
 }
 
+// Worker 0 watches every plant's topics (undeclared ones are counted there); the others
+// subscribe to their own plants only, and each plant is answered once, by its worker.
+TEST(ServerRuntime, OneConnectionPerWorkerSubscribedToItsPlants) {
+  FakeBroker t;
+  Server s(Config(ConfigJson({"a", "b", "c"})), t.Factory());
+  ASSERT_TRUE(s.Start());
+  ASSERT_EQ(t.size(), 2u);
+  ASSERT_EQ(s.workers(), 2u);
+  EXPECT_EQ(s.WorkerOf("b"), 1u);
+  EXPECT_EQ(s.WorkerOf("ghost"), 0u);
+  const auto subs1 = t.connection(1).Subscriptions();
+  ASSERT_EQ(subs1.size(), 2u);
+  EXPECT_EQ(subs1[0], std::make_pair(std::string("aemc/v1/plant/b/meas"), 0));
+  EXPECT_EQ(subs1[1], std::make_pair(std::string("aemc/v1/plant/b/target"), 1));
+  for (const char* id : {"a", "b", "c"}) {
+    t.Inject(std::string("aemc/v1/plant/") + id + "/meas", MeasPayload(1, 1000000));
+  }
+  s.Stop();
+  const auto pub = t.Published();
+  for (const char* id : {"a", "b", "c"}) {
+    EXPECT_EQ(Commands(pub, std::string("aemc/v1/plant/") + id + "/cmd").size(), 1u) << id;
+  }
+  EXPECT_EQ(s.counters().unknown_plant, 0u);
+  EXPECT_TRUE(t.stopped());
+}
+
+// Without the watch, worker 0 subscribes to its own plants too: nothing is delivered twice.
+TEST(ServerRuntime, WithoutTheWatchEveryWorkerSubscribesToItsOwnPlants) {
+  FakeBroker t;
+  ServerOptions o;
+  o.watch_undeclared_plants = false;
+  Server s(Config(ConfigJson({"a", "b"})), t.Factory(), o);
+  ASSERT_TRUE(s.Start());
+  const auto subs0 = t.connection(0).Subscriptions();
+  ASSERT_EQ(subs0.size(), 2u);
+  EXPECT_EQ(subs0[0].first, "aemc/v1/plant/a/meas");
+  t.Inject("aemc/v1/plant/ghost/meas", MeasPayload(1, 1000000));
+  EXPECT_EQ(s.counters().unknown_plant, 0u);  // not received at all
+}
+
+// Timed work runs on the worker's timer thread: states at state_rate_hz without any message.
+TEST(ServerRuntime, TimerPublishesStatesWithoutMessages) {
+  FakeBroker t;
+  nlohmann::json j = ConfigJson();
+  j["state_rate_hz"] = 50;
+  Server s(Config(j), t.Factory());
+  ASSERT_TRUE(s.Start());
+  t.Inject("aemc/v1/plant/p1/meas", MeasPayload(1, 1000000));
+  EXPECT_TRUE(t.WaitUntil(
+      [](const auto& p) {
+        int states = 0;
+        for (const auto& m : p) states += m.topic == "aemc/v1/plant/p1/state";
+        return states >= 3;
+      },
+      std::chrono::seconds(5)));
+}
+
 TEST(ServerRuntime, RequireBrokerFailsWithoutAConnection) {
-  FakeTransport t;
+  FakeBroker t;
   t.set_connect_on_start(false);
   ServerOptions o;
   o.require_broker = true;
   o.broker_wait = std::chrono::milliseconds(50);
-  Server s(Config(), t, o);
+  Server s(Config(), t.Factory(), o);
   EXPECT_FALSE(s.Start());
   EXPECT_TRUE(t.stopped());
 }
 
 TEST(ServerRuntime, RunReturnsOnRequestStop) {
-  FakeTransport t;
+  FakeBroker t;
   nlohmann::json j = ConfigJson();
   j["counters_log_period_s"] = 0.01;
-  Server s(Config(j), t);
+  Server s(Config(j), t.Factory());
   ASSERT_TRUE(s.Start());
   std::thread stopper([&] {
     std::this_thread::sleep_for(std::chrono::milliseconds(100));

@@ -1,12 +1,28 @@
-// The daemon at run time: a transport, a fixed pool of worker threads that own the plant
-// sessions (a plant always on the same worker, so its messages stay in order), timers, the
-// server status and the shutdown sequence.
+// The daemon at run time: workers that each own a share of the plant sessions and their own
+// broker connection, the server status and the shutdown sequence.
+//
+// Threads. A worker's engine runs on its connection's delivery thread: a measurement is
+// decoded, controlled and its command published in the transport's callback, with no queue and
+// no hand-over in between. Timed work (periodic commands, states, the counters log) runs on one
+// timer thread per worker. The two are serialised by the worker's mutex, uncontended except
+// when a tick and a message coincide; a tick is short (one session's command or state), so a
+// message waits microseconds at worst. The timer sleeps until the engine's next deadline, and
+// is woken when a message brings that deadline forward. A plant always belongs to the same
+// worker and so to one connection: its messages arrive, and are handled, in the order the
+// broker forwards them.
+//
+// Connections. Worker k's transport has the client id <client_id>-w<k> (the factory's job) and
+// subscribes to the meas and target topics of its plants. Worker 0's is the control
+// connection: it carries the retained online status, the last will and the counters topic, and
+// (ServerOptions::watch_undeclared_plants) subscribes to every plant's topics to count
+// messages for undeclared plants, dropping those another worker receives.
 #pragma once
 
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -21,8 +37,11 @@ struct ServerOptions {
   /// Start() fails unless connected within broker_wait (the CLI's --require-broker).
   bool require_broker = false;
   std::chrono::milliseconds broker_wait{5000};
-  /// Inbound messages waiting per worker; beyond it new ones are dropped (queue_dropped).
-  std::size_t queue_capacity = 65536;
+  /// Worker 0 also subscribes to {prefix}/plant/+/meas and +/target, so messages for plants
+  /// that are not declared are counted (unknown_plant). With several workers the broker then
+  /// delivers the other workers' plant messages to worker 0 as well, where they are dropped
+  /// after a look at the topic: turn it off to save that second delivery.
+  bool watch_undeclared_plants = true;
   /// Budget of Stop() for the offline status, in-flight publishes and the disconnect.
   std::chrono::milliseconds stop_timeout{3000};
 };
@@ -31,30 +50,39 @@ struct ServerOptions {
 struct ServerCounters {
   std::uint64_t unknown_plant = 0;     ///< messages for a plant id not declared
   std::uint64_t unknown_topic = 0;     ///< messages on a topic that is not meas/target
-  std::uint64_t queue_dropped = 0;     ///< a worker queue was full
+  std::uint64_t queue_dropped = 0;     ///< always 0: no queues (kept for the counters topic)
   std::uint64_t dropped_stopping = 0;  ///< arrived while shutting down
-  mqtt::TransportCounters transport;
+  mqtt::TransportCounters transport;  ///< sums over the workers' connections
 };
+
+/// Makes the connection of worker `worker` (0 is the control connection). Called once per
+/// worker by the Server's constructor; may throw std::invalid_argument.
+using TransportFactory = std::function<std::unique_ptr<mqtt::Transport>(std::size_t worker)>;
+
+/// The daemon's factory: Paho transports with `base`'s options, the client id
+/// base.client_id + "-w" + worker, and the last will on worker 0 only.
+TransportFactory PahoTransportFactory(mqtt::ClientOptions base);
 
 class Server {
  public:
-  /// The transport is not owned and must outlive the server.
-  /// @throws std::invalid_argument from a plant's controller.
-  Server(ServerConfig config, mqtt::Transport& transport, ServerOptions options = {});
+  /// One worker per config.workers, fewer if there are fewer plants (at least one), each with
+  /// a connection from `make_transport`.
+  /// @throws std::invalid_argument from a plant's controller or the factory.
+  Server(ServerConfig config, const TransportFactory& make_transport, ServerOptions options = {});
   ~Server();
   Server(const Server&) = delete;
   Server& operator=(const Server&) = delete;
 
-  /// Subscribes, starts the workers and the transport. Returns false (and stops everything
-  /// again) when options.require_broker and no connection came within broker_wait.
+  /// Subscribes, starts the timers and the transports. Returns false (and stops everything
+  /// again) when options.require_broker and not every connection came up within broker_wait.
   bool Start();
   /// Blocks until RequestStop(): logs connection events and server counters, publishes the
   /// server counters topic every counters_log_period_s.
   void Run();
   /// Makes Run() return. Thread-safe (not async-signal-safe: use a signal-waiting thread).
   void RequestStop();
-  /// Drops new input, drains the worker queues (their commands still go out), publishes the
-  /// retained "offline" status and disconnects. Idempotent; called by the destructor.
+  /// Drops new input (a message being handled finishes and its command goes out), publishes
+  /// the retained "offline" status last and disconnects. Idempotent; called by the destructor.
   void Stop();
 
   ServerCounters counters() const;
@@ -65,16 +93,24 @@ class Server {
   const std::string& status_topic() const { return status_topic_; }
   const std::string& counters_topic() const { return counters_topic_; }
   /// Index of the worker that handles `plant_id` (declared plants round-robin in config
-  /// order, others by hash).
+  /// order; undeclared ones go to worker 0, which counts them).
   std::size_t WorkerOf(std::string_view plant_id) const;
+  std::size_t workers() const { return workers_.size(); }
+  /// Worker k's connection (0: the control connection).
+  mqtt::Transport& transport(std::size_t k);
 
  private:
   class Worker;
-  void OnMessage(mqtt::Message&& m);
-  void OnConnection(bool connected, const std::string& cause);
+  struct ConnectionEvent {
+    std::size_t worker;
+    bool connected;
+    std::string cause;
+  };
+  void OnConnection(std::size_t worker, bool connected, const std::string& cause);
+  // The worker owning a declared plant id, or npos.
+  std::size_t DeclaredOwner(std::string_view plant_id) const;
 
   ServerConfig config_;
-  mqtt::Transport& transport_;
   ServerOptions options_;
   std::string status_topic_, counters_topic_;
   std::vector<std::pair<std::string, std::size_t>> worker_of_;  // sorted by id
@@ -83,12 +119,12 @@ class Server {
   std::atomic<bool> started_{false};
   std::atomic<bool> stopping_{false};
   std::atomic<bool> stopped_{false};
-  std::atomic<std::uint64_t> queue_dropped_{0}, dropped_stopping_{0};
+  std::atomic<std::uint64_t> dropped_stopping_{0};
 
   std::mutex run_mu_;  // guards the fields below
   std::condition_variable run_cv_;
   bool stop_requested_ = false;
-  std::vector<std::pair<bool, std::string>> connection_events_;
+  std::vector<ConnectionEvent> connection_events_;
 };
 
 /// Steady clock [us], the server's clock for recv, send and command times.
