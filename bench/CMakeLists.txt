@@ -4,6 +4,14 @@ add_executable(aemc-bench-control control_bench.cpp)
 target_link_libraries(aemc-bench-control PRIVATE aemc::control benchmark::benchmark)
 aemc_target_settings(aemc-bench-control)
 
+# aemc-bench-engine: the daemon's per-message path in process (payload -> Engine -> command).
+if(TARGET aemc_server)
+  add_executable(aemc-bench-engine engine_bench.cpp)
+  target_link_libraries(aemc-bench-engine PRIVATE aemc::server benchmark::benchmark)
+  target_compile_definitions(aemc-bench-engine PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  aemc_target_settings(aemc-bench-engine)
+endif()
+
 # aemc-load: N simulated plants over MQTT against aemc-server (docs/results.md, "Daemon load").
 # It spawns mosquitto and aemc-server with the child-process helpers of aemc_test_support.
 if(TARGET aemc_mqtt AND TARGET aemc_proto AND TARGET CLI11::CLI11)

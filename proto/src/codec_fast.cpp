@@ -21,7 +21,8 @@ namespace aemc::proto {
 namespace {
 
 constexpr std::uint64_t kU64Max = std::numeric_limits<std::uint64_t>::max();
-constexpr std::uint64_t kI64Max = static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max());
+constexpr std::uint64_t kI64Max =
+    static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max());
 
 // A cursor over the payload; every method returns false where the fast path gives up.
 class Cursor {

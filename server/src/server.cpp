@@ -58,13 +58,13 @@ std::string StatusPayload(const ServerConfig& c, proto::Status::State state, std
 class Server::Worker {
  public:
   Worker(Server& server, std::size_t index, const std::vector<std::size_t>& plants,
-         std::unique_ptr<mqtt::Transport> transport, std::int64_t start_us,
-         std::uint64_t first_seq)
+         std::unique_ptr<mqtt::Transport> transport, std::int64_t start_us, std::uint64_t first_seq)
       : server_(server),
         index_(index),
         engine_(server.config_, plants, start_us, first_seq),
         transport_(std::move(transport)) {
-    if (!transport_) throw std::invalid_argument("worker " + std::to_string(index) + ": no transport");
+    if (!transport_)
+      throw std::invalid_argument("worker " + std::to_string(index) + ": no transport");
     out_.reserve(16);
   }
 

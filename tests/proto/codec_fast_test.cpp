@@ -145,8 +145,9 @@ TEST(ProtoCodecFast, AgreesWithTheDomDecoderOnMutations) {
       R"({"applied":{"seq":6,"t_us":1240000},"seq":7,"ticks":4000000000,"v":1,"y":[1e-3,7]})",
   };
   const std::string alphabet = "{}[]:,\"-+.eE0123456789 \\tnuly_avsqchip\x01\xff";
-  const std::vector<std::string> tokens = {"-0", "1e999", "true", "null", "\"v\"", "1.0", "[]",
-                                           "{}", "18446744073709551616", ",\"v\":1"};
+  const std::vector<std::string> tokens = {
+      "-0",      "1e999", "true", "null", "\"v\"", "1.0", "[]", "{}", "18446744073709551616",
+      ",\"v\":1"};
   std::mt19937 rng(20261201);  // fixed: the run is reproducible
   int checked = 0;
   for (int iter = 0; iter < 20000; ++iter) {
@@ -188,9 +189,9 @@ std::string DomEncode(const Cmd& c) {
 TEST(ProtoCodecFast, EncodesCommandsAsTheDomDid) {
   std::mt19937_64 rng(42);
   std::uniform_real_distribution<double> uniform(-1000.0, 1000.0);
-  const std::vector<double> specials = {0.0,     -0.0,   1.0,    -1.0,   0.1,     1e15,
-                                        1e16,    1e20,   1e-4,   1e-5,   1e-300,  4.9e-324,
-                                        1.7e308, 123.25, 2.5e-7, 1e300,  0.3,     100.0};
+  const std::vector<double> specials = {0.0,     -0.0,   1.0,    -1.0,  0.1,    1e15,
+                                        1e16,    1e20,   1e-4,   1e-5,  1e-300, 4.9e-324,
+                                        1.7e308, 123.25, 2.5e-7, 1e300, 0.3,    100.0};
   std::string buf;
   for (int iter = 0; iter < 5000; ++iter) {
     Cmd c;

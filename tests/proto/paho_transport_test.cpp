@@ -1,6 +1,8 @@
 // The Paho transport against a real mosquitto: TCP_NODELAY on the broker connection's socket
 // after the first connect and after a reconnect, with one and with several connections to the
 // same broker in the process.
+#include "aemc/mqtt/paho_transport.h"
+
 #include <dirent.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
@@ -15,7 +17,6 @@
 #include <thread>
 #include <vector>
 
-#include "aemc/mqtt/paho_transport.h"
 #include "aemc/test/mosquitto_broker.h"
 
 namespace aemc::mqtt {

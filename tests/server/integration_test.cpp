@@ -166,9 +166,9 @@ TEST(ServerIntegration, OneConnectionPerWorker) {
   client->Publish("aemc/v1/plant/p2/meas", Meas(1, 1000000));
   client->Publish("aemc/v1/plant/ghost/meas", Meas(1, 1000000));
   ASSERT_TRUE(WaitCmd(*client, mark, 1));
-  ASSERT_TRUE(client->WaitFor(
-      [](const ReceivedMessage& m) { return m.topic == "aemc/v1/plant/p2/cmd"; }, seconds(5),
-      mark));
+  ASSERT_TRUE(
+      client->WaitFor([](const ReceivedMessage& m) { return m.topic == "aemc/v1/plant/p2/cmd"; },
+                      seconds(5), mark));
   auto unknown = [](const ReceivedMessage& m) {
     if (m.topic != kCounters) return false;
     const auto c = nlohmann::json::parse(m.payload, nullptr, false);

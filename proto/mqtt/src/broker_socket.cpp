@@ -44,8 +44,8 @@ struct Candidate {
   ino_t inode = 0;
 };
 
-std::mutex g_mu;                           // guards g_claims
-std::map<const void*, ino_t> g_claims;     // owner -> inode of its socket
+std::mutex g_mu;                        // guards g_claims
+std::map<const void*, ino_t> g_claims;  // owner -> inode of its socket
 
 bool PeerMatches(int fd, const BrokerEndpoint& b) {
   sockaddr_storage peer{};

@@ -11,7 +11,7 @@ namespace aemc::mqtt::detail {
 struct BrokerEndpoint {
   std::uint16_t port = 0;
   bool has_address = false;
-  int family = 0;              ///< AF_INET or AF_INET6 when has_address
+  int family = 0;               ///< AF_INET or AF_INET6 when has_address
   unsigned char address[16]{};  ///< network byte order
 };
 

@@ -52,7 +52,7 @@ struct ServerCounters {
   std::uint64_t unknown_topic = 0;     ///< messages on a topic that is not meas/target
   std::uint64_t queue_dropped = 0;     ///< always 0: no queues (kept for the counters topic)
   std::uint64_t dropped_stopping = 0;  ///< arrived while shutting down
-  mqtt::TransportCounters transport;  ///< sums over the workers' connections
+  mqtt::TransportCounters transport;   ///< sums over the workers' connections
 };
 
 /// Makes the connection of worker `worker` (0 is the control connection). Called once per
