@@ -152,27 +152,28 @@ void ControllerUnit::ReplayFrom(std::int64_t t_us) {
 void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   const double T = static_cast<double>(next->t_us - prev.t_us) * 1e-6;
   next->T_s = T;
-  EsoGains g;
-  if (const EsoGains* hit = eso_cache_.Find(T, prev.state.e_channel_row)) {
-    g = *hit;
-  } else {
-    eso_.ComputeGains(T, prev.state.e_channel_row, &g);
-    *eso_cache_.Insert(T, prev.state.e_channel_row) = g;
+  const int row_prev = prev.state.e_channel_row;
+  const EsoGains* g = eso_cache_.Find(T, row_prev);
+  if (g == nullptr) {
+    EsoGains* slot = eso_cache_.Insert(T, row_prev);
+    eso_.ComputeGains(T, row_prev, slot);
+    g = slot;
   }
-  if (!g.ok) {
+  if (!g->ok) {
     ++counters_.placement_failures;
-    g = eso_gains_;  // keep the previous gains
-  } else {
-    eso_gains_ = g;
+    g = &eso_gains_;  // keep the previous gains
+  } else if (g->T_s != eso_gains_.T_s || row_prev != eso_gains_row_) {
+    eso_gains_ = *g;  // (a replay repeats the same gains: no copy then)
+    eso_gains_row_ = row_prev;
   }
-  counters_.eso_clamped += g.clamped > 0 ? 1 : 0;
+  counters_.eso_clamped += g->clamped > 0 ? 1 : 0;
   if (T >= eq14_limit_s_) ++counters_.eq14_violations;
   VecX du;
   InputResponse(prev.t_us, next->t_us, config_.eso.discretization, &du);
   // After InputResponse, whose own look-ups may evict cache entries.
   const DiscreteModel& dm = Discrete(next->t_us - prev.t_us, config_.eso.discretization);
   next->state = prev.state;
-  eso_.Propagate(dm, g, du, &next->state);
+  eso_.Propagate(dm, *g, du, &next->state);
   const int row = config_.channel_rows[static_cast<std::size_t>(next->channel)];
   next->state.e = next->y - config_.model.C.row(row).dot(next->state.x);
   next->state.e_channel_row = row;
@@ -261,7 +262,11 @@ FeedResult ControllerUnit::Feed(const MeasurementIn& m, const EchoIn* echo) {
       break;
   }
   // Commit phase.
-  if (echo != nullptr) ConfirmApplied(echo->seq, echo->t_us, m.t_us);
+  if (echo != nullptr && echo->in_force) {
+    ConfirmApplied(echo->seq, echo->t_us, m.t_us);
+  } else if (echo != nullptr) {
+    dirty_from_us_ = std::min(dirty_from_us_, commands_.ConfirmNone(m.t_us));
+  }
   if (dirty_from_us_ != INT64_MAX) {
     // An echo corrected the command history: redo the observer from there first.
     if (dirty_from_us_ < history_.back().t_us) {

@@ -116,12 +116,9 @@ void CommandHistory::UpdateBest(std::size_t i, std::size_t changed_until) {
 }
 
 void CommandHistory::Record(const CommandEntry& e) {
-  // Superseded planned commands: lower seq, due at or after this one.
-  for (std::size_t i = size_; i-- > 0;) {
-    const Slot& o = begin()[i];
-    if (o.effect_us < e.effect_us) break;
-    if (o.seq < e.seq && o.state == CommandEntry::State::kPlanned) Erase(i);
-  }
+  // Older planned commands due at or after this one stay: the higher seq shadows them while
+  // it is assumed to arrive, and if an echo shows it lost, one of them may be what the plant
+  // applied (it arrived, the newer one did not).
   if (size_ == capacity_) Erase(0);
   if (head_ + size_ == buf_.size()) {  // window at the end of the storage: compact
     std::move(begin(), end(), buf_.data());
@@ -214,6 +211,23 @@ std::int64_t CommandHistory::Confirm(std::uint64_t seq, std::int64_t t_us,
     dirty_last = std::max({dirty_last, j, found});
   }
   if (dirty < size_) UpdateBest(dirty, dirty_last);
+  return changed;
+}
+
+std::int64_t CommandHistory::ConfirmNone(std::int64_t sample_t_us) {
+  std::int64_t changed = INT64_MAX;
+  // Planned commands the model has in force at the sample cannot have taken effect (or not
+  // by then): mark them lost until what remains in force is nothing, an expired command, or a
+  // confirmed one (then the echo contradicts the model, which is left as it is).
+  for (std::size_t guard = 0; guard <= size_; ++guard) {
+    const Slot* a = Active(sample_t_us);
+    if (a == nullptr || a->state != CommandEntry::State::kPlanned) break;
+    if (a->valid_us > 0 && sample_t_us >= a->ref_us + a->valid_us) break;
+    const std::size_t i = static_cast<std::size_t>(a - begin());
+    begin()[i].state = CommandEntry::State::kLost;
+    changed = std::min(changed, a->effect_us);
+    UpdateBest(i, i);
+  }
   return changed;
 }
 

@@ -117,8 +117,10 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
   const bool was_initialized = unit_.initialized();
   // The echo reaches the command history before the step that integrates over it, and only
   // if the controller accepts the measurement.
-  const control::ControllerUnit::EchoIn echo{m.applied.seq, m.applied.t_us};
-  const control::FeedResult fr = unit_.Feed(in, m.has_applied ? &echo : nullptr);
+  control::ControllerUnit::EchoIn echo{m.applied.seq, m.applied.t_us, true};
+  if (!m.has_applied) echo = control::ControllerUnit::EchoIn{0, 0, false};
+  const bool evidence = m.has_applied || config_.echo_evidence;
+  const control::FeedResult fr = unit_.Feed(in, evidence ? &echo : nullptr);
   if (fr.status != control::Status::kOk) {
     r.outcome = MeasOutcome::kController;
     r.status = fr.status;

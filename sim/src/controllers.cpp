@@ -114,6 +114,8 @@ class EmcController final : public SimController {
       c.execution.mode = loop::ExecutionConfig::Mode::kPeriodic;
       c.execution.period_s = s.server.period_s;
     }
+    // The simulated rotary plant has no network and sends no echo; fixed-emc drops them.
+    c.echo_evidence = s.plant == PlantKind::kMass && v != Variant::kFixed;
     c.command.valid_us = s.server.valid_us;
     c.command.apply_margin_us = s.server.apply_margin_us;
     c.command.always_on_arrival = v != Variant::kFull;

@@ -648,12 +648,7 @@ class NaiveHistory {
   explicit NaiveHistory(std::size_t capacity) : capacity_(capacity) {}
   void set_safe(const VecU& u) { safe_ = u; }
   void Record(const CommandEntry& e) {
-    for (std::size_t i = v_.size(); i-- > 0;) {
-      if (v_[i].effect_us < e.effect_us) break;
-      if (v_[i].seq < e.seq && v_[i].state == CommandEntry::State::kPlanned) {
-        v_.erase(v_.begin() + static_cast<std::ptrdiff_t>(i));
-      }
-    }
+    // Shadowed older planned commands stay (tests/loop/buffer_model_test.cpp shows why).
     if (v_.size() == capacity_) v_.erase(v_.begin());
     v_.push_back(e);
     Sort();

@@ -108,6 +108,9 @@ class ControllerUnit {
   struct EchoIn {
     std::uint64_t seq = 0;
     std::int64_t t_us = 0;
+    /// false: the sample echoed no command, so none was in force at it (the plant was on its
+    /// safe command); seq and t_us are unused.
+    bool in_force = true;
   };
   /// Feeds one measurement together with its echo (nullptr: none). All checks run before
   /// anything changes: the echo is confirmed (as ConfirmApplied(seq, t_us, m.t_us)) only when
@@ -243,6 +246,7 @@ class ControllerUnit {
   CommandHistory commands_;
   Counters counters_;
   EsoGains eso_gains_;
+  int eso_gains_row_ = -1;  // channel row eso_gains_ was designed for
   ControlGains control_gains_;
   double last_T_s_ = 0.0;
   double eq14_limit_s_ = 0.0;

@@ -91,9 +91,9 @@ class CommandHistory {
   std::size_t capacity() const { return capacity_; }
   void set_safe(const VecU& u) { safe_ = u; }
 
-  /// Adds a command (effect_us as planned, normally ref_us). Older planned commands due at or
-  /// after its effect time would be superseded on the plant (a higher seq took effect first)
-  /// and are dropped; when full, the oldest record is dropped.
+  /// Adds a command (effect_us as planned, normally ref_us); when full, the oldest record is
+  /// dropped. Older planned commands due at or after its effect time are kept: shadowed by the
+  /// higher seq, they are in force again if an echo shows it lost.
   void Record(const CommandEntry& e);
   /// Echo: command `seq` took effect at `t_us` and was in force at the plant's sample
   /// `sample_t_us`. Its effect time becomes t_us; its reference time too if it was sent on
@@ -103,6 +103,11 @@ class CommandHistory {
   /// longer recorded). Returns the earliest plant time whose input changed (INT64_MAX if
   /// none), or INT64_MIN if `seq` is unknown.
   std::int64_t Confirm(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
+  /// A sample at `sample_t_us` echoed no command: none was in force then (protocol v1 echoes
+  /// the command in force, and none on the safe command). Planned commands the model had in
+  /// force at the sample are marked lost. Returns the earliest plant time whose input changed
+  /// (INT64_MAX if none).
+  std::int64_t ConfirmNone(std::int64_t sample_t_us);
   /// Drops the records that can no longer matter for plant times >= t_us (the oldest time a
   /// replay can reach): those before the command in force at t_us, once that command is
   /// confirmed (an unconfirmed one may still turn out lost, and an older one be in force).

@@ -55,6 +55,10 @@ struct LoopConfig {
   TimingConfig timing;
   ExecutionConfig execution;
   CommandConfig command;
+  /// The plant echoes as protocol v1 says: `applied` names the command in force at the sample,
+  /// and a measurement without it means none was (the safe command). false for a host whose
+  /// plant sends no echo at all (absence then tells nothing).
+  bool echo_evidence = true;
 };
 
 /// What became of a measurement. Every reject leaves the loop's state untouched, except the
