@@ -318,7 +318,8 @@ VecX ControllerUnit::PredictTo(std::int64_t t_us) const {
   InputResponse(t0, t_us, Discretization::kZoh, &du);
   const DiscreteModel& dm =
       Discrete(t_us - t0, Discretization::kZoh);
-  VecX out = dm.Phi * x;
+  VecX out = x;
+  internal::MulVec(dm.Phi, &out);
   out += du;
   return out;
 }
@@ -409,9 +410,7 @@ CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
     VecX x = out.x_pred;
     VecU u = out.u;
     for (int k = 0; k < req.horizon_steps; ++k) {
-      const VecX prev = x;
-      x.noalias() = dm.Phi * prev;
-      x += dm.Gamma * u;
+      internal::InputPiece(&dm.Phi, dm.Gamma, u.data(), &x);  // x = Phi x + Gamma u
       law_at(req.t_apply_us + (k + 1) * req.horizon_dt_us, gh, x, &u, nullptr);
       e.horizon.col(k) = u;
     }

@@ -676,6 +676,17 @@ class NaiveHistory {
     Sort();
     return changed;
   }
+  std::int64_t ConfirmNone(std::int64_t sample) {
+    std::int64_t changed = INT64_MAX;
+    for (const CommandEntry* a = Active(sample);
+         a != nullptr && a->state == CommandEntry::State::kPlanned &&
+         !(a->valid_us > 0 && sample >= a->ref_us + a->valid_us);
+         a = Active(sample)) {
+      const_cast<CommandEntry*>(a)->state = CommandEntry::State::kLost;
+      changed = std::min(changed, a->effect_us);
+    }
+    return changed;
+  }
   const CommandEntry* Active(std::int64_t t) const {
     const CommandEntry* best = nullptr;
     for (const auto& e : v_) {
@@ -706,7 +717,7 @@ class NaiveHistory {
 };
 
 // Random records (horizons, validities, on-arrival, out-of-order apply times) and echoes
-// (on time, late, of lost, older and unknown seqs): the ring agrees with the plain definition
+// (on time, late, of lost, older and unknown seqs, and of no command): the ring agrees with the plain definition
 // at every microsecond where anything can change, and its pieces are those of NextChange/At.
 TEST(CommandHistory, RingMatchesThePlainDefinition) {
   for (std::uint64_t seed : {5u, 6u, 7u}) {
@@ -750,7 +761,11 @@ TEST(CommandHistory, RingMatchesThePlainDefinition) {
           t = x.second + (c < 50 ? 0 : 1'000 * (c % 9));
         }
         const std::int64_t sample = t + 1'000 * (pick(rng) % 20);
-        ASSERT_EQ(ring.Confirm(s, t, sample), naive.Confirm(s, t, sample)) << step;
+        if (c >= 90) {  // the sample echoed no command: the plant was on its safe command
+          ASSERT_EQ(ring.ConfirmNone(sample), naive.ConfirmNone(sample)) << step;
+        } else {
+          ASSERT_EQ(ring.Confirm(s, t, sample), naive.Confirm(s, t, sample)) << step;
+        }
       }
       for (std::int64_t t = now - 60'000; t < now + 80'000; t += 500) {
         ASSERT_EQ(ring.At(t), naive.At(t)) << "seed " << seed << " step " << step << " t " << t;
