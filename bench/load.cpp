@@ -19,6 +19,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -30,6 +31,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "aemc/loop/plant_station.h"
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
@@ -76,7 +78,7 @@ struct Options {
   int server_pid = 0;
   std::string server_id = "aemc-load";
   std::string prefix = "aemc/v1";
-  int workers = 2;
+  int workers = 1;
   double state_rate_hz = 1.0;
   double counters_period_s = 10.0;
   double reply_timeout_s = 1.0;
@@ -87,7 +89,6 @@ struct Options {
   std::string json_file;
   std::string write_config;
   std::string log_dir;
-  bool daemon_nodelay = false;
   std::string client = "lean";  // "lean" (load_mqtt.h) or "paho" (aemc::mqtt, as aemc-plant)
 };
 
@@ -102,17 +103,43 @@ struct Slot {
 
 // A simulated plant: a mass (double integrator) driven by the last command received,
 // applied on arrival.
+// The plant side of a simulated plant: the real loop::PlantStation (command buffer, echo, seq)
+// on the generator's clock, one input, the safe command 0; the dynamics below stay trivial.
+loop::StationConfig LoadStationConfig() {
+  loop::StationConfig c;
+  c.buffer.nu = 1;
+  c.buffer.max_horizon = static_cast<std::size_t>(control::kMaxHorizon);
+  return c;
+}
+
+loop::Command ToLoop(const proto::Cmd& c) {
+  loop::Command out;
+  out.seq = c.seq;
+  out.in_reply_to = c.in_reply_to;
+  out.t_us = c.t_us;
+  out.apply_at_us = c.apply_at_us;
+  out.u = Eigen::Map<const control::VecU>(c.u.data(), static_cast<Eigen::Index>(c.u.size()));
+  out.valid_us = c.valid_us;
+  if (c.horizon) {  // sizes checked by the codec (nu = 1)
+    out.horizon_dt_us = c.horizon->dt_us;
+    out.horizon.resize(1, static_cast<Eigen::Index>(c.horizon->u.size()));
+    for (std::size_t k = 0; k < c.horizon->u.size(); ++k) {
+      const std::vector<double>& col = c.horizon->u[k];
+      out.horizon(0, static_cast<Eigen::Index>(k)) =
+          col.empty() ? std::numeric_limits<double>::quiet_NaN() : col[0];
+    }
+  }
+  return out;
+}
+
 struct Plant {
   std::string id;
   std::string meas_topic;
   std::size_t conn = 0;
-  std::uint64_t next_seq = 1;
   std::int64_t last_t_us = 0;
   double y = 0.05;  // [m], off the reference so the commands are not all zero
   double v = 0.0;
-  double u = 0.0;
-  std::uint64_t last_cmd_seq = 0;
-  std::optional<proto::Applied> applied;
+  loop::PlantStation station{LoadStationConfig(), nullptr};
   std::vector<Slot> slots;
 };
 
@@ -318,19 +345,9 @@ int Run(const Options& o) {
       std::cerr << "aemc-load: no executable aemc-server at " << exe << " (use --server)\n";
       return 1;
     }
-    // The child inherits the environment: LD_PRELOAD is set around its start only.
-    const std::string preload = NextToSelf("libaemc-load-nodelay.so");
-    if (o.daemon_nodelay) {
-      if (::access(preload.c_str(), R_OK) != 0) {
-        std::cerr << "aemc-load: --daemon-nodelay needs " << preload << "\n";
-        return 1;
-      }
-      ::setenv("LD_PRELOAD", preload.c_str(), 1);
-    }
     server = test::Subprocess({exe, "--config", cfg_file, "--broker", broker_uri, "--log-level",
                                o.server_log_level, "--require-broker"},
                               server_log);
-    if (o.daemon_nodelay) ::unsetenv("LD_PRELOAD");
     server_pid = server.pid();
   }
 
@@ -393,11 +410,7 @@ int Run(const Options& o) {
         s.server_us = c.t_us;
         replies_total.fetch_add(1, std::memory_order_relaxed);
       }
-      if (c.seq > p.last_cmd_seq) {  // applied on arrival
-        p.last_cmd_seq = c.seq;
-        p.u = c.u.empty() ? 0.0 : c.u[0];
-        p.applied = proto::Applied{c.seq, m.recv_us};
-      }
+      p.station.OnCommand(ToLoop(c), m.recv_us);
     } else if (auto e = echo_reply_to_stream.find(m.topic); e != echo_reply_to_stream.end()) {
       auto r = proto::decode_meas(m.payload, limits);
       std::lock_guard<std::mutex> lock(mu);
@@ -481,18 +494,20 @@ int Run(const Options& o) {
         }
       } else {
         Plant& p = plants[index];
-        if (p.next_seq <= p.slots.size()) {
-          // Plant model step over the real interval: x'' = u / m.
+        if (p.station.next_seq() <= p.slots.size()) {
+          // Plant model step over the real interval: x'' = u / m, u the latest in force.
+          p.station.Advance(now);
           const double dt = p.last_t_us > 0 ? static_cast<double>(now - p.last_t_us) * 1e-6 : 0.0;
-          const double a = p.u / sp.mass_kg;
+          const double a = p.station.input()[0] / sp.mass_kg;
           p.y += p.v * dt + 0.5 * a * dt * dt;
           p.v += a * dt;
           if (!std::isfinite(p.y) || !std::isfinite(p.v)) p.y = p.v = 0.0;
           p.last_t_us = now;
-          m.seq = p.next_seq++;
-          m.t_us = now;
+          const loop::Measurement lm = p.station.Sample(now, control::VecY::Constant(1, p.y));
+          m.seq = lm.seq;
+          m.t_us = lm.t_us;
           m.y = {p.y};
-          m.applied = p.applied;
+          if (lm.has_applied) m.applied = proto::Applied{lm.applied.seq, lm.applied.t_us};
           slot = &p.slots[m.seq - 1];
           topic = p.meas_topic;
           conn = p.conn;
@@ -525,7 +540,7 @@ int Run(const Options& o) {
     while (Clock::now() < until && !answered) {
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
       std::lock_guard<std::mutex> lock(mu);
-      for (std::size_t j = 0; j + 1 < plants[0].next_seq && !answered; ++j) {
+      for (std::size_t j = 0; j + 1 < plants[0].station.next_seq() && !answered; ++j) {
         answered = plants[0].slots[j].replies > 0;
       }
     }
@@ -788,7 +803,6 @@ int Run(const Options& o) {
                 {"broker", broker_uri},
                 {"broker_spawned", o.broker.empty()},
                 {"broker_tcp_nodelay", o.tcp_nodelay},
-                {"daemon_nodelay", o.daemon_nodelay},
                 {"server_spawned", !o.no_spawn},
                 {"server_pid", server_pid},
                 {"startup_gate_s", gate_s},
@@ -845,10 +859,7 @@ int Run(const Options& o) {
      << (o.broker.empty() ? " (spawned mosquitto)" : " (external)") << "; server pid " << server_pid
      << (o.no_spawn ? " (external)" : " (spawned)") << "; " << std::thread::hardware_concurrency()
      << " cores\n";
-  if (o.tcp_nodelay || o.daemon_nodelay) {
-    os << "  diagnostics:" << (o.tcp_nodelay ? " broker set_tcp_nodelay true;" : "")
-       << (o.daemon_nodelay ? " daemon sockets TCP_NODELAY (preloaded);" : "") << "\n";
-  }
+  if (o.tcp_nodelay) os << "  diagnostics: broker set_tcp_nodelay true\n";
   os << "  latency [us]                          count       p50       p99       max      mean\n";
   os << row("meas -> cmd round trip", s_rtt);
   os << row("  meas -> daemon sends cmd", s_up);
@@ -978,9 +989,6 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--mosquitto", o.mosquitto, "mosquitto executable")->capture_default_str();
   app.add_flag("--tcp-nodelay", o.tcp_nodelay, "Spawned broker: set_tcp_nodelay true");
-  app.add_flag("--daemon-nodelay", o.daemon_nodelay,
-               "Spawned daemon: preload libaemc-load-nodelay.so, which sets TCP_NODELAY on its "
-               "sockets (Paho sets none); a diagnostic, not how the daemon runs");
   app.add_option("--server-log-level", o.server_log_level, "Spawned daemon's --log-level")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}))
       ->capture_default_str();

@@ -51,7 +51,7 @@ TEST(ServerConfig, Defaults) {
   EXPECT_EQ(c.topic_prefix, "aemc/v1");
   EXPECT_EQ(c.broker.uri, "tcp://127.0.0.1:1883");
   EXPECT_EQ(c.broker.client_id, "aemc-server-s1");
-  EXPECT_EQ(c.workers, 2);
+  EXPECT_EQ(c.workers, 1);
   EXPECT_DOUBLE_EQ(c.state_rate_hz, 5.0);
   EXPECT_DOUBLE_EQ(c.counters_log_period_s, 10.0);
   EXPECT_EQ(c.plants[0].timing.mode, TimingConfig::Mode::kStamp);

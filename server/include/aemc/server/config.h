@@ -55,7 +55,7 @@ struct ServerConfig {
   std::string server_id;
   std::string topic_prefix = "aemc/v1";
   BrokerConfig broker;
-  int workers = 2;                      ///< [1, 64]
+  int workers = 1;                      ///< [1, 64]
   double state_rate_hz = 5.0;           ///< [0, 1000], 0 = no state topic
   double counters_log_period_s = 10.0;  ///< [0, 86400], 0 = never
   std::vector<PlantConfig> plants;      ///< at least one, ids unique
