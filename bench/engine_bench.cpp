@@ -51,7 +51,7 @@ Captured Capture(const ServerConfig& config) {
   Engine engine(config, 0, 1);
   Captured cap;
   cap.topic = engine.topics().meas(config.plants.at(0).id);
-  std::vector<Publication> out;
+  Outbox out;
   std::optional<proto::Applied> applied;
   std::int64_t pending_at_us = -1;  // plant time the newest command takes effect
   std::uint64_t pending_seq = 0;
@@ -72,7 +72,7 @@ Captured Capture(const ServerConfig& config) {
     m.applied = applied;
     const std::string payload = proto::encode(m);
     const std::int64_t recv = t_us - kClockOffsetUs + kUplinkUs;
-    out.clear();
+    out.Clear();
     engine.Handle(cap.topic, payload, recv, recv + 20, false, &out);
     for (const Publication& p : out) {
       engine.OnPublished(p, true);
@@ -94,8 +94,7 @@ void BM_EngineHandle(benchmark::State& state) {
   const ServerConfig config = BenchConfig();
   const Captured cap = Capture(config);
   auto engine = std::make_unique<Engine>(config, 0, 1);
-  std::vector<Publication> out;
-  out.reserve(8);
+  Outbox out;  // reused, as the server's worker does
   std::size_t i = 0;
   std::uint64_t commands = 0;
   for (auto _ : state) {
@@ -105,13 +104,13 @@ void BM_EngineHandle(benchmark::State& state) {
       i = 0;
       state.ResumeTiming();
     }
-    out.clear();
+    out.Clear();
     engine->Handle(cap.topic, cap.payloads[i], cap.recv_us[i], cap.recv_us[i] + 20, false, &out);
     for (const Publication& p : out) {
       engine->OnPublished(p, true);
       commands += p.kind == Publication::Kind::kCommand;
     }
-    benchmark::DoNotOptimize(out.data());
+    benchmark::DoNotOptimize(out.begin());
     ++i;
   }
   state.counters["commands_per_msg"] =

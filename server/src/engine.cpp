@@ -31,8 +31,12 @@ Engine::Engine(const ServerConfig& config, const std::vector<std::size_t>& plant
     sessions_.push_back(std::make_unique<PlantSession>(
         p, topics_, sessions_.size(), config.state_rate_hz, start_us, first_command_seq));
     by_id_.emplace_back(p.id, sessions_.size() - 1);
+    routes_.push_back(Route{topics_.meas(p.id), sessions_.size() - 1, true});
+    routes_.push_back(Route{topics_.target(p.id), sessions_.size() - 1, false});
   }
   std::sort(by_id_.begin(), by_id_.end());
+  std::sort(routes_.begin(), routes_.end(),
+            [](const Route& a, const Route& b) { return a.topic < b.topic; });
   if (config.counters_log_period_s > 0.0) {
     log_period_us_ = std::max<std::int64_t>(1, std::llround(config.counters_log_period_s * 1e6));
     next_log_us_ = start_us + log_period_us_;
@@ -48,33 +52,38 @@ PlantSession* Engine::Find(std::string_view id) {
 }
 
 void Engine::Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
-                    std::int64_t now_us, bool retained, std::vector<Publication>* out) {
+                    std::int64_t now_us, bool retained, Outbox* out) {
+  const auto route = std::lower_bound(
+      routes_.begin(), routes_.end(), topic,
+      [](const Route& r, std::string_view t) { return std::string_view(r.topic) < t; });
+  if (route != routes_.end() && route->topic == topic) {
+    PlantSession& s = *sessions_[route->session];
+    if (route->meas) {
+      s.OnMeasurement(payload, retained, recv_us, now_us, out);
+    } else {
+      s.OnTarget(payload, now_us);
+    }
+    return;
+  }
+  // Not a declared plant's meas or target topic: only its accounting is left, off the hot
+  // path, so parsing may copy the id.
   const std::optional<proto::PlantTopic> pt = topics_.parse(topic);
   if (!pt || (pt->kind != proto::TopicKind::kMeas && pt->kind != proto::TopicKind::kTarget)) {
     unknown_topic_.fetch_add(1, std::memory_order_relaxed);
     return;
   }
-  PlantSession* s = Find(pt->plant_id);
-  if (s == nullptr) {
-    unknown_plant_.fetch_add(1, std::memory_order_relaxed);
-    if (now_us >= unknown_log_allowed_us_) {
-      unknown_log_allowed_us_ = now_us + kUnknownLogIntervalUs;
-      spdlog::warn("message for undeclared plant \"{}\" dropped ({} more not logged)", pt->plant_id,
-                   unknown_log_suppressed_);
-      unknown_log_suppressed_ = 0;
-    } else {
-      ++unknown_log_suppressed_;
-    }
-    return;
-  }
-  if (pt->kind == proto::TopicKind::kMeas) {
-    s->OnMeasurement(payload, retained, recv_us, now_us, out);
+  unknown_plant_.fetch_add(1, std::memory_order_relaxed);
+  if (now_us >= unknown_log_allowed_us_) {
+    unknown_log_allowed_us_ = now_us + kUnknownLogIntervalUs;
+    spdlog::warn("message for undeclared plant \"{}\" dropped ({} more not logged)", pt->plant_id,
+                 unknown_log_suppressed_);
+    unknown_log_suppressed_ = 0;
   } else {
-    s->OnTarget(payload, now_us);
+    ++unknown_log_suppressed_;
   }
 }
 
-void Engine::Tick(std::int64_t now_us, std::vector<Publication>* out) {
+void Engine::Tick(std::int64_t now_us, Outbox* out) {
   for (auto& s : sessions_) {
     if (now_us >= s->next_deadline_us()) s->Tick(now_us, out);
   }

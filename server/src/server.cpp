@@ -65,7 +65,6 @@ class Server::Worker {
         transport_(std::move(transport)) {
     if (!transport_)
       throw std::invalid_argument("worker " + std::to_string(index) + ": no transport");
-    out_.reserve(16);
   }
 
   ~Worker() { StopTimer(); }
@@ -157,7 +156,7 @@ class Server::Worker {
       if (p.kind == Publication::Kind::kState && !transport_->connected()) continue;
       engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
     }
-    out_.clear();
+    out_.Clear();  // keeps the slots and their strings for the next message
   }
 
   Server& server_;
@@ -166,7 +165,7 @@ class Server::Worker {
   std::mutex mu_;  // engine_, out_, timer_wake_us_, stop_
   Engine engine_;
   std::unique_ptr<mqtt::Transport> transport_;
-  std::vector<Publication> out_;
+  Outbox out_;  // reused by every message and tick
   std::condition_variable cv_;
   std::int64_t timer_wake_us_ = std::numeric_limits<std::int64_t>::min();
   bool stop_ = false;

@@ -46,58 +46,72 @@ PlantSession::PlantSession(const PlantConfig& config, const proto::Topics& topic
   wire_cmd_.u.reserve(nu);
 }
 
-void PlantSession::Reject(Counter c, std::int64_t now_us, const std::string& why) {
+Publication& Outbox::Add() {
+  if (size_ == slots_.size()) slots_.emplace_back();
+  Publication& p = slots_[size_++];
+  p.kind = Publication::Kind::kCommand;
+  p.plant = 0;
+  p.message.topic.clear();
+  p.message.payload.clear();
+  p.message.qos = 0;
+  p.message.retained = false;
+  p.message.message_expiry_s = 0;
+  return p;
+}
+
+template <typename Why>
+void PlantSession::Reject(Counter c, std::int64_t now_us, const Why& why) {
   counters_.Add(c);
-  if (now_us < log_allowed_us_) {
+  if (now_us < log_allowed_us_ || !spdlog::should_log(spdlog::level::warn)) {
     ++log_suppressed_;
     return;
   }
   log_allowed_us_ = now_us + kLogIntervalUs;
   if (log_suppressed_ > 0) {
-    spdlog::warn("plant {}: {}: {} ({} more rejections not logged)", config_.id, Name(c), why,
+    spdlog::warn("plant {}: {}: {} ({} more rejections not logged)", config_.id, Name(c), why(),
                  log_suppressed_);
   } else {
-    spdlog::warn("plant {}: {}: {}", config_.id, Name(c), why);
+    spdlog::warn("plant {}: {}: {}", config_.id, Name(c), why());
   }
   log_suppressed_ = 0;
 }
 
 void PlantSession::RejectLoop(const loop::MeasResult& r, std::int64_t now_us) {
-  // The reason text is only built when the rate limit lets the line through.
-  const bool logged = now_us >= log_allowed_us_;
-  const std::string seq = logged ? std::to_string(meas_.seq) : std::string();
+  const auto seq = [this] { return std::to_string(meas_.seq); };
   switch (r.outcome) {
     case loop::MeasOutcome::kAccepted:
       return;
     case loop::MeasOutcome::kTimingMode:
-      Reject(Counter::kRejectedTimingMode, now_us,
-             config_.timing.mode == TimingConfig::Mode::kStamp
-                 ? "ticks given, the plant is declared with timing mode \"stamp\" (t_us)"
-                 : "t_us given, the plant is declared with timing mode \"counter\" (ticks)");
+      Reject(Counter::kRejectedTimingMode, now_us, [this] {
+        return config_.timing.mode == TimingConfig::Mode::kStamp
+                   ? "ticks given, the plant is declared with timing mode \"stamp\" (t_us)"
+                   : "t_us given, the plant is declared with timing mode \"counter\" (ticks)";
+      });
       return;
     case loop::MeasOutcome::kTicksOutOfRange:
-      Reject(Counter::kRejectedOutOfRange, now_us,
-             logged ? "ticks = " + std::to_string(meas_.ticks) + " does not fit " +
-                          std::to_string(config_.timing.counter_bits) + " bits"
-                    : std::string());
+      Reject(Counter::kRejectedOutOfRange, now_us, [this] {
+        return "ticks = " + std::to_string(meas_.ticks) + " does not fit " +
+               std::to_string(config_.timing.counter_bits) + " bits";
+      });
       return;
     case loop::MeasOutcome::kDuplicateSeq:
-      Reject(Counter::kDuplicates, now_us, "seq " + seq + " seen before");
+      Reject(Counter::kDuplicates, now_us, [&] { return "seq " + seq() + " seen before"; });
       return;
     case loop::MeasOutcome::kTooOldSeq:
-      Reject(Counter::kTooOld, now_us, "seq " + seq + " older than the seq window");
+      Reject(Counter::kTooOld, now_us,
+             [&] { return "seq " + seq() + " older than the seq window"; });
       return;
     case loop::MeasOutcome::kStampBackwards:
-      Reject(Counter::kRejectedStampBackwards, now_us,
-             logged ? "seq " + seq + " stamped " + std::to_string(r.t_us) +
-                          " us, out of order with its seqs"
-                    : std::string());
+      Reject(Counter::kRejectedStampBackwards, now_us, [&] {
+        return "seq " + seq() + " stamped " + std::to_string(r.t_us) +
+               " us, out of order with its seqs";
+      });
       return;
     case loop::MeasOutcome::kController:
-      Reject(CounterFor(r.status), now_us,
-             logged ? std::string("controller: ") + control::to_string(r.status) + " (seq " +
-                          seq + ", t_us " + std::to_string(r.t_us) + ")"
-                    : std::string());
+      Reject(CounterFor(r.status), now_us, [&] {
+        return std::string("controller: ") + control::to_string(r.status) + " (seq " + seq() +
+               ", t_us " + std::to_string(r.t_us) + ")";
+      });
       return;
   }
 }
@@ -117,15 +131,16 @@ void PlantSession::SyncCounters() {
 }
 
 void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::int64_t recv_us,
-                                 std::int64_t now_us, std::vector<Publication>* out) {
+                                 std::int64_t now_us, Outbox* out) {
   counters_.Add(Counter::kReceived);
   if (retained) {
-    Reject(Counter::kRejectedRetained, now_us, "retained measurement (stale by construction)");
+    Reject(Counter::kRejectedRetained, now_us,
+           [] { return "retained measurement (stale by construction)"; });
     return;
   }
   proto::DecodeError error;
   if (!proto::decode_meas(payload, limits_, &wire_meas_, &error)) {
-    Reject(CounterFor(error.reason), now_us, proto::to_string(error));
+    Reject(CounterFor(error.reason), now_us, [&] { return proto::to_string(error); });
     return;
   }
   const proto::Meas& m = wire_meas_;
@@ -153,7 +168,8 @@ void PlantSession::OnTarget(std::string_view payload, std::int64_t now_us) {
   counters_.Add(Counter::kTargetsReceived);
   proto::DecodeResult<proto::Target> r = proto::decode_target(payload, limits_);
   if (!r.ok()) {
-    Reject(Counter::kTargetsRejected, now_us, "target: " + proto::to_string(r.error()));
+    Reject(Counter::kTargetsRejected, now_us,
+           [&] { return "target: " + proto::to_string(r.error()); });
     return;
   }
   const proto::Target& t = r.value();
@@ -170,7 +186,7 @@ void PlantSession::OnTarget(std::string_view payload, std::int64_t now_us) {
   SyncCounters();
 }
 
-void PlantSession::Publish(const loop::Command& c, std::vector<Publication>* out) {
+void PlantSession::Publish(const loop::Command& c, Outbox* out) {
   proto::Cmd& w = wire_cmd_;
   w.seq = c.seq;
   w.in_reply_to = c.in_reply_to;
@@ -179,7 +195,9 @@ void PlantSession::Publish(const loop::Command& c, std::vector<Publication>* out
   w.u.assign(c.u.data(), c.u.data() + c.u.size());
   w.valid_us = c.valid_us;
   if (c.horizon.cols() > 0) {
-    if (!w.horizon) w.horizon.emplace();
+    // The inner vectors keep their capacity from command to command (resize() only creates
+    // or destroys columns when the horizon's length changes).
+    if (!w.horizon) w.horizon.emplace(std::move(spare_horizon_));
     proto::Horizon& h = *w.horizon;
     h.dt_us = c.horizon_dt_us;
     h.u.resize(static_cast<std::size_t>(c.horizon.cols()));
@@ -187,30 +205,30 @@ void PlantSession::Publish(const loop::Command& c, std::vector<Publication>* out
       h.u[static_cast<std::size_t>(k)].assign(c.horizon.col(k).data(),
                                               c.horizon.col(k).data() + c.horizon.rows());
     }
-  } else {
+  } else if (w.horizon) {
+    spare_horizon_ = std::move(*w.horizon);
     w.horizon.reset();
   }
-  Publication p;
+  Publication& p = out->Add();
   p.kind = Publication::Kind::kCommand;
   p.plant = index_;
-  p.message.topic = cmd_topic_;
-  p.message.payload = proto::encode(w);
+  p.message.topic.assign(cmd_topic_);
+  proto::encode(w, &p.message.payload);
   p.message.qos = 0;
   p.message.retained = false;
   p.message.message_expiry_s = static_cast<std::uint32_t>(std::min<std::int64_t>(
       (c.valid_us + 999999) / 1000000, std::numeric_limits<std::uint32_t>::max()));
-  out->push_back(std::move(p));
 }
 
-void PlantSession::Tick(std::int64_t now_us, std::vector<Publication>* out) {
+void PlantSession::Tick(std::int64_t now_us, Outbox* out) {
   if (loop_.Tick(now_us, &cmd_)) Publish(cmd_, out);
   if (state_period_us_ > 0 && now_us >= next_state_us_) {
-    Publication p;
+    // Periodic, not per measurement: the state's encoding may allocate.
+    Publication& p = out->Add();
     p.kind = Publication::Kind::kState;
     p.plant = index_;
-    p.message.topic = state_topic_;
+    p.message.topic.assign(state_topic_);
     p.message.payload = proto::encode(MakeState(now_us));
-    out->push_back(std::move(p));
     next_state_us_ += state_period_us_;
     if (next_state_us_ <= now_us) next_state_us_ = now_us + state_period_us_;
   }

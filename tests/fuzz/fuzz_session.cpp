@@ -40,6 +40,7 @@ namespace {
 
 using aemc::server::Counter;
 using aemc::server::Engine;
+using aemc::server::Outbox;
 using aemc::server::PlantSession;
 using aemc::server::Publication;
 
@@ -144,9 +145,8 @@ const aemc::server::ServerConfig& Config() {
   return c;
 }
 
-void CheckPublications(const std::vector<Publication>& out, Engine& engine,
-                       const std::vector<Snapshot>& before, std::size_t record,
-                       std::string_view topic, std::string_view payload) {
+void CheckPublications(const Outbox& out, Engine& engine, const std::vector<Snapshot>& before,
+                       std::size_t record, std::string_view topic, std::string_view payload) {
   aemc::proto::Limits limits;  // one output, one input, the codec's horizon limit
   std::vector<std::uint64_t> next(engine.size());
   for (std::size_t i = 0; i < engine.size(); ++i) {
@@ -164,6 +164,11 @@ void CheckPublications(const std::vector<Publication>& out, Engine& engine,
       }
       if (p.message.topic != engine.topics().cmd(s.id())) Fail("command topic", record, topic, payload);
       if (c.value().seq != next[p.plant]) Fail("command seq not +1", record, topic, payload);
+      // Outbox slots are reused: nothing of an earlier publication may be left in one.
+      const auto expiry_s = static_cast<std::uint32_t>((c.value().valid_us + 999999) / 1000000);
+      if (p.message.qos != 0 || p.message.retained || p.message.message_expiry_s != expiry_s) {
+        Fail("command qos, retain or expiry", record, topic, payload);
+      }
       ++next[p.plant];
     } else {
       const auto st = aemc::proto::decode_state(p.message.payload, limits);
@@ -171,6 +176,12 @@ void CheckPublications(const std::vector<Publication>& out, Engine& engine,
         Fail("published state rejected by the codec: " + aemc::proto::to_string(st.error()) +
                  ": " + p.message.payload,
              record, topic, payload);
+      }
+      if (p.message.topic != engine.topics().state(s.id())) {
+        Fail("state topic", record, topic, payload);
+      }
+      if (p.message.qos != 0 || p.message.retained || p.message.message_expiry_s != 0) {
+        Fail("state qos, retain or expiry", record, topic, payload);
       }
     }
     engine.OnPublished(p, true);
@@ -196,7 +207,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
 
   std::int64_t now_us = 1000000;
   std::size_t at = 0;
-  std::vector<Publication> out;
+  Outbox out;  // reused across records, as the server's worker does
   for (std::size_t record = 0; size - at >= 5; ++record) {
     const std::uint8_t sel = data[at];
     const int kind = sel & 7;
@@ -229,7 +240,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     std::vector<Snapshot> before;
     for (std::size_t i = 0; i < engine.size(); ++i) before.push_back(Snapshot::Of(engine.session(i)));
     const std::uint64_t unknown_before = engine.unknown_plant() + engine.unknown_topic();
-    out.clear();
+    out.Clear();
     if (kind == 6) {
       engine.Tick(now_us, &out);
     } else {

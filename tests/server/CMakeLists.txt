@@ -15,3 +15,8 @@ aemc_add_test(NAME server_integration_test LABEL integration TIMEOUT 90
 target_compile_definitions(server_integration_test PRIVATE
   AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>" AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(server_integration_test aemc-server)
+
+# Its own executable: it replaces the C allocator's entry points to count every allocation.
+aemc_add_test(NAME server_no_alloc_test LABEL unit
+  SOURCES no_alloc_path_test.cpp
+  LIBS aemc::server)

@@ -44,16 +44,17 @@ struct Loop {
 
   std::vector<Publication> Inject(const std::string& topic, const std::string& payload,
                                   std::int64_t now_us, bool retained = false) {
-    std::vector<Publication> out;
+    out.Clear();
     engine->Handle(topic, payload, now_us, now_us, retained, &out);
     Take(out);
-    return out;
+    return std::vector<Publication>(out.begin(), out.end());
   }
 
   std::vector<Publication> Step() { return Deliver(sim.Next()); }
 
-  void Take(const std::vector<Publication>& out) {
-    for (const auto& p : out) {
+  template <typename Publications>
+  void Take(const Publications& published) {
+    for (const Publication& p : published) {
       engine->OnPublished(p, true);
       if (p.kind != Publication::Kind::kCommand) continue;
       auto c = proto::decode_cmd(p.message.payload, proto::Limits{});
@@ -69,6 +70,7 @@ struct Loop {
   std::unique_ptr<Engine> engine;
   LoopSim sim;
   std::vector<proto::Cmd> cmds;
+  Outbox out;  // reused, as the server's worker does
 };
 
 TEST(ServerSession, MeasurementGivesACommandWithEveryField) {
@@ -554,6 +556,51 @@ TEST(ServerSession, RejectedMutationsAreNoOps) {
   EXPECT_GT(accepted, 5);
 }
 
+TEST(ServerOutbox, ReusedSlotsStartFromDefaults) {
+  Outbox out;
+  Publication& c = out.Add();
+  c.kind = Publication::Kind::kCommand;
+  c.plant = 3;
+  c.message.topic = "aemc/v1/plant/a-long-plant-identifier/cmd";
+  c.message.payload = std::string(200, 'x');
+  c.message.qos = 1;
+  c.message.retained = true;
+  c.message.message_expiry_s = 7;
+  const std::size_t capacity = c.message.payload.capacity();
+  ASSERT_EQ(out.size(), 1u);
+  out.Clear();
+  EXPECT_TRUE(out.empty());
+  const Publication& s = out.Add();
+  EXPECT_EQ(s.kind, Publication::Kind::kCommand);
+  EXPECT_EQ(s.plant, 0u);
+  EXPECT_TRUE(s.message.topic.empty());
+  EXPECT_TRUE(s.message.payload.empty());
+  EXPECT_EQ(s.message.payload.capacity(), capacity);  // the storage is kept
+  EXPECT_EQ(s.message.qos, 0);
+  EXPECT_FALSE(s.message.retained);
+  EXPECT_EQ(s.message.message_expiry_s, 0u);
+  out.Add();
+  EXPECT_EQ(out.size(), 2u);
+}
+
+TEST(ServerSession, CommandsOfALongPlantIdAreRouted) {
+  // Routed by the whole topic: an id longer than std::string's inline buffer is no different.
+  const std::string id = "a-plant-id-longer-than-the-inline-buffer";
+  Engine e(Config(ConfigJson({"p1", id})), 0);
+  LoopSim sim;
+  const LoopSim::Sample s = sim.Next();
+  const std::vector<Publication> out = e.Handle(e.topics().meas(id), s.payload, s.recv_us);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(out[0].message.topic, e.topics().cmd(id));
+  EXPECT_EQ(out[0].plant, 1u);
+  EXPECT_EQ(e.Find(id)->counters().Get(Counter::kProcessed), 1u);
+  EXPECT_EQ(e.Find("p1")->counters().Get(Counter::kReceived), 0u);
+  e.Handle("aemc/v1/plant/" + id + "/cmd", s.payload, s.recv_us);  // not a topic it takes
+  e.Handle("aemc/v1/plant/" + id + "x/meas", s.payload, s.recv_us);
+  EXPECT_EQ(e.unknown_topic(), 1u);
+  EXPECT_EQ(e.unknown_plant(), 1u);
+}
+
 TEST(ServerSession, ArbitraryBytesNeverThrow) {
   Engine e(Config(), 0);
   std::mt19937 rng(7);
@@ -575,7 +622,7 @@ TEST(ServerSession, PeriodicModeCommandsFromTheNewestEstimate) {
   Loop loop(Config(j));
   const LoopSim::Sample s = loop.sim.Next();
   EXPECT_TRUE(loop.Deliver(s).empty());  // no command per measurement in periodic mode
-  std::vector<Publication> out;
+  Outbox out;
   const std::int64_t t1 = s.recv_us + 5;
   EXPECT_LE(loop.engine->next_deadline_us(), t1);
   loop.engine->Tick(t1, &out);
@@ -584,7 +631,7 @@ TEST(ServerSession, PeriodicModeCommandsFromTheNewestEstimate) {
   EXPECT_EQ(loop.cmds[0].in_reply_to, s.seq);
   EXPECT_EQ(loop.cmds[0].t_us, t1);
   EXPECT_EQ(loop.engine->next_deadline_us(), t1 + 40000);
-  out.clear();
+  out.Clear();
   loop.engine->Tick(t1 + 39999, &out);
   EXPECT_TRUE(out.empty());
   loop.engine->Tick(t1 + 40000, &out);
@@ -593,7 +640,7 @@ TEST(ServerSession, PeriodicModeCommandsFromTheNewestEstimate) {
   EXPECT_EQ(loop.cmds[1].seq, 2u);
   EXPECT_EQ(loop.cmds[1].in_reply_to, s.seq);  // still the newest measurement
   // Silent for longer than the longest accepted interval (2 s): no more commands.
-  out.clear();
+  out.Clear();
   loop.engine->Tick(s.recv_us + 2100000, &out);
   EXPECT_TRUE(out.empty());
 }
@@ -680,17 +727,22 @@ TEST(ServerSession, EachCommandIsOneCommandAtWithItsValidityAndHorizon) {
   for (int k = 0; k < 400; ++k) {
     control::ControllerUnit twin = loop.session().unit();
     const LoopSim::Sample s = loop.sim.Next();
-    const std::optional<proto::Applied> echo = loop.sim.applied();
+    const auto sent = proto::decode_meas(s.payload, proto::Limits{});
+    ASSERT_TRUE(sent.ok());
+    const std::optional<proto::Applied>& echo = sent.value().applied;
     const std::size_t n = loop.cmds.size();
     loop.Deliver(s);
     ASSERT_EQ(loop.cmds.size(), n + 1);
     const proto::Cmd& c = loop.cmds.back();
 
-    if (echo) twin.ConfirmApplied(echo->seq, echo->t_us, s.t_us);
+    // The echo as the loop core passes it: a sample echoing nothing says no command was in
+    // force at it.
+    control::ControllerUnit::EchoIn e{0, 0, false};
+    if (echo) e = control::ControllerUnit::EchoIn{echo->seq, echo->t_us, true};
     control::MeasurementIn in;
     in.t_us = s.t_us;
     in.y = control::VecY::Constant(1, loop.sim.y);
-    ASSERT_EQ(twin.Feed(in).status, control::Status::kOk);
+    ASSERT_EQ(twin.Feed(in, &e).status, control::Status::kOk);
     const control::DelayEstimator& d = loop.session().delay();
     control::CommandRequest req;
     if (c.apply_at_us > 0) {
@@ -708,6 +760,7 @@ TEST(ServerSession, EachCommandIsOneCommandAtWithItsValidityAndHorizon) {
     req.valid_us = 300000;
     req.horizon_steps = 4;
     req.horizon_dt_us = 40000;
+    req.on_arrival = c.apply_at_us == 0;  // timed from its arrival, which the echo tells
     control::ControllerUnit other = twin;  // the same command for another apply time
     const control::CommandOut want = twin.CommandAt(req);
     ASSERT_EQ(want.status, control::Status::kOk);
@@ -742,7 +795,7 @@ TEST(ServerSession, StateCarriesEstimateEigenvaluesAndCounters) {
   nlohmann::json j = ConfigJson();
   j["state_rate_hz"] = 10;
   Loop loop(Config(j));
-  std::vector<Publication> out;
+  Outbox out;
   loop.engine->Tick(100000, &out);
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(out[0].kind, Publication::Kind::kState);
@@ -755,7 +808,7 @@ TEST(ServerSession, StateCarriesEstimateEigenvaluesAndCounters) {
   loop.sim.y = 0.25;
   for (int k = 0; k < 40; ++k) loop.Step();
   loop.Inject(kMeasTopic, "{\"v\":2}", 1);
-  out.clear();
+  out.Clear();
   loop.engine->Tick(200000, &out);
   ASSERT_EQ(out.size(), 1u);
   st = proto::decode_state(out[0].message.payload, proto::Limits{});
@@ -801,7 +854,7 @@ TEST(ServerSession, PublishFailuresAreCounted) {
   Engine e(Config(), 0);
   LoopSim sim;
   const LoopSim::Sample s = sim.Next();
-  std::vector<Publication> out;
+  Outbox out;
   e.Handle(kMeasTopic, s.payload, s.recv_us, s.recv_us, false, &out);
   ASSERT_EQ(out.size(), 1u);
   e.OnPublished(out[0], false);

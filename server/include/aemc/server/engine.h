@@ -31,21 +31,24 @@ class Engine {
          std::uint64_t first_command_seq = 1);
 
   /// One inbound message: its topic, payload bytes, and when it reached the server (steady
-  /// clock, us); `now_us` is when it is processed. Appends what it publishes to *out. Never
-  /// throws, whatever the bytes. Topics: {prefix}/plant/{id}/meas and .../target of a
-  /// declared plant; anything else is counted (unknown_plant, unknown_topic) and dropped.
+  /// clock, us); `now_us` is when it is processed. Adds what it publishes to *out (the caller
+  /// clears it). Never throws, whatever the bytes. Topics: {prefix}/plant/{id}/meas and
+  /// .../target of a declared plant; anything else is counted (unknown_plant, unknown_topic)
+  /// and dropped. A measurement, from topic to command payload, allocates nothing on the heap
+  /// once the session and *out are warmed up (tests/server/no_alloc_path_test.cpp).
   void Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
-              std::int64_t now_us, bool retained, std::vector<Publication>* out);
-  /// The fuzzer's form: processed at its receive time, not retained; returns the publications.
+              std::int64_t now_us, bool retained, Outbox* out);
+  /// The fuzzer's form: processed at its receive time, not retained; returns the publications
+  /// (copies, so this form allocates).
   std::vector<Publication> Handle(std::string_view topic, std::string_view payload,
                                   std::int64_t recv_us) {
-    std::vector<Publication> out;
+    Outbox out;
     Handle(topic, payload, recv_us, recv_us, false, &out);
-    return out;
+    return std::vector<Publication>(out.begin(), out.end());
   }
 
   /// Timed work due at now_us (periodic commands, states, the counters log).
-  void Tick(std::int64_t now_us, std::vector<Publication>* out);
+  void Tick(std::int64_t now_us, Outbox* out);
   /// When Tick() has work next (INT64_MAX: never).
   std::int64_t next_deadline_us() const;
   /// Tells the session of `p` what the transport did with it.
@@ -68,6 +71,14 @@ class Engine {
   proto::Topics topics_;
   std::vector<std::unique_ptr<PlantSession>> sessions_;
   std::vector<std::pair<std::string, std::size_t>> by_id_;  // sorted
+  // The meas and target topics of every session, sorted by topic: a declared plant's message
+  // is routed by one look-up of its whole topic, with no parsing (and no copy of the id).
+  struct Route {
+    std::string topic;
+    std::size_t session = 0;
+    bool meas = false;  // else target
+  };
+  std::vector<Route> routes_;
   std::int64_t log_period_us_ = 0;
   std::int64_t next_log_us_ = 0;
   std::atomic<std::uint64_t> unknown_plant_{0};

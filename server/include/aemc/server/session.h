@@ -28,6 +28,28 @@ struct Publication {
   mqtt::Message message;
 };
 
+/// The publications of one Engine call, in storage kept across calls: Clear() forgets them but
+/// keeps every slot and the capacity of its strings, so once the slots have grown to the
+/// largest topic and payload seen, a steady stream of commands allocates nothing.
+class Outbox {
+ public:
+  /// A slot for one more publication, fields at their defaults and strings empty (their
+  /// capacity kept). The reference is valid until the next Add() or Clear().
+  Publication& Add();
+  /// Forgets the publications; allocates and frees nothing.
+  void Clear() { size_ = 0; }
+
+  std::size_t size() const { return size_; }
+  bool empty() const { return size_ == 0; }
+  const Publication& operator[](std::size_t i) const { return slots_[i]; }
+  const Publication* begin() const { return slots_.data(); }
+  const Publication* end() const { return slots_.data() + size_; }
+
+ private:
+  std::vector<Publication> slots_;  // slots_[0, size_) are the publications
+  std::size_t size_ = 0;
+};
+
 /// Times: `recv_us` is when the message reached the server, `now_us` when it is processed and
 /// any command is sent, both on the server's steady clock [us]; plant times are the plant's.
 ///
@@ -42,16 +64,17 @@ class PlantSession {
   PlantSession(const PlantConfig& config, const proto::Topics& topics, std::size_t index,
                double state_rate_hz, std::int64_t start_us, std::uint64_t first_seq = 1);
 
-  /// A message on {prefix}/plant/{id}/meas. Appends the command (on-measurement mode) to
-  /// *out. Never throws. A rejected measurement changes nothing but the counters (and the
-  /// count of consecutive timing rejections that detects a plant restart).
+  /// A message on {prefix}/plant/{id}/meas. Adds the command (on-measurement mode) to *out.
+  /// Never throws. A rejected measurement changes nothing but the counters (and the count of
+  /// consecutive timing rejections that detects a plant restart). No heap allocation once
+  /// warmed up, for an accepted measurement and for a rejection that is not logged.
   void OnMeasurement(std::string_view payload, bool retained, std::int64_t recv_us,
-                     std::int64_t now_us, std::vector<Publication>* out);
+                     std::int64_t now_us, Outbox* out);
   /// A message on {prefix}/plant/{id}/target: applied at the plant time corresponding to
   /// now_us, or at the first measurement if none was accepted yet. Never throws.
   void OnTarget(std::string_view payload, std::int64_t now_us);
-  /// Work due at now_us: the periodic command (periodic mode) and the state.
-  void Tick(std::int64_t now_us, std::vector<Publication>* out);
+  /// Work due at now_us: the periodic command (periodic mode) and the state (which allocates).
+  void Tick(std::int64_t now_us, Outbox* out);
   /// When Tick() has work next (INT64_MAX: never).
   std::int64_t next_deadline_us() const;
   /// What the transport did with a publication of this session.
@@ -74,11 +97,14 @@ class PlantSession {
   std::uint64_t next_command_seq() const { return loop_.next_command_seq(); }
 
  private:
-  void Reject(Counter c, std::int64_t now_us, const std::string& why);
+  // Counts a rejection and logs it, rate-limited; `why()` builds the reason (a string) only
+  // for a line that is logged, so an unlogged rejection allocates nothing.
+  template <typename Why>
+  void Reject(Counter c, std::int64_t now_us, const Why& why);
   void RejectLoop(const loop::MeasResult& r, std::int64_t now_us);
   // Loop counters that the session mirrors (resyncs, targets applied).
   void SyncCounters();
-  void Publish(const loop::Command& c, std::vector<Publication>* out);
+  void Publish(const loop::Command& c, Outbox* out);
 
   PlantConfig config_;
   std::size_t index_;
@@ -92,6 +118,8 @@ class PlantSession {
   loop::Measurement meas_;
   loop::Command cmd_;
   proto::Cmd wire_cmd_;
+  // wire_cmd_'s horizon storage while a command has none, so toggling keeps its vectors.
+  proto::Horizon spare_horizon_;
 
   std::int64_t state_period_us_ = 0;  // 0 = off
   std::int64_t next_state_us_ = 0;
