@@ -553,7 +553,9 @@ TEST(FeedWithEcho, EqualsConfirmFeedAndRestoreOnReject) {
           t += 40'000 + jit(rng);
           m.t_us = t;
         } else if (c < 65) {  // late, between two known stamps
-          const std::size_t i = stamps.size() - 1 - static_cast<std::size_t>(pick(rng) % 5);
+          const std::size_t back =
+              static_cast<std::size_t>(pick(rng)) % std::min<std::size_t>(5, stamps.size());
+          const std::size_t i = stamps.size() - 1 - back;
           m.t_us = stamps[i] - 15'000 - jit(rng) / 4;
         } else if (c < 72) {  // duplicate
           m.t_us = stamps[stamps.size() - 1 - static_cast<std::size_t>(pick(rng) % 3)];
