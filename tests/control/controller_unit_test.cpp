@@ -719,8 +719,9 @@ class NaiveHistory {
 };
 
 // Random records (horizons, validities, on-arrival, out-of-order apply times) and echoes
-// (on time, late, of lost, older and unknown seqs, and of no command): the ring agrees with the plain definition
-// at every microsecond where anything can change, and its pieces are those of NextChange/At.
+// (on time, late, of lost, older and unknown seqs, and of no command): the ring agrees with
+// the plain definition on a 0.5 ms grid around the newest command, and its pieces are those
+// of NextChange/At.
 TEST(CommandHistory, RingMatchesThePlainDefinition) {
   for (std::uint64_t seed : {5u, 6u, 7u}) {
     std::mt19937_64 rng(seed);
@@ -757,8 +758,9 @@ TEST(CommandHistory, RingMatchesThePlainDefinition) {
         if (c < 10) {
           s = 999'999;
         } else {
-          const auto& x = sent[sent.size() - 1 - std::min<std::size_t>(
-                                                     static_cast<std::size_t>(c % 6), sent.size() - 1)];
+          const std::size_t back =
+              std::min<std::size_t>(static_cast<std::size_t>(c % 6), sent.size() - 1);
+          const auto& x = sent[sent.size() - 1 - back];
           s = x.first;
           t = x.second + (c < 50 ? 0 : 1'000 * (c % 9));
         }
