@@ -19,7 +19,7 @@ if(TARGET aemc_mqtt AND TARGET aemc_proto AND TARGET CLI11::CLI11)
     add_subdirectory(${PROJECT_SOURCE_DIR}/tests/support ${CMAKE_BINARY_DIR}/tests/support)
   endif()
   add_executable(aemc-load load.cpp load_mqtt.cpp load_support.cpp)
-  target_link_libraries(aemc-load PRIVATE aemc::loop aemc::proto aemc::mqtt aemc::test_support
+  target_link_libraries(aemc-load PRIVATE aemc::loop aemc::proto_loop aemc::proto aemc::mqtt aemc::test_support
                                           nlohmann_json::nlohmann_json CLI11::CLI11
                                           Threads::Threads)
   aemc_target_settings(aemc-load)

@@ -34,6 +34,7 @@
 #include "aemc/loop/plant_station.h"
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/proto/codec.h"
+#include "aemc/proto/loop_messages.h"
 #include "aemc/proto/topics.h"
 #include "aemc/test/subprocess.h"
 #include "load_mqtt.h"
@@ -101,8 +102,6 @@ struct Slot {
   bool failed = false;  // the transport refused the publish
 };
 
-// A simulated plant: a mass (double integrator) driven by the last command received,
-// applied on arrival.
 // The plant side of a simulated plant: the real loop::PlantStation (command buffer, echo, seq)
 // on the generator's clock, one input, the safe command 0; the dynamics below stay trivial.
 loop::StationConfig LoadStationConfig() {
@@ -110,26 +109,6 @@ loop::StationConfig LoadStationConfig() {
   c.buffer.nu = 1;
   c.buffer.max_horizon = static_cast<std::size_t>(control::kMaxHorizon);
   return c;
-}
-
-loop::Command ToLoop(const proto::Cmd& c) {
-  loop::Command out;
-  out.seq = c.seq;
-  out.in_reply_to = c.in_reply_to;
-  out.t_us = c.t_us;
-  out.apply_at_us = c.apply_at_us;
-  out.u = Eigen::Map<const control::VecU>(c.u.data(), static_cast<Eigen::Index>(c.u.size()));
-  out.valid_us = c.valid_us;
-  if (c.horizon) {  // sizes checked by the codec (nu = 1)
-    out.horizon_dt_us = c.horizon->dt_us;
-    out.horizon.resize(1, static_cast<Eigen::Index>(c.horizon->u.size()));
-    for (std::size_t k = 0; k < c.horizon->u.size(); ++k) {
-      const std::vector<double>& col = c.horizon->u[k];
-      out.horizon(0, static_cast<Eigen::Index>(k)) =
-          col.empty() ? std::numeric_limits<double>::quiet_NaN() : col[0];
-    }
-  }
-  return out;
 }
 
 struct Plant {
@@ -410,7 +389,7 @@ int Run(const Options& o) {
         s.server_us = c.t_us;
         replies_total.fetch_add(1, std::memory_order_relaxed);
       }
-      p.station.OnCommand(ToLoop(c), m.recv_us);
+      p.station.OnCommand(proto::ToLoop(c), m.recv_us);
     } else if (auto e = echo_reply_to_stream.find(m.topic); e != echo_reply_to_stream.end()) {
       auto r = proto::decode_meas(m.payload, limits);
       std::lock_guard<std::mutex> lock(mu);
@@ -504,10 +483,7 @@ int Run(const Options& o) {
           if (!std::isfinite(p.y) || !std::isfinite(p.v)) p.y = p.v = 0.0;
           p.last_t_us = now;
           const loop::Measurement lm = p.station.Sample(now, control::VecY::Constant(1, p.y));
-          m.seq = lm.seq;
-          m.t_us = lm.t_us;
-          m.y = {p.y};
-          if (lm.has_applied) m.applied = proto::Applied{lm.applied.seq, lm.applied.t_us};
+          proto::ToWire(lm, &m);
           slot = &p.slots[m.seq - 1];
           topic = p.meas_topic;
           conn = p.conn;

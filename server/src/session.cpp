@@ -7,6 +7,8 @@
 #include <cmath>
 #include <limits>
 
+#include "aemc/proto/loop_messages.h"
+
 namespace aemc::server {
 
 namespace {
@@ -143,15 +145,7 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
     Reject(CounterFor(error.reason), now_us, [&] { return proto::to_string(error); });
     return;
   }
-  const proto::Meas& m = wire_meas_;
-  meas_.seq = m.seq;
-  meas_.has_ticks = m.ticks.has_value();
-  meas_.ticks = m.ticks.value_or(0);
-  meas_.t_us = m.t_us.value_or(0);
-  meas_.channel = static_cast<int>(m.ch);
-  meas_.y = control::VecY::Map(m.y.data(), static_cast<Eigen::Index>(m.y.size()));
-  meas_.has_applied = m.applied.has_value();
-  if (m.applied) meas_.applied = loop::Applied{m.applied->seq, m.applied->t_us};
+  proto::ToLoop(wire_meas_, &meas_);
 
   const loop::MeasResult r = loop_.OnMeasurement(meas_, recv_us, now_us, &cmd_);
   SyncCounters();
@@ -187,33 +181,12 @@ void PlantSession::OnTarget(std::string_view payload, std::int64_t now_us) {
 }
 
 void PlantSession::Publish(const loop::Command& c, Outbox* out) {
-  proto::Cmd& w = wire_cmd_;
-  w.seq = c.seq;
-  w.in_reply_to = c.in_reply_to;
-  w.t_us = c.t_us;
-  w.apply_at_us = c.apply_at_us;
-  w.u.assign(c.u.data(), c.u.data() + c.u.size());
-  w.valid_us = c.valid_us;
-  if (c.horizon.cols() > 0) {
-    // The inner vectors keep their capacity from command to command (resize() only creates
-    // or destroys columns when the horizon's length changes).
-    if (!w.horizon) w.horizon.emplace(std::move(spare_horizon_));
-    proto::Horizon& h = *w.horizon;
-    h.dt_us = c.horizon_dt_us;
-    h.u.resize(static_cast<std::size_t>(c.horizon.cols()));
-    for (Eigen::Index k = 0; k < c.horizon.cols(); ++k) {
-      h.u[static_cast<std::size_t>(k)].assign(c.horizon.col(k).data(),
-                                              c.horizon.col(k).data() + c.horizon.rows());
-    }
-  } else if (w.horizon) {
-    spare_horizon_ = std::move(*w.horizon);
-    w.horizon.reset();
-  }
+  proto::ToWire(c, &wire_cmd_, &spare_horizon_);
   Publication& p = out->Add();
   p.kind = Publication::Kind::kCommand;
   p.plant = index_;
   p.message.topic.assign(cmd_topic_);
-  proto::encode(w, &p.message.payload);
+  proto::encode(wire_cmd_, &p.message.payload);
   p.message.qos = 0;
   p.message.retained = false;
   p.message.message_expiry_s = static_cast<std::uint32_t>(std::min<std::int64_t>(

@@ -14,6 +14,7 @@
 
 #include "aemc/loop/plant_station.h"
 #include "aemc/proto/codec.h"
+#include "aemc/proto/loop_messages.h"
 #include "aemc/server/config.h"
 
 namespace aemc::server::testing {
@@ -86,12 +87,7 @@ class LoopSim {
     }
     const loop::Measurement m = station_.Sample(s.t_us, control::VecY::Constant(1, y));
     s.seq = m.seq;
-    proto::Meas pm;
-    pm.seq = m.seq;
-    pm.t_us = m.t_us;
-    pm.y = {m.y(0)};
-    if (m.has_applied) pm.applied = proto::Applied{m.applied.seq, m.applied.t_us};
-    s.payload = proto::encode(pm);
+    s.payload = proto::encode(proto::ToWire(m));
     return s;
   }
 
@@ -100,25 +96,7 @@ class LoopSim {
     InFlight f;
     f.arrival_us = c.t_us + downlink_us + clock_offset_us;
     f.order = order_++;
-    f.cmd.seq = c.seq;
-    f.cmd.in_reply_to = c.in_reply_to;
-    f.cmd.t_us = c.t_us;
-    f.cmd.apply_at_us = c.apply_at_us;
-    f.cmd.u = Eigen::Map<const control::VecU>(c.u.data(), static_cast<Eigen::Index>(c.u.size()));
-    f.cmd.valid_us = c.valid_us;
-    if (c.horizon) {
-      f.cmd.horizon_dt_us = c.horizon->dt_us;
-      const auto h = static_cast<Eigen::Index>(c.horizon->u.size());
-      f.cmd.horizon.resize(static_cast<Eigen::Index>(c.u.size()), h);
-      for (Eigen::Index k = 0; k < h; ++k) {
-        const std::vector<double>& col = c.horizon->u[static_cast<std::size_t>(k)];
-        for (Eigen::Index i = 0; i < f.cmd.horizon.rows(); ++i) {
-          f.cmd.horizon(i, k) = static_cast<std::size_t>(i) < col.size()
-                                    ? col[static_cast<std::size_t>(i)]
-                                    : std::numeric_limits<double>::quiet_NaN();
-        }
-      }
-    }
+    proto::ToLoop(c, &f.cmd);
     in_flight_.push(std::move(f));
   }
 

@@ -20,6 +20,7 @@
 #include "aemc/plant/rng.h"
 #include "aemc/plant/rotary.h"
 #include "aemc/proto/codec.h"
+#include "aemc/proto/loop_messages.h"
 #include "aemc/proto/topics.h"
 #include "plant_side.h"
 
@@ -553,7 +554,7 @@ void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
     ++track_n;
   }
 
-  std::string payload = proto::encode(ToProto(lm));
+  std::string payload = proto::encode(proto::ToWire(lm));
   const plant::Deliveries d = uplink.submit(t, seq);
   HarvestLink(uplink, sum.uplink, tracing ? &trace_up : nullptr);
   for (std::size_t i = 0; i < d.size(); ++i) {
@@ -684,7 +685,7 @@ void PlantApp::Impl::HandleCommand(const mqtt::Message& msg, std::int64_t t) {
   }
   ++sum.commands.decoded;
   const proto::Cmd& c = r.value();
-  const loop::Command pc = ToLoop(c);
+  const loop::Command pc = proto::ToLoop(c);
   const plant::Deliveries d = downlink.submit(t, c.seq);
   HarvestLink(downlink, sum.downlink, tracing ? &trace_down : nullptr);
   for (std::size_t i = 0; i < d.size(); ++i) down_q.push(DownItem{d[i], order++, pc});
