@@ -85,7 +85,7 @@ struct Options {
   double reply_timeout_s = 1.0;
   double echo_rate_hz = 0.0;  // 0: the plants' rate
   std::string mosquitto = "/usr/sbin/mosquitto";
-  bool tcp_nodelay = false;
+  bool broker_nagle = false;
   std::string server_log_level = "info";
   std::string json_file;
   std::string write_config;
@@ -244,7 +244,7 @@ int Run(const Options& o) {
   if (broker_uri.empty()) {
     const int port = test::FreeLoopbackPort();
     std::string conf = MakeMosquittoConfig(port);
-    if (o.tcp_nodelay) conf += "set_tcp_nodelay true\n";
+    if (o.broker_nagle) conf += "set_tcp_nodelay false\n";  // the later setting wins
     const std::string conf_file = dir + "/mosquitto.conf";
     std::ofstream(conf_file) << conf;
     broker_log = dir + "/mosquitto.log";
@@ -778,7 +778,7 @@ int Run(const Options& o) {
                 {"workers", o.workers},
                 {"broker", broker_uri},
                 {"broker_spawned", o.broker.empty()},
-                {"broker_tcp_nodelay", o.tcp_nodelay},
+                {"broker_tcp_nodelay", !o.broker_nagle},
                 {"server_spawned", !o.no_spawn},
                 {"server_pid", server_pid},
                 {"startup_gate_s", gate_s},
@@ -835,7 +835,7 @@ int Run(const Options& o) {
      << (o.broker.empty() ? " (spawned mosquitto)" : " (external)") << "; server pid " << server_pid
      << (o.no_spawn ? " (external)" : " (spawned)") << "; " << std::thread::hardware_concurrency()
      << " cores\n";
-  if (o.tcp_nodelay) os << "  diagnostics: broker set_tcp_nodelay true\n";
+  if (o.broker_nagle) os << "  diagnostics: broker with Nagle (set_tcp_nodelay false)\n";
   os << "  latency [us]                          count       p50       p99       max      mean\n";
   os << row("meas -> cmd round trip", s_rtt);
   os << row("  meas -> daemon sends cmd", s_up);
@@ -964,7 +964,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"lean", "paho"}))
       ->capture_default_str();
   app.add_option("--mosquitto", o.mosquitto, "mosquitto executable")->capture_default_str();
-  app.add_flag("--tcp-nodelay", o.tcp_nodelay, "Spawned broker: set_tcp_nodelay true");
+  app.add_flag("--broker-nagle", o.broker_nagle,
+               "Spawned broker: set_tcp_nodelay false (mosquitto's default; config/mosquitto.conf "
+               "sets it true)");
   app.add_option("--server-log-level", o.server_log_level, "Spawned daemon's --log-level")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}))
       ->capture_default_str();

@@ -43,7 +43,9 @@ class Broker:
     def start(self):
         conf = os.path.join(self.workdir, "mosquitto.conf")
         with open(conf, "w") as f:
-            f.write(f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
+            # As config/mosquitto.conf: no Nagle delay on the broker's sockets.
+            f.write(f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n"
+                    "set_tcp_nodelay true\n")
         exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
         self.log = open(os.path.join(self.workdir, "mosquitto.log"), "a")
         self.proc = subprocess.Popen([exe, "-c", conf], stdout=self.log, stderr=subprocess.STDOUT)

@@ -15,6 +15,7 @@ MosquittoBroker::MosquittoBroker(MosquittoOptions options)
                                                   (options_.allow_anonymous ? "true" : "false") +
                                                   "\n"
                                                   "persistence false\n"
+                                                  "set_tcp_nodelay true\n"
                                                   "log_dest stderr\n"
                                                   "log_type all\n");
 }
