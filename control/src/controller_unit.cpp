@@ -438,9 +438,13 @@ bool ControllerUnit::RecordCommand(std::uint64_t seq, std::int64_t t_us, const V
 
 void ControllerUnit::ConfirmApplied(std::uint64_t seq, std::int64_t t_us,
                                     std::int64_t sample_t_us) {
-  const std::int64_t changed = commands_.Confirm(seq, t_us, sample_t_us);
+  std::int64_t changed_unknown = INT64_MAX;
+  const std::int64_t changed = commands_.Confirm(seq, t_us, sample_t_us, &changed_unknown);
   if (changed == INT64_MIN) {
+    // An echo of a command no longer (or never) recorded, e.g. a predecessor's after a server
+    // restart: still evidence that the newer planned ones had not taken effect.
     ++counters_.confirms_unknown;
+    dirty_from_us_ = std::min(dirty_from_us_, changed_unknown);
   } else {
     dirty_from_us_ = std::min(dirty_from_us_, changed);
   }

@@ -158,7 +158,7 @@ void CommandHistory::Record(const CommandEntry& e) {
 }
 
 std::int64_t CommandHistory::Confirm(std::uint64_t seq, std::int64_t t_us,
-                                     std::int64_t sample_t_us) {
+                                     std::int64_t sample_t_us, std::int64_t* changed_if_unknown) {
   std::int64_t changed = INT64_MAX;
   std::size_t dirty = size_;  // first record whose running mark may change
   std::size_t dirty_last = 0;  // last record whose own state changed
@@ -179,6 +179,7 @@ std::int64_t CommandHistory::Confirm(std::uint64_t seq, std::int64_t t_us,
   if (found == size_) {
     // Unknown (dropped, superseded) but still news: the newer ones had not taken effect.
     if (dirty < size_) UpdateBest(dirty, dirty_last);
+    if (changed_if_unknown != nullptr) *changed_if_unknown = changed;
     return INT64_MIN;
   }
   Slot& r = first[found];

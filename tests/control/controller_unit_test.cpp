@@ -458,6 +458,33 @@ TEST(Replay, EchoOfALostCommandReplaysTheObserver) {
   for (int i = 0; i < 3; ++i) EXPECT_NEAR(xa(i), xt(i), 1e-9 * (1 + std::abs(xt(i))));
 }
 
+TEST(Replay, EchoOfAnUnknownCommandStillReplaysTheLostOnes) {
+  // After a server restart the plant echoes its predecessor's command (a seq this unit never
+  // recorded) while the unit's first commands are still on their way. Such an echo proves the
+  // unit's planned commands due before the sample had not taken effect: they are lost, and the
+  // observer must be replayed without them, as in a twin that never recorded them. The echo
+  // here reaches the unit one sample late, after it has stepped over the planned inputs.
+  ControllerConfig cfg = MassConfig(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact);
+  ControllerUnit a(cfg), twin(cfg);
+  TruePlant plant;
+  std::int64_t t = 0;
+  for (int k = 0; k < 12; ++k) {
+    ASSERT_EQ(a.Feed(Meas(t, plant.p)).status, Status::kOk);
+    ASSERT_EQ(twin.Feed(Meas(t, plant.p)).status, Status::kOk);
+    if (k == 6) a.ConfirmApplied(1000, 5, t);  // the predecessor's seq 1000 (below ours)
+    if (k < 5) {
+      // Planned 20 ms ahead; the plant never gets them (the predecessor's command stays).
+      a.RecordCommand(static_cast<std::uint64_t>(2000 + k), t + 20'000, VecU::Constant(1, 30.0));
+    }
+    plant.Advance(0.04, 0.0);
+    t += 40'000;
+  }
+  EXPECT_EQ(a.counters().confirms_unknown, 1u);
+  EXPECT_GE(a.counters().echo_replays, 1u);
+  const VecX xa = a.estimate(), xt = twin.estimate();
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(xa(i), xt(i), 1e-9 * (1 + std::abs(xt(i))));
+}
+
 TEST(Horizon, ClosedLoopPredictionOfTheNextCommands) {
   ControllerConfig cfg = MassConfig(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact);
   ControllerUnit unit(cfg);

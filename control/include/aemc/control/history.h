@@ -101,8 +101,10 @@ class CommandHistory {
   /// before the sample had not taken effect by then (lost, or late): they are marked lost, and
   /// revived with their real time if a later echo confirms them (also when `seq` itself is no
   /// longer recorded). Returns the earliest plant time whose input changed (INT64_MAX if
-  /// none), or INT64_MIN if `seq` is unknown.
-  std::int64_t Confirm(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
+  /// none), or INT64_MIN if `seq` is unknown; then *changed_if_unknown (if given) receives the
+  /// earliest time changed by the newer commands marked lost (INT64_MAX if none).
+  std::int64_t Confirm(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us,
+                       std::int64_t* changed_if_unknown = nullptr);
   /// A sample at `sample_t_us` echoed no command: none was in force then (protocol v1 echoes
   /// the command in force, and none on the safe command). Planned commands the model had in
   /// force at the sample are marked lost. Returns the earliest plant time whose input changed
