@@ -29,20 +29,28 @@ bool CounterUnwrapper::Unwrap(std::uint64_t raw, std::int64_t coarse_us, std::in
   if (!started_) {
     started_ = true;
     last_ticks_ = static_cast<std::int64_t>(raw);
-  } else {
-    const std::int64_t delta =
-        (static_cast<std::int64_t>(raw) - static_cast<std::int64_t>(last_raw_) + modulus_) %
-        modulus_;
-    const double elapsed_ticks = static_cast<double>(coarse_us - last_coarse_us_) * 1e-6 / tick_s_;
-    // Number of whole wraps that brings last + delta closest to last + elapsed.
-    const double wraps = std::round((elapsed_ticks - static_cast<double>(delta)) /
-                                    static_cast<double>(modulus_));
-    const std::int64_t n = wraps > 0 ? static_cast<std::int64_t>(wraps) : 0;
-    last_ticks_ += delta + n * modulus_;
+    last_raw_ = raw;
+    last_coarse_us_ = coarse_us;
+    *ticks = last_ticks_;
+    return true;
   }
-  last_raw_ = raw;
-  last_coarse_us_ = coarse_us;
-  *ticks = last_ticks_;
+  const std::int64_t delta =
+      (static_cast<std::int64_t>(raw) - static_cast<std::int64_t>(last_raw_) + modulus_) %
+      modulus_;
+  const double elapsed_ticks = static_cast<double>(coarse_us - last_coarse_us_) * 1e-6 / tick_s_;
+  // Number of whole wraps (of either sign) that brings last + delta closest to last + elapsed:
+  // a reordered packet, a little older than the newest, lands just before it, not one wrap
+  // ahead.
+  const double wraps = std::round((elapsed_ticks - static_cast<double>(delta)) /
+                                  static_cast<double>(modulus_));
+  const std::int64_t t = last_ticks_ + delta + static_cast<std::int64_t>(wraps) * modulus_;
+  *ticks = t;
+  // The reference stays the newest sample: an older (late) one does not move it.
+  if (t >= last_ticks_) {
+    last_ticks_ = t;
+    last_raw_ = raw;
+    last_coarse_us_ = coarse_us;
+  }
   return true;
 }
 

@@ -125,6 +125,35 @@ TEST(Timing, CounterUnwrapAcrossWrapsAndLongSilences) {
   EXPECT_THROW(CounterUnwrapper(16, -1.0), std::invalid_argument);
 }
 
+TEST(Timing, CounterUnwrapPutsReorderedSamplesBeforeTheNewest) {
+  // 16 bits at 0.1 ms. Samples every 40 ms (400 ticks), each received 30 ms after it was taken;
+  // a late one arrives after the newer ones (received 30 + 200 ms after its sample). Its true
+  // place is before them, also when the newer ones are already past a wrap of the raw counter.
+  CounterUnwrapper u(16, 1e-4);
+  const std::int64_t M = 65536;
+  std::int64_t ticks = 0;
+  auto recv_us = [](std::int64_t truth_ticks, std::int64_t extra_us) {
+    return truth_ticks * 100 + 30'000 + extra_us;
+  };
+  std::int64_t truth = M - 1200;  // just before a wrap of the raw counter
+  ASSERT_TRUE(u.Unwrap(static_cast<std::uint64_t>(truth % M), recv_us(truth, 0), &ticks));
+  const std::int64_t base = truth - ticks;
+  for (int k = 1; k <= 5; ++k) {  // five in order, across the wrap, skipping k = 2
+    if (k == 2) continue;
+    const std::int64_t t = truth + 400 * k;
+    ASSERT_TRUE(u.Unwrap(static_cast<std::uint64_t>(t % M), recv_us(t, 0), &ticks));
+    EXPECT_EQ(ticks + base, t) << "in order, k = " << k;
+  }
+  // k = 2 (raw M - 400, before the wrap) arrives after k = 5 (raw 800, after it).
+  const std::int64_t late = truth + 800;
+  ASSERT_TRUE(u.Unwrap(static_cast<std::uint64_t>(late % M), recv_us(late, 200'000), &ticks));
+  EXPECT_EQ(ticks + base, late);  // not one wrap (6.55 s) in the future
+  // The newest sample stays the reference: the next in-order one continues from k = 5.
+  const std::int64_t next = truth + 400 * 6;
+  ASSERT_TRUE(u.Unwrap(static_cast<std::uint64_t>(next % M), recv_us(next, 0), &ticks));
+  EXPECT_EQ(ticks + base, next);
+}
+
 }  // namespace
 }  // namespace aemc::control
 

@@ -183,5 +183,36 @@ TEST(ServerLoop, TimingModeMismatchIsRejected) {
   EXPECT_EQ(loop.unit().last_stamp_us(), 100 * 100);  // 0.1 ms ticks
 }
 
+TEST(ServerLoop, ALateCounterSampleIsReplayedInItsPlace) {
+  // Counter timing (16 bits, 0.1 ms): samples every 40 ms, seq 3 arrives after seq 4 and 5,
+  // with the raw counter wrapping in between. It must be replayed at its own instant, not
+  // taken as 6.55 s in the future (too long an interval) or rejected.
+  LoopConfig cfg = MassLoopConfig();
+  cfg.timing.mode = TimingConfig::Mode::kCounter;
+  ServerLoop loop(cfg);
+  Command c;
+  const std::int64_t t0 = 65536 - 1000;  // ticks
+  auto sample = [&](std::uint64_t seq) {
+    Measurement m;
+    m.seq = seq;
+    m.has_ticks = true;
+    m.ticks = static_cast<std::uint64_t>((t0 + 400 * static_cast<std::int64_t>(seq)) % 65536);
+    m.y = control::VecY::Constant(1, 0.0);
+    return m;
+  };
+  auto recv = [&](std::uint64_t seq, std::int64_t extra_us) {
+    return (t0 + 400 * static_cast<std::int64_t>(seq)) * 100 + 20'000 + extra_us;
+  };
+  for (std::uint64_t s : {1u, 2u, 4u, 5u}) {
+    ASSERT_TRUE(loop.OnMeasurement(sample(s), recv(s, 0), recv(s, 0), &c).accepted()) << s;
+  }
+  const std::int64_t newest = loop.unit().last_stamp_us();
+  const MeasResult r = loop.OnMeasurement(sample(3), recv(3, 150'000), recv(3, 150'000), &c);
+  EXPECT_TRUE(r.accepted());
+  EXPECT_TRUE(r.replayed);
+  EXPECT_EQ(r.t_us, newest - 2 * 40'000);
+  EXPECT_EQ(loop.unit().last_stamp_us(), newest);
+}
+
 }  // namespace
 }  // namespace aemc::loop

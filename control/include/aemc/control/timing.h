@@ -18,9 +18,11 @@ Status CheckInterval(std::int64_t prev_us, std::int64_t now_us, const IntervalLi
 
 /// Unwraps a free-running b-bit hardware counter with tick dt into an unbounded tick count,
 /// using a coarse clock (the receiver's, any epoch, microseconds) to count whole wraps during
-/// long silences: among the unwrapped candidates it picks the one closest to what the coarse
-/// clock says elapsed. Correct as long as the coarse clock's error over one gap stays below
-/// half a wrap period (2^(b-1) dt: 3.28 s for 16 bits at 0.1 ms).
+/// long silences: among the unwrapped candidates, before or after the newest sample, it picks
+/// the one closest to what the coarse clock says elapsed, so a reordered (late) sample maps to
+/// its true place before the newest one. The newest sample stays the reference. Correct as long
+/// as the coarse clock's error over one gap stays below half a wrap period (2^(b-1) dt: 3.28 s
+/// for 16 bits at 0.1 ms).
 class CounterUnwrapper {
  public:
   /// @throws std::invalid_argument unless 1 <= bits <= 62 and tick_s > 0.
