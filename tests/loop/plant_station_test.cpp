@@ -4,26 +4,11 @@
 
 #include <gtest/gtest.h>
 
-#include <atomic>
 #include <cstdint>
-#include <cstdlib>
 #include <limits>
-#include <new>
 #include <vector>
 
-// Counts global operator new calls while armed (this test binary's own replacement).
-namespace {
-std::atomic<bool> g_armed{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-void* operator new(std::size_t size) {
-  if (g_armed.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#include "alloc_counter.h"
 
 namespace aemc::loop {
 namespace {
@@ -279,8 +264,7 @@ TEST(LoopPlantStation, NoAllocationAfterConstruction) {
       Cmd(1, kOffset + 1'000, 1.0, 20'000, {2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0}, 500);
   Command next = with_horizon;
   const control::VecY y = Y(0.0);
-  g_allocations.store(0);
-  g_armed.store(true);
+  plant::test::start_counting_allocations();
   std::uint64_t seq = 1;
   for (std::int64_t t = 0; t < 200'000; t += 10'000) {
     next.seq = seq++;
@@ -290,8 +274,7 @@ TEST(LoopPlantStation, NoAllocationAfterConstruction) {
     (void)m;
     st.Advance(t + 7'000);
   }
-  g_armed.store(false);
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(plant::test::stop_counting_allocations(), 0);
   EXPECT_EQ(st.counters().accepted, 20u);
 }
 
