@@ -43,7 +43,7 @@ namespace {
 std::atomic<bool> g_armed{false};
 std::atomic<long> g_allocations{0};
 
-void Count() {
+[[maybe_unused]] void Count() {  // used only where malloc is replaced
   if (g_armed.load(std::memory_order_relaxed))
     g_allocations.fetch_add(1, std::memory_order_relaxed);
 }
