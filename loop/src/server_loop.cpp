@@ -67,25 +67,22 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
   MeasResult r;
   // Sample instant on the plant clock. The unwrapper is advanced on a copy, kept only if the
   // controller accepts the measurement.
-  std::optional<control::CounterUnwrapper> unwrapper;
-  if (!unwrapper_) {
-    if (m.has_ticks) {
-      r.outcome = MeasOutcome::kTimingMode;
-      return r;
-    }
-    r.t_us = m.t_us;
-  } else {
-    if (!m.has_ticks) {
-      r.outcome = MeasOutcome::kTimingMode;
-      return r;
-    }
-    unwrapper = unwrapper_;
+  if (m.has_ticks != unwrapper_.has_value()) {
+    r.outcome = MeasOutcome::kTimingMode;
+    return r;
+  }
+  std::optional<control::CounterUnwrapper> unwrapper = unwrapper_;
+  const auto stamp = [&] {
     std::int64_t ticks = 0;
-    if (!unwrapper->Unwrap(m.ticks, recv_us, &ticks)) {
-      r.outcome = MeasOutcome::kTicksOutOfRange;
-      return r;
-    }
+    if (!unwrapper->Unwrap(m.ticks, recv_us, &ticks)) return false;
     r.t_us = unwrapper->ToMicros(ticks);
+    return true;
+  };
+  if (!unwrapper) {
+    r.t_us = m.t_us;
+  } else if (!stamp()) {
+    r.outcome = MeasOutcome::kTicksOutOfRange;
+    return r;
   }
 
   MeasOutcome seq_verdict = MeasOutcome::kAccepted;
@@ -102,11 +99,8 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
     }
     r.restarted = true;
     if (unwrapper) {
-      // The unwrapper was reset: redo the unwrap from scratch.
-      unwrapper = unwrapper_;
-      std::int64_t ticks = 0;
-      unwrapper->Unwrap(m.ticks, recv_us, &ticks);
-      r.t_us = unwrapper->ToMicros(ticks);
+      unwrapper = unwrapper_;  // it was reset: unwrap again from scratch (it fitted before)
+      stamp();
     }
   }
 
@@ -117,8 +111,7 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
   const bool was_initialized = unit_.initialized();
   // The echo reaches the command history before the step that integrates over it, and only
   // if the controller accepts the measurement.
-  control::ControllerUnit::EchoIn echo{m.applied.seq, m.applied.t_us, true};
-  if (!m.has_applied) echo = control::ControllerUnit::EchoIn{0, 0, false};
+  const control::ControllerUnit::EchoIn echo{m.applied.seq, m.applied.t_us, m.has_applied};
   const bool evidence = m.has_applied || config_.echo_evidence;
   const control::FeedResult fr = unit_.Feed(in, evidence ? &echo : nullptr);
   if (fr.status != control::Status::kOk) {
