@@ -161,11 +161,32 @@ TEST(ServerIntegration, OneConnectionPerWorker) {
   Daemon d(testing::Config(j));
   WaitOnline(*client);
   ASSERT_EQ(d.server().workers(), 2u);
+  // The online status comes with worker 0's connection; worker 1 may subscribe a moment later,
+  // and a measurement before that is not delivered to it. Probe each plant until answered.
+  const auto prime = [&](const std::string& meas, const std::string& cmd) {
+    for (std::uint64_t seq = 1; seq <= 50; ++seq) {
+      const std::size_t at = client->Mark();
+      client->Publish(meas, Meas(seq, 1000000 + static_cast<std::int64_t>(seq) * 40000));
+      if (client->WaitFor([&](const ReceivedMessage& m) { return m.topic == cmd; },
+                          milliseconds(100), at)) {
+        return seq + 1;
+      }
+    }
+    return std::uint64_t{0};
+  };
+  const std::uint64_t s1 = prime(kMeas, kCmd);
+  const std::uint64_t s2 = prime("aemc/v1/plant/p2/meas", "aemc/v1/plant/p2/cmd");
+  ASSERT_GT(s1, 0u);
+  ASSERT_GT(s2, 0u);
+  std::this_thread::sleep_for(milliseconds(200));  // replies to earlier probes are in
   std::size_t mark = client->Mark();
-  client->Publish(kMeas, Meas(1, 1000000));
-  client->Publish("aemc/v1/plant/p2/meas", Meas(1, 1000000));
+  const auto stamp = [](std::uint64_t seq) {
+    return 1000000 + static_cast<std::int64_t>(seq) * 40000;
+  };
+  client->Publish(kMeas, Meas(s1, stamp(s1)));
+  client->Publish("aemc/v1/plant/p2/meas", Meas(s2, stamp(s2)));
   client->Publish("aemc/v1/plant/ghost/meas", Meas(1, 1000000));
-  ASSERT_TRUE(WaitCmd(*client, mark, 1));
+  ASSERT_TRUE(WaitCmd(*client, mark, s1));
   ASSERT_TRUE(
       client->WaitFor([](const ReceivedMessage& m) { return m.topic == "aemc/v1/plant/p2/cmd"; },
                       seconds(5), mark));
@@ -176,10 +197,11 @@ TEST(ServerIntegration, OneConnectionPerWorker) {
   };
   EXPECT_TRUE(client->WaitFor(unknown, seconds(5), mark)) << "unknown_plant never counted";
   std::this_thread::sleep_for(milliseconds(200));
-  int p1 = 0, p2 = 0;
-  for (const auto& m : client->Messages()) {
-    p1 += m.topic == kCmd;
-    p2 += m.topic == "aemc/v1/plant/p2/cmd";
+  int p1 = 0, p2 = 0;  // replies to the measured pair: one each
+  const auto all = client->Messages();
+  for (std::size_t i = mark; i < all.size(); ++i) {
+    p1 += all[i].topic == kCmd;
+    p2 += all[i].topic == "aemc/v1/plant/p2/cmd";
   }
   EXPECT_EQ(p1, 1);
   EXPECT_EQ(p2, 1);
