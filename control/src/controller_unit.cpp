@@ -226,7 +226,9 @@ ControllerUnit::FeedPlan ControllerUnit::CheckFeed(const MeasurementIn& m) const
       return reject(Status::kDuplicate, &Counters::duplicates);
     }
   }
-  if (i == 0) return resync_or(Status::kTooOld, &Counters::too_old);
+  // Older than the replay buffer: a stale packet, never evidence of a restart (a burst of them
+  // must not reset anything; the seq and stamp evidence is the loop's, ServerLoop).
+  if (i == 0) return reject(Status::kTooOld, &Counters::too_old);
   if (CheckInterval(history_[i - 1].t_us, m.t_us, config_.interval) != Status::kOk ||
       CheckInterval(m.t_us, history_[i].t_us, config_.interval) != Status::kOk) {
     return reject(Status::kStampNotIncreasing, &Counters::rejected_stamp);
@@ -448,6 +450,15 @@ void ControllerUnit::ConfirmApplied(std::uint64_t seq, std::int64_t t_us,
   } else {
     dirty_from_us_ = std::min(dirty_from_us_, changed);
   }
+}
+
+void ControllerUnit::Restart() {
+  history_.Clear();
+  commands_.Clear();
+  dirty_from_us_ = INT64_MAX;
+  consecutive_time_rejects_ = 0;
+  last_T_s_ = 0.0;
+  ++counters_.resyncs;
 }
 
 bool ControllerUnit::SetTarget(std::int64_t t_us, double target, TargetMode mode) {

@@ -27,6 +27,13 @@ SeqWindow::Verdict SeqWindow::Check(std::uint64_t seq, std::int64_t t_us) const 
   return Verdict::kNew;
 }
 
+bool SeqWindow::Holds(std::uint64_t seq, std::int64_t t_us) const {
+  const auto it = std::lower_bound(
+      entries_.begin(), entries_.end(), seq,
+      [](const std::pair<std::uint64_t, std::int64_t>& e, std::uint64_t s) { return e.first < s; });
+  return it != entries_.end() && it->first == seq && it->second == t_us;
+}
+
 void SeqWindow::Insert(std::uint64_t seq, std::int64_t t_us) {
   const auto it = std::lower_bound(
       entries_.begin(), entries_.end(), seq,

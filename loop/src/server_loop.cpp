@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 
 namespace aemc::loop {
 
@@ -22,6 +23,7 @@ const char* to_string(MeasOutcome o) noexcept {
     case MeasOutcome::kDuplicateSeq: return "duplicate_seq";
     case MeasOutcome::kTooOldSeq: return "too_old_seq";
     case MeasOutcome::kStampBackwards: return "stamp_backwards";
+    case MeasOutcome::kStampAhead: return "stamp_ahead";
     case MeasOutcome::kController: return "controller";
   }
   return "?";
@@ -32,6 +34,7 @@ ServerLoop::ServerLoop(const LoopConfig& config, std::uint64_t first_seq)
       unit_(config.controller),
       window_(WindowFor(config.controller)),
       next_seq_(std::max<std::uint64_t>(1, first_seq)) {
+  first_stamps_.fill(INT64_MIN);
   if (config_.timing.mode == TimingConfig::Mode::kCounter) {
     unwrapper_.emplace(config_.timing.counter_bits, config_.timing.tick_s);
   }
@@ -42,31 +45,78 @@ ServerLoop::ServerLoop(const LoopConfig& config, std::uint64_t first_seq)
 
 void ServerLoop::StartSchedule(std::int64_t now_us) { next_command_us_ = now_us + period_us_; }
 
+namespace {
+// A restart shows as this many seq/stamp contradictions in a row that form a fresh stream.
+constexpr int kRestartRun = 3;
+// Samples of the uplink lag needed before a clock step can be told from it.
+constexpr std::size_t kUplinkMinSamples = 8;
+}  // namespace
+
 void ServerLoop::ResetForRestart() {
   ++counters_.resyncs;
   window_.Clear();
   delay_.Reset();
+  if (unwrapper_) unwrapper_->Reset();
+  shift_us_ = 0;
+  uplink_next_ = uplink_count_ = 0;
+  uplink_min_ = INT64_MAX;
+  run_ = RestartRun{};
+  pending_step_ = PendingStep{};
+  first_stamps_.fill(INT64_MIN);
 }
 
-bool ServerLoop::TimingReject() {
+bool ServerLoop::RestartEvidence(std::uint64_t seq, std::int64_t t_us, SeqWindow::Verdict v) {
   const int limit = config_.controller.resync_after_rejects;
-  if (limit > 0 && ++consecutive_timing_rejects_ >= limit) {
-    // As many consecutive seq/stamp contradictions as the controller takes to conclude that
-    // the plant clock was reset: the plant restarted (seq and clock from scratch). Forget the
-    // seqs and the echo statistics; the controller re-initialises on its own.
-    consecutive_timing_rejects_ = 0;
-    ResetForRestart();
-    if (unwrapper_) unwrapper_->Reset();
-    return true;
+  if (limit <= 0) return false;
+  // Evidence is a contradiction no stale packet can make: a seq seen before with another
+  // stamp, below the window or out of stamp order, that is either newer than every seq seen
+  // (the clock went back, the seqs went on) or among the first seqs of a plant (the seqs
+  // started again). A repeat of a known (seq, stamp) and a stale seq are no evidence, and do
+  // not break a run. The run must be a fresh stream: seqs and stamps both increasing.
+  if (v == SeqWindow::Verdict::kDuplicate && window_.Holds(seq, t_us)) return false;
+  const bool newer = seq > window_.max_seq();
+  if (!newer && (seq > kRestartFirstSeqs || first_stamps_[seq] == t_us)) return false;
+  if (run_.n > 0 && seq > run_.seq && t_us > run_.t_us) {
+    ++run_.n;
+  } else {
+    run_.n = 1;
   }
-  return false;
+  run_.seq = seq;
+  run_.t_us = t_us;
+  if (run_.n < std::min(limit, kRestartRun)) return false;
+  run_ = RestartRun{};
+  return true;
+}
+
+std::int64_t ServerLoop::ClockStep(std::uint64_t seq, std::int64_t t_us,
+                                   std::int64_t recv_us) const {
+  if (unwrapper_ || config_.timing.clock_step_us <= 0 || uplink_count_ < kUplinkMinSamples ||
+      !unit_.initialized() || seq <= window_.max_seq()) {
+    return 0;
+  }
+  // No sample arrives sooner after its stamp than the fastest uplink, unless the plant clock
+  // jumped ahead: the step is how much sooner (the sample re-stamped at the fastest uplink).
+  const std::int64_t lag = recv_us - t_us;
+  if (lag >= uplink_min_ - config_.timing.clock_step_us) return 0;
+  const std::int64_t step = uplink_min_ - lag;
+  // Absorbed it must still be the newest sample (a delay that dropped after a gap is not a
+  // step of the clock).
+  return t_us - step > unit_.last_stamp_us() ? step : 0;
+}
+
+void ServerLoop::AddUplink(std::int64_t lag_us) {
+  uplink_[uplink_next_] = lag_us;
+  uplink_next_ = (uplink_next_ + 1) % kUplinkWindow;
+  uplink_count_ = std::min(uplink_count_ + 1, kUplinkWindow);
+  uplink_min_ = *std::min_element(uplink_.begin(),
+                                  uplink_.begin() + static_cast<std::ptrdiff_t>(uplink_count_));
 }
 
 MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
                                      std::int64_t now_us, Command* cmd) {
   MeasResult r;
-  // Sample instant on the plant clock. The unwrapper is advanced on a copy, kept only if the
-  // controller accepts the measurement.
+  // Sample instant on the loop's time axis. The unwrapper is advanced on a copy, kept only if
+  // the controller accepts the measurement; so is a clock step.
   if (m.has_ticks != unwrapper_.has_value()) {
     r.outcome = MeasOutcome::kTimingMode;
     return r;
@@ -79,40 +129,73 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
     return true;
   };
   if (!unwrapper) {
-    r.t_us = m.t_us;
+    r.t_us = m.t_us - shift_us_;
   } else if (!stamp()) {
     r.outcome = MeasOutcome::kTicksOutOfRange;
     return r;
   }
+  std::int64_t shift = shift_us_;
+  const std::int64_t step = ClockStep(m.seq, r.t_us, recv_us);
+  if (step != 0) {
+    // Absorbed only when a second newer sample shows the same step (to within half the
+    // threshold; arrival jitter is far below it). The first is held back as evidence.
+    const bool confirmed = pending_step_.seq != 0 && m.seq > pending_step_.seq &&
+                           std::abs(step - pending_step_.step_us) <=
+                               config_.timing.clock_step_us / 2;
+    if (!confirmed) {
+      pending_step_ = PendingStep{m.seq, step};
+      r.outcome = MeasOutcome::kStampAhead;
+      return r;
+    }
+    shift += step;
+    r.t_us -= step;
+  }
 
   MeasOutcome seq_verdict = MeasOutcome::kAccepted;
-  switch (window_.Check(m.seq, r.t_us)) {
+  const SeqWindow::Verdict v = window_.Check(m.seq, r.t_us);
+  switch (v) {
     case SeqWindow::Verdict::kNew: break;
     case SeqWindow::Verdict::kDuplicate: seq_verdict = MeasOutcome::kDuplicateSeq; break;
     case SeqWindow::Verdict::kTooOld: seq_verdict = MeasOutcome::kTooOldSeq; break;
     case SeqWindow::Verdict::kStampBackwards: seq_verdict = MeasOutcome::kStampBackwards; break;
   }
   if (seq_verdict != MeasOutcome::kAccepted) {
-    if (!TimingReject()) {
+    if (!RestartEvidence(m.seq, r.t_us, v)) {
       r.outcome = seq_verdict;
       return r;
     }
+    // The plant restarted: seqs, clock and echoes from scratch; the unit initialises from
+    // this measurement.
     r.restarted = true;
+    ResetForRestart();
+    unit_.Restart();
+    unit_resyncs_ = unit_.counters().resyncs;
+    shift = 0;
     if (unwrapper) {
       unwrapper = unwrapper_;  // it was reset: unwrap again from scratch (it fitted before)
       stamp();
+    } else {
+      r.t_us = m.t_us;
     }
   }
+  r.clock_step_us = shift - shift_us_;
 
   control::MeasurementIn in;
   in.t_us = r.t_us;
   in.channel = m.channel;
   in.y = m.y;
   const bool was_initialized = unit_.initialized();
-  // The echo reaches the command history before the step that integrates over it, and only
-  // if the controller accepts the measurement.
-  const control::ControllerUnit::EchoIn echo{m.applied.seq, m.applied.t_us, m.has_applied};
-  const bool evidence = m.has_applied || config_.echo_evidence;
+  // The echo, on the loop's time axis, passes the plausibility gate first (what the stamps
+  // prove); a refused one tells nothing. It reaches the command history before the step that
+  // integrates over it, and only if the controller accepts the measurement.
+  const control::ControllerUnit::EchoIn echo{m.applied.seq, m.applied.t_us - shift,
+                                             m.has_applied};
+  if (m.has_applied && !r.restarted) {
+    // Across a step just found, the echoed time is on the old clock.
+    r.echo = r.clock_step_us != 0 ? control::EchoVerdict::kAcrossClockStep
+                                  : delay_.Check(echo.seq, echo.t_us, r.t_us);
+  }
+  const bool evidence = !r.echo_refused() && (m.has_applied || config_.echo_evidence);
   const control::FeedResult fr = unit_.Feed(in, evidence ? &echo : nullptr);
   if (fr.status != control::Status::kOk) {
     r.outcome = MeasOutcome::kController;
@@ -121,7 +204,8 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
   }
 
   // Accepted: commit.
-  consecutive_timing_rejects_ = 0;
+  run_ = RestartRun{};
+  pending_step_ = PendingStep{};
   if (unwrapper) unwrapper_ = unwrapper;
   bool reinitialized = !was_initialized;
   if (unit_.counters().resyncs != unit_resyncs_) {
@@ -129,14 +213,35 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
     ResetForRestart();
     reinitialized = true;
     r.restarted = true;
+    r.clock_step_us = 0;
   }
+  if (r.clock_step_us != 0) {
+    // Commands out were timed on the old clock: their echoes are refused, and the offset is
+    // re-checked by probes.
+    shift_us_ = shift;
+    ++counters_.clock_steps;
+    delay_.ClockStepped(next_seq_);
+    uplink_next_ = uplink_count_ = 0;
+  }
+  if (!unwrapper_) AddUplink(recv_us - r.t_us);
   window_.Insert(m.seq, r.t_us);
+  if (m.seq <= kRestartFirstSeqs) first_stamps_[m.seq] = r.t_us;
   r.replayed = fr.replayed;
   if (r.t_us == unit_.last_stamp_us()) {
     newest_seq_ = m.seq;
     newest_recv_us_ = recv_us;
   }
-  if (m.has_applied && !reinitialized) delay_.OnEcho(m.applied.seq, m.applied.t_us);
+  if (!reinitialized) {
+    if (r.echo_refused()) {
+      delay_.Count(r.echo);
+    } else if (m.has_applied) {
+      delay_.OnEcho(echo.seq, echo.t_us);
+    }
+    if (m.has_applied || config_.echo_evidence) {
+      r.commands_not_applied = delay_.OnSample(m.has_applied, echo.seq, r.t_us,
+                                               config_.command.stale_after_us);
+    }
+  }
   // A (re-)initialised unit starts at rest on this measurement: give it the target again.
   if (reinitialized && target_) ApplyTarget(r.t_us);
   if (period_us_ == 0 && cmd != nullptr) {
@@ -173,11 +278,12 @@ bool ServerLoop::MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to,
   // Apply time on the plant clock: learned offset + margin. "On arrival" (0) before the first
   // exact echo, predicting to the stamp answered (nothing better is known yet), and for a probe
   // (no exact echo for a window of commands), predicting to the expected arrival.
+  // Loop time; the plant is sent its own clock (+ the absorbed steps), which is >= 0.
   std::int64_t apply_at_us = 0;
   std::int64_t t_apply_us = reply_stamp_us;
   if (delay_.learned() && !config_.command.always_on_arrival) {
-    apply_at_us = std::max<std::int64_t>(
-        0, delay_.ApplyAt(now_us, config_.command.apply_margin_us));  // a plant time is >= 0
+    apply_at_us = delay_.ApplyAt(now_us, config_.command.apply_margin_us);
+    if (apply_at_us != 0 && apply_at_us + shift_us_ <= 0) apply_at_us = 0;
     t_apply_us = apply_at_us != 0 ? apply_at_us : delay_.ExpectedArrival(now_us);
   }
   // K is designed for the hold interval: the period in periodic mode, else the newest T_i (the
@@ -207,7 +313,7 @@ bool ServerLoop::MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to,
   cmd->seq = last_seq_;
   cmd->in_reply_to = in_reply_to;
   cmd->t_us = now_us;
-  cmd->apply_at_us = apply_at_us;
+  cmd->apply_at_us = apply_at_us != 0 ? apply_at_us + shift_us_ : 0;
   cmd->u = c.u;
   cmd->valid_us = config_.command.valid_us;
   cmd->horizon_dt_us = req.horizon_dt_us;

@@ -34,6 +34,10 @@ TimingConfig ParseTiming(JsonFields t) {
     for (const char* k : {"counter_bits", "tick_s"}) {
       if (t.Has(k)) t.Fail(k, "only used with \"mode\": \"counter\"");
     }
+    c.clock_step_us = t.Integer("clock_step_us", c.clock_step_us, 0, 3600LL * 1000000);
+  }
+  if (c.mode == TimingConfig::Mode::kCounter && t.Has("clock_step_us")) {
+    t.Fail("clock_step_us", "only used with \"mode\": \"stamp\" (a counter has no clock steps)");
   }
   t.RejectUnknown();
   return c;
@@ -58,6 +62,7 @@ CommandConfig ParseCommand(JsonFields c, control::ControllerConfig* controller) 
   CommandConfig out;
   out.valid_us = c.Integer("valid_us", out.valid_us, 1, 3600LL * 1000000);
   out.apply_margin_us = c.Integer("apply_margin_us", 0, 0, 60LL * 1000000);
+  out.stale_after_us = c.Integer("stale_after_us", out.stale_after_us, 0, 3600LL * 1000000);
   // The unit plans at most kMaxHorizon steps; the codec would carry up to Limits::max_horizon.
   const std::int64_t max_horizon =
       std::min<std::int64_t>(control::kMaxHorizon, static_cast<std::int64_t>(proto::Limits{}.max_horizon));

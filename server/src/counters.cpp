@@ -37,6 +37,8 @@ const char* Name(Counter c) noexcept {
       return "rejected_retained";
     case Counter::kRejectedStampBackwards:
       return "rejected_stamp_backwards";
+    case Counter::kRejectedStampAhead:
+      return "rejected_stamp_ahead";
     case Counter::kRejectedUnknownChannel:
       return "rejected_unknown_channel";
     case Counter::kRejectedStampNotIncreasing:
@@ -63,6 +65,18 @@ const char* Name(Counter c) noexcept {
       return "targets_applied";
     case Counter::kTargetsRejected:
       return "targets_rejected";
+    case Counter::kEchoRefusedAfterSample:
+      return "echo_refused_after_sample";
+    case Counter::kEchoRefusedBeforeAnswered:
+      return "echo_refused_before_answered";
+    case Counter::kEchoRefusedBeforeApplyAt:
+      return "echo_refused_before_apply_at";
+    case Counter::kEchoRefusedAcrossClockStep:
+      return "echo_refused_across_clock_step";
+    case Counter::kCommandsNotApplied:
+      return "commands_not_applied";
+    case Counter::kClockSteps:
+      return "clock_steps";
     case Counter::kCount:
       break;
   }
@@ -115,6 +129,23 @@ Counter CounterFor(control::Status status) noexcept {
       return Counter::kRejectedDuplicate;
     case control::Status::kOk:
     case control::Status::kNotInitialized:
+      break;
+  }
+  return Counter::kCount;
+}
+
+Counter CounterFor(control::EchoVerdict verdict) noexcept {
+  switch (verdict) {
+    case control::EchoVerdict::kAfterSample:
+      return Counter::kEchoRefusedAfterSample;
+    case control::EchoVerdict::kBeforeAnswered:
+      return Counter::kEchoRefusedBeforeAnswered;
+    case control::EchoVerdict::kBeforeApplyAt:
+      return Counter::kEchoRefusedBeforeApplyAt;
+    case control::EchoVerdict::kAcrossClockStep:
+      return Counter::kEchoRefusedAcrossClockStep;
+    case control::EchoVerdict::kOk:
+    case control::EchoVerdict::kUnknown:
       break;
   }
   return Counter::kCount;

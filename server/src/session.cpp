@@ -109,6 +109,13 @@ void PlantSession::RejectLoop(const loop::MeasResult& r, std::int64_t now_us) {
                " us, out of order with its seqs";
       });
       return;
+    case loop::MeasOutcome::kStampAhead:
+      Reject(Counter::kRejectedStampAhead, now_us, [&] {
+        return "seq " + seq() + " stamped " + std::to_string(meas_.t_us) +
+               " us, ahead of its arrival by more than timing.clock_step_s: a plant clock "
+               "step if the next sample confirms it";
+      });
+      return;
     case loop::MeasOutcome::kController:
       Reject(CounterFor(r.status), now_us, [&] {
         return std::string("controller: ") + control::to_string(r.status) + " (seq " + seq() +
@@ -155,6 +162,28 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
   }
   counters_.Add(Counter::kProcessed);
   if (r.replayed) counters_.Add(Counter::kLateReplayed);
+  if (r.echo_refused()) {
+    Reject(CounterFor(r.echo), now_us, [&] {
+      return "echo of command " + std::to_string(meas_.applied.seq) + " applied at " +
+             std::to_string(meas_.applied.t_us) + " us in the sample stamped " +
+             std::to_string(meas_.t_us) + " us: " + control::to_string(r.echo) +
+             "; the echo was not used";
+    });
+  }
+  if (r.clock_step_us != 0) {
+    counters_.Add(Counter::kClockSteps);
+    spdlog::warn("plant {}: plant clock stepped {:+.6f} s (seq {}): absorbed, commands "
+                 "re-timed from probes",
+                 config_.id, static_cast<double>(r.clock_step_us) * 1e-6, meas_.seq);
+  }
+  if (r.commands_not_applied) {
+    counters_.Add(Counter::kCommandsNotApplied);
+    spdlog::warn("plant {}: scheduled commands are not being applied (the sample stamped {} us "
+                 "{}): the learned delay was dropped, re-learning from on-arrival probes",
+                 config_.id, meas_.t_us,
+                 meas_.has_applied ? "echoes command " + std::to_string(meas_.applied.seq)
+                                   : std::string("echoes none: the plant is on its safe command"));
+  }
   if (r.command) Publish(cmd_, out);
 }
 

@@ -244,18 +244,39 @@ TEST(BadInput, RejectedWithReasonAndNoStateChange) {
   EXPECT_EQ(unit.CommandAt(rec.meas[19].t_us, 0.04, 1).u, twin.CommandAt(rec.meas[19].t_us, 0.04, 1).u);
 }
 
-TEST(BadInput, PlantClockResetResyncsAfterConsecutiveRejects) {
+TEST(BadInput, PlantClockJumpResyncsAfterConsecutiveRejects) {
   ControllerConfig cfg = MassConfig(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact);
   cfg.resync_after_rejects = 3;
   ControllerUnit unit(cfg);
   for (int k = 0; k < 10; ++k) unit.Feed(Meas(10'000'000 + k * 40'000, 0.5));
-  EXPECT_EQ(unit.Feed(Meas(0, 0.7)).status, Status::kTooOld);
-  EXPECT_EQ(unit.Feed(Meas(40'000, 0.7)).status, Status::kTooOld);
-  EXPECT_EQ(unit.Feed(Meas(80'000, 0.7)).status, Status::kOk);  // third: resync
+  // Older than the replay buffer: stale, never a restart, however many (issue 10 item 2).
+  for (int k = 0; k < 64; ++k) {
+    EXPECT_EQ(unit.Feed(Meas(k * 40'000, 0.7)).status, Status::kTooOld);
+  }
+  EXPECT_EQ(unit.counters().resyncs, 0u);
+  EXPECT_EQ(unit.counters().too_old, 64u);
+  // The plant clock jumped ahead by more than the longest accepted interval (5 s): after
+  // three consecutive rejections the unit re-initialises from the third.
+  const std::int64_t j = 10'360'000 + 60'000'000;
+  EXPECT_EQ(unit.Feed(Meas(j, 0.7)).status, Status::kIntervalTooLong);
+  EXPECT_EQ(unit.Feed(Meas(j + 40'000, 0.7)).status, Status::kIntervalTooLong);
+  EXPECT_EQ(unit.Feed(Meas(j + 80'000, 0.7)).status, Status::kOk);  // third: resync
   EXPECT_EQ(unit.counters().resyncs, 1u);
-  EXPECT_EQ(unit.last_stamp_us(), 80'000);
+  EXPECT_EQ(unit.last_stamp_us(), j + 80'000);
   EXPECT_EQ(unit.estimate()(0), 0.7);
-  EXPECT_EQ(unit.Feed(Meas(120'000, 0.7)).status, Status::kOk);
+  EXPECT_EQ(unit.Feed(Meas(j + 120'000, 0.7)).status, Status::kOk);
+}
+
+TEST(BadInput, RestartForgetsHistoryAndInitialisesFromTheNextMeasurement) {
+  ControllerUnit unit(MassConfig(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact));
+  for (int k = 0; k < 10; ++k) unit.Feed(Meas(10'000'000 + k * 40'000, 0.5));
+  unit.CommandAt(10'400'000, 0.04, 1);
+  unit.Restart();
+  EXPECT_FALSE(unit.initialized());
+  EXPECT_EQ(unit.commands().size(), 0u);
+  EXPECT_EQ(unit.counters().resyncs, 1u);
+  EXPECT_EQ(unit.Feed(Meas(40'000, 0.7)).status, Status::kOk);
+  EXPECT_EQ(unit.estimate()(0), 0.7);
 }
 
 TEST(Setup, InvalidConfigThrowsNamingTheField) {
@@ -573,9 +594,9 @@ TEST(FeedWithEcho, EqualsConfirmFeedAndRestoreOnReject) {
       for (int k = 0; k < 600; ++k) {
         MeasurementIn m = Meas(t, 0.01 * std::sin(0.1 * k));
         const int c = pick(rng);
-        if (burst > 0 || (k % 150 == 149 && !stamps.empty())) {  // a plant clock reset
+        if (burst > 0 || (k % 150 == 149 && !stamps.empty())) {  // a plant clock jump
           burst = burst > 0 ? burst - 1 : cfg.resync_after_rejects - 1;
-          m.t_us = stamps.front() - 5'000'000 + 40'000 * (3 - burst);
+          m.t_us = stamps.back() + 60'000'000 + 40'000 * (3 - burst);
         } else if (stamps.size() < 3 || c < 50) {  // in order
           t += 40'000 + jit(rng);
           m.t_us = t;
@@ -612,6 +633,7 @@ TEST(FeedWithEcho, EqualsConfirmFeedAndRestoreOnReject) {
           }
           ++echoes;
         }
+        const std::uint64_t resyncs_before = unit.counters().resyncs;
         const FeedResult a = unit.Feed(m, has_echo ? &echo : nullptr);
         const ControllerUnit backup = ref;
         if (has_echo) ref.ConfirmApplied(echo.seq, echo.t_us, m.t_us);
@@ -625,8 +647,9 @@ TEST(FeedWithEcho, EqualsConfirmFeedAndRestoreOnReject) {
         ASSERT_EQ(a.replay_steps, b.replay_steps) << k;
         ASSERT_EQ(unit.estimate(), ref.estimate()) << "seed " << seed << " step " << k;
         ASSERT_EQ(unit.counters().resyncs, ref.counters().resyncs) << k;
+        const bool resynced = unit.counters().resyncs != resyncs_before;
         if (a.status == Status::kOk && unit.last_stamp_us() == m.t_us) {
-          if (!stamps.empty() && m.t_us <= stamps.back()) {  // resynced to an earlier clock
+          if (resynced) {  // re-initialised on the jumped clock
             stamps.clear();
             sent.clear();
             t = m.t_us;

@@ -187,6 +187,72 @@ TEST(Delay, LearnsOffsetAndLoopDelayFromEchoes) {
   EXPECT_THROW(DelayEstimator(0), std::invalid_argument);
 }
 
+// Robustness, by the definition of the order statistic: with trim = window/8 samples allowed
+// below the truth, one sample off by any amount (here -1e12 us and +1e12 us) among correct
+// ones leaves the offset on a correct sample. Before the fix (a plain minimum) the low one
+// became the offset.
+TEST(Delay, OneWildSampleAmongCorrectOnesDoesNotMoveTheOffset) {
+  for (const std::int64_t wild : {-1'000'000'000'000LL, 1'000'000'000'000LL, -300'000LL}) {
+    DelayEstimator d(64);
+    EXPECT_EQ(d.trim(), 8u);
+    for (std::uint64_t k = 1; k <= 80; ++k) {
+      const std::int64_t send = static_cast<std::int64_t>(k) * 40'000;
+      d.OnSent(k, send, send - 415'000, 0);
+      const std::int64_t down = 400'000 + static_cast<std::int64_t>(k % 5) * 1'000;
+      d.OnEcho(k, send + down + (k == 50 ? wild : 0));
+      // Learned only once trim + 1 samples are in.
+      EXPECT_EQ(d.learned(), k >= 9) << k;
+    }
+    EXPECT_EQ(d.offset_down_us(), 400'000) << wild;
+  }
+}
+
+// The gate: what the stamps prove, reason by reason; a refusal changes nothing but its count.
+TEST(Delay, GateRefusesEchoesTheStampsDisprove) {
+  DelayEstimator d(8);
+  d.OnSent(1, 1'000'000, 500'000, 0);           // on arrival, answering the sample at 0.5 s
+  d.OnSent(2, 1'040'000, 540'000, 1'400'000);  // scheduled for 1.4 s
+  EXPECT_EQ(d.Check(1, 900'000, 1'000'000), EchoVerdict::kOk);
+  EXPECT_EQ(d.Check(1, 1'000'001, 1'000'000), EchoVerdict::kAfterSample);
+  EXPECT_EQ(d.Check(1, 0, 1'000'000), EchoVerdict::kBeforeAnswered);
+  EXPECT_EQ(d.Check(2, 1'399'999, 1'500'000), EchoVerdict::kBeforeApplyAt);
+  EXPECT_EQ(d.Check(2, 1'400'000, 1'500'000), EchoVerdict::kOk);
+  EXPECT_EQ(d.Check(7, 1'400'000, 1'500'000), EchoVerdict::kUnknown);
+  d.Count(EchoVerdict::kBeforeAnswered);
+  EXPECT_EQ(d.counters().echo_before_answered, 1u);
+  d.ClockStepped(3);
+  EXPECT_EQ(d.Check(2, 1'400'000, 1'500'000), EchoVerdict::kAcrossClockStep);
+}
+
+// Self-healing: a scheduled command still not in force stale_after after its apply time drops
+// the offset; commands go on arrival until trim + 1 new exact samples replace the window.
+TEST(Delay, OverdueScheduledCommandMakesTheOffsetSuspectUntilRelearned) {
+  DelayEstimator d(16);  // trim 2
+  std::uint64_t seq = 0;
+  for (; seq < 10; ++seq) {
+    d.OnSent(seq + 1, static_cast<std::int64_t>(seq) * 40'000, 0, 0);
+    d.OnEcho(seq + 1, static_cast<std::int64_t>(seq) * 40'000 + 100'000);
+  }
+  ASSERT_TRUE(d.learned());
+  ASSERT_EQ(d.offset_down_us(), 100'000);
+  const std::int64_t at = d.ApplyAt(400'000, 0);
+  ASSERT_EQ(at, 500'000);
+  d.OnSent(11, 400'000, 390'000, at);
+  EXPECT_FALSE(d.OnSample(true, 10, 500'000 + 399'999, 400'000));  // not overdue yet
+  EXPECT_TRUE(d.OnSample(true, 10, 500'000 + 400'000, 400'000));  // still 10 in force
+  EXPECT_EQ(d.counters().commands_not_applied, 1u);
+  EXPECT_TRUE(d.suspect());
+  EXPECT_EQ(d.ApplyAt(1'000'000, 0), 0);                     // probes now
+  EXPECT_EQ(d.ExpectedArrival(1'000'000), 1'100'000);       // the old offset still predicts
+  for (std::uint64_t k = 12; k <= 14; ++k) {                 // the link is now 2 s slower
+    const std::int64_t send = 1'000'000 + static_cast<std::int64_t>(k) * 40'000;
+    d.OnSent(k, send, send - 10'000, 0);
+    d.OnEcho(k, send + 2'100'000);
+  }
+  EXPECT_FALSE(d.suspect());
+  EXPECT_EQ(d.offset_down_us(), 2'100'000);  // only the new samples
+}
+
 // Commands applied on time carry no arrival information: the offset must not creep up by the
 // margin (the ratchet), and a probe goes out after a window without exact samples, so a
 // downlink that became faster is learned.

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <optional>
 #include <vector>
 
@@ -27,6 +28,13 @@ inline LoopConfig MassLoopConfig() {
   c.command.valid_us = 300000;
   c.command.apply_margin_us = 20000;
   return c;
+}
+
+/// An operator target: position r [m], the configured limits.
+inline Target PositionTarget(double r) {
+  Target t;
+  t.r = r;
+  return t;
 }
 
 /// m x'' = u, integrated exactly under a piecewise-constant force (no noise).
@@ -87,8 +95,10 @@ struct ClosedLoop {
         const MeasResult r = server.OnMeasurement(up.front().second, t, t, &c);
         up.pop_front();
         if (!r.accepted()) ++rejected;
+        if (on_result) on_result(r);
         if (r.command) {
           ++commands;
+          sent.push_back(c);
           if (drop_next_commands > 0) {
             --drop_next_commands;
           } else {
@@ -96,8 +106,8 @@ struct ClosedLoop {
           }
         }
       } else {
-        const Measurement m =
-            station.Sample(t, control::VecY::Constant(1, plant.position()));
+        Measurement m = station.Sample(t, control::VecY::Constant(1, plant.position()));
+        if (tamper) tamper(&m);
         up.emplace_back(t + uplink_us, m);
         next_sample_us += period_us;
       }
@@ -114,6 +124,9 @@ struct ClosedLoop {
   std::int64_t next_sample_us = 1000000;
   std::int64_t now_us = 0;
   int drop_next_commands = 0;
+  std::function<void(Measurement*)> tamper;         // changes a sample before it is sent
+  std::function<void(const MeasResult&)> on_result;  // sees every server verdict
+  std::vector<Command> sent;                          // every command the server produced
   std::uint64_t commands = 0;
   std::uint64_t rejected = 0;
   std::deque<std::pair<std::int64_t, Measurement>> up;  // constant delays keep FIFO order

@@ -13,12 +13,7 @@ namespace {
 
 using testing::ClosedLoop;
 using testing::MassLoopConfig;
-
-Target PositionTarget(double r) {
-  Target t;
-  t.r = r;
-  return t;
-}
+using testing::PositionTarget;
 
 TEST(ServerLoop, TracksATargetOverTheTableTwoDelayAndLearnsTheDelay) {
   ClosedLoop loop(MassLoopConfig());

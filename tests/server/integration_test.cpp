@@ -5,10 +5,12 @@
 #include <signal.h>
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cstdio>
 #include <memory>
 #include <thread>
+#include <vector>
 
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/proto/codec.h"
@@ -138,14 +140,26 @@ TEST(ServerIntegration, MeasurementInCommandOutWithExpiryThenEchoLearned) {
   EXPECT_EQ(c1.value().valid_us, 2500000);
   EXPECT_EQ(c1.value().u.size(), 1u);
 
-  // The plant applied it at plant time 1 100 000 and echoes it: the next command carries an
-  // apply time from the learned offset: send + (applied_1 - send_1) + margin, exactly.
-  mark = client->Mark();
-  client->Publish(kMeas, Meas(2, 1140000, 0.0, proto::Applied{c1.value().seq, 1100000}));
-  const auto c2 = WaitCmd(*client, mark, 2);
-  ASSERT_TRUE(c2.has_value());
-  EXPECT_EQ(c2->seq, c1.value().seq + 1);
-  EXPECT_EQ(c2->apply_at_us - c2->t_us, (1100000 - c1.value().t_us) + 20000);
+  // The plant applies each command on arrival, 100 ms after the stamp it answered, and echoes
+  // it in the next sample (140 ms apart). The delay is learned from trim + 1 = 9 such exact
+  // echoes (window 64: docs/config-server.md); with exactly 9 in, the offset is the largest of
+  // them, and the next command carries send + offset + margin, exactly.
+  std::vector<proto::Cmd> cmds{c1.value()};
+  std::int64_t offset = INT64_MIN;
+  for (std::uint64_t k = 1; k <= 9; ++k) {
+    const std::int64_t stamp = 1000000 + static_cast<std::int64_t>(k - 1) * 140000;
+    const std::int64_t applied = stamp + 100000;
+    const proto::Cmd& c = cmds.back();
+    offset = std::max(offset, applied - c.t_us);
+    mark = client->Mark();
+    client->Publish(kMeas, Meas(k + 1, stamp + 140000, 0.0, proto::Applied{c.seq, applied}));
+    const auto next = WaitCmd(*client, mark, k + 1);
+    ASSERT_TRUE(next.has_value()) << k;
+    EXPECT_EQ(next->seq, c.seq + 1);
+    EXPECT_EQ(next->apply_at_us == 0, k < 9) << k;
+    cmds.push_back(*next);
+  }
+  EXPECT_EQ(cmds.back().apply_at_us - cmds.back().t_us, offset + 20000);
 }
 
 // Two workers, two connections (client ids <id>-w0 and <id>-w1, so the broker keeps both): each

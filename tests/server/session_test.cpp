@@ -229,9 +229,9 @@ TEST(ServerSession, EchoesTeachTheApplyTimeWithoutCreep) {
 }
 
 // A slower downlink: the scheduled commands now arrive after their apply time, so their echoes
-// are exact samples (arrival times) again. The offset is the minimum over the last 64 exact
-// samples: the old, shorter one is kept until 64 late arrivals have replaced it, then the new
-// one is used.
+// are exact samples (arrival times) again. The offset is the (trim+1)-th smallest of the last
+// 64 exact samples: the old, shorter one is kept until 64 - trim late arrivals have replaced
+// it, then the new one is used.
 TEST(ServerSession, DelayTrackedWhenTheDownlinkSlowsDown) {
   Loop loop(Config());
   const std::int64_t old_offset = loop.sim.downlink_us + loop.sim.clock_offset_us;
@@ -247,11 +247,12 @@ TEST(ServerSession, DelayTrackedWhenTheDownlinkSlowsDown) {
          (loop.cmds[switched].apply_at_us == 0 || lead(switched) == old_offset + 20000)) {
     ++switched;
   }
-  // 64 exact echoes from commands sent after the slowdown, the first of them back a loop delay
-  // (~23 commands) after it.
+  // 64 - trim exact echoes from commands sent after the slowdown, the first of them back a loop
+  // delay (~23 commands) after it.
   std::printf("switched to the new offset %zu commands after the slowdown\n", switched - slowed);
-  EXPECT_GE(switched - slowed, 64u + 20u);
-  EXPECT_LE(switched - slowed, 64u + 30u);
+  const std::size_t needed = 64u - loop.session().delay().trim();
+  EXPECT_GE(switched - slowed, needed + 20u);
+  EXPECT_LE(switched - slowed, needed + 30u);
   std::size_t scheduled = 0;
   for (std::size_t i = switched; i < loop.cmds.size(); ++i) {
     if (loop.cmds[i].apply_at_us == 0) continue;
@@ -393,12 +394,14 @@ const BadCase kBadCases[] = {
      },
      "rejected_unknown_field"},
     // Rejected by the controller after the echo was confirmed: the echo must be rolled back.
-    {"interval_too_long_with_echo",
+    // Stamped 2.5 s ahead but arriving on time: a plant clock step (held back until the next
+    // sample confirms it), or one bad stamp.
+    {"stamp_ahead_with_echo",
      [](const LoopSim::Sample& p, const LoopSim::Sample& n, const Loop& l) {
        return Bad{kMeasTopic, Meas("\"seq\":" + std::to_string(n.seq) + ",\"t_us\":" +
                                    std::to_string(p.t_us + 2500000) + ",\"y\":[0.5]" + Echo(l, p))};
      },
-     "rejected_interval_too_long"},
+     "rejected_stamp_ahead"},
     {"unknown_channel_with_echo",
      [](const LoopSim::Sample& p, const LoopSim::Sample& n, const Loop& l) {
        return Bad{kMeasTopic, Meas(SeqT(n) + ",\"ch\":1,\"y\":[0.5]" + Echo(l, p))};

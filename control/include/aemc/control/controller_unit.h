@@ -28,8 +28,10 @@ struct ControllerConfig {
   /// Predict the estimate from the measurement stamp to the command's apply time through the
   /// commands already sent (architecture.md section 4). Off = async-emc-nocomp.
   bool predict_to_apply = true;
-  /// After this many consecutive too-old or too-long-interval rejections the unit concludes
-  /// the plant clock was reset and re-initialises from the next measurement (0 = never).
+  /// After this many consecutive too-long-interval rejections the unit concludes the plant
+  /// clock jumped and re-initialises from the next measurement (0 = never). Packets older than
+  /// the replay buffer never count: they are stale, not a restart (ServerLoop decides restarts
+  /// from seqs and stamps).
   int resync_after_rejects = 5;
   /// What the plant applies when a command's validity runs out (zeros if empty); must match
   /// the plant's configured safe command so the observer sees what the plant does.
@@ -142,6 +144,10 @@ class ControllerUnit {
   /// plant's inputs differed from what the history assumed (a command lost or late), the next
   /// Feed() first replays the observer from that time.
   void ConfirmApplied(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
+
+  /// Forgets the history and the commands (the plant restarted): the next Feed() initialises.
+  /// Counted as a resync.
+  void Restart();
 
   /// New target at plant time t_us. False (untouched) if not finite or not initialised.
   bool SetTarget(std::int64_t t_us, double target, TargetMode mode);

@@ -67,6 +67,10 @@ class PlantStation {
   /// Host time the station has advanced to (INT64_MIN before the first call).
   std::int64_t now_us() const { return now_us_; }
   std::int64_t PlantClock(std::int64_t host_us) const { return host_us + config_.clock_offset_us; }
+  /// The plant clock steps by delta_us (an NTP step on the plant's host, fault injection): from
+  /// now on stamps, arrival and apply times are on the new clock; the times already in the
+  /// buffer stay as they were (a real plant's would).
+  void StepClock(std::int64_t delta_us) { config_.clock_offset_us += delta_us; }
   std::int64_t HostTime(std::int64_t plant_us) const { return plant_us - config_.clock_offset_us; }
   /// Seq the next sample will have (the first is 1).
   std::uint64_t next_seq() const { return next_seq_; }

@@ -22,6 +22,10 @@ class SeqWindow {
   explicit SeqWindow(std::size_t capacity);
 
   Verdict Check(std::uint64_t seq, std::int64_t t_us) const;
+  /// True if exactly (seq, t_us) was recorded: a repeat of a known measurement.
+  bool Holds(std::uint64_t seq, std::int64_t t_us) const;
+  /// Highest seq recorded (0 when empty).
+  std::uint64_t max_seq() const { return entries_.empty() ? 0 : entries_.back().first; }
   /// Records an accepted measurement; the lowest seq is dropped beyond the capacity.
   /// @pre Check(seq, t_us) == kNew.
   void Insert(std::uint64_t seq, std::int64_t t_us);

@@ -5,6 +5,7 @@
 // links; so every simulated figure is a figure of the daemon's code.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 
@@ -25,6 +26,10 @@ struct TimingConfig {
   Mode mode = Mode::kStamp;
   int counter_bits = 16;  ///< [1, 32] (ticks are at most 32 bits on the wire)
   double tick_s = 1e-4;   ///< counter tick [s], (0, 1]
+  /// Stamp mode: a forward step of the plant clock larger than this [us] is detected (a sample
+  /// arriving sooner after its stamp than the fastest uplink of the last 64) and absorbed, so
+  /// the loop's time axis stays continuous; 0 = off. [0, 3600e6]
+  std::int64_t clock_step_us = 250000;
 };
 
 /// When commands are computed.
@@ -47,6 +52,10 @@ struct CommandConfig {
   /// Never use the learned downlink offset: every command "on arrival", predicted to the
   /// stamp it answers (the async-emc-nocomp ablation; not for deployments).
   bool always_on_arrival = false;
+  /// A scheduled command still not in force this long after its apply time [us] (the echo
+  /// names an older command, or none) proves the learned offset wrong: it is dropped and
+  /// re-learned from on-arrival probes at once. 0 = never. [0, 3600e6]
+  std::int64_t stale_after_us = 400000;
 };
 
 struct LoopConfig {
@@ -62,7 +71,8 @@ struct LoopConfig {
 };
 
 /// What became of a measurement. Every reject leaves the loop's state untouched, except the
-/// run of consecutive timing rejects that detects a plant restart.
+/// run of seq/stamp contradictions that detects a plant restart and the restart it proves
+/// (docs/protocol.md).
 enum class MeasOutcome : std::uint8_t {
   kAccepted,
   kTimingMode,      ///< `ticks` for a stamp-mode plant or `t_us` for a counter one
@@ -70,6 +80,9 @@ enum class MeasOutcome : std::uint8_t {
   kDuplicateSeq,    ///< seq seen before
   kTooOldSeq,       ///< below every seq of a full seq window
   kStampBackwards,  ///< stamp order contradicts seq order
+  /// The stamp jumped ahead of the arrival by more than timing.clock_step_us: a plant clock
+  /// step, absorbed when the next sample confirms it (a single bad stamp changes nothing).
+  kStampAhead,
   kController,      ///< the controller refused it: MeasResult::status says why
 };
 const char* to_string(MeasOutcome o) noexcept;
@@ -77,16 +90,26 @@ const char* to_string(MeasOutcome o) noexcept;
 struct MeasResult {
   MeasOutcome outcome = MeasOutcome::kAccepted;
   control::Status status = control::Status::kOk;  ///< kController: the controller's reason
-  std::int64_t t_us = 0;      ///< sample instant on the plant clock (after unwrapping)
+  /// Sample instant on the loop's time axis: the plant clock (after unwrapping) less the clock
+  /// steps absorbed so far.
+  std::int64_t t_us = 0;
   bool replayed = false;      ///< accepted out of order, history replayed
   bool restarted = false;     ///< the loop concluded the plant restarted and re-initialised
   bool command = false;       ///< a command was written (on-measurement mode)
+  /// The plausibility gate's verdict on the echo; a refused echo was not used at all.
+  control::EchoVerdict echo = control::EchoVerdict::kOk;
+  std::int64_t clock_step_us = 0;     ///< a forward plant clock step absorbed at this sample
+  bool commands_not_applied = false;  ///< this sample proved a scheduled command overdue
+  bool echo_refused() const {
+    return echo != control::EchoVerdict::kOk && echo != control::EchoVerdict::kUnknown;
+  }
   bool accepted() const { return outcome == MeasOutcome::kAccepted; }
 };
 
 /// Loop-level counts (the controller's own are in unit().counters()).
 struct LoopCounters {
   std::uint64_t resyncs = 0;           ///< plant restarts detected
+  std::uint64_t clock_steps = 0;       ///< forward plant clock steps absorbed
   std::uint64_t commands = 0;          ///< commands produced
   std::uint64_t targets_applied = 0;
 };
@@ -114,8 +137,10 @@ class ServerLoop {
   /// the first measurement. False (target kept for later) if it cannot be applied yet.
   bool SetTarget(const Target& t, std::int64_t now_us);
 
-  /// Plant time corresponding to server time now_us (newest stamp + time since it arrived).
+  /// Loop time corresponding to server time now_us (newest stamp + time since it arrived).
   std::int64_t PlantNow(std::int64_t now_us) const;
+  /// Plant clock - loop time: the sum of the clock steps absorbed since the last restart.
+  std::int64_t clock_shift_us() const { return shift_us_; }
 
   const LoopConfig& config() const { return config_; }
   const control::ControllerUnit& unit() const { return unit_; }
@@ -131,9 +156,12 @@ class ServerLoop {
   bool MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to, std::int64_t reply_stamp_us,
                    Command* cmd);
   void ApplyTarget(std::int64_t plant_t_us);
-  // A seq/stamp contradiction; true when they add up to a plant restart (state reset).
-  bool TimingReject();
+  // A seq/stamp contradiction; true when the run of them proves a plant restart.
+  bool RestartEvidence(std::uint64_t seq, std::int64_t t_us, SeqWindow::Verdict v);
   void ResetForRestart();
+  // A forward plant clock step shown by sample (t_us, recv_us): its size, else 0.
+  std::int64_t ClockStep(std::uint64_t seq, std::int64_t t_us, std::int64_t recv_us) const;
+  void AddUplink(std::int64_t lag_us);
 
   LoopConfig config_;
   control::ControllerUnit unit_;
@@ -148,7 +176,26 @@ class ServerLoop {
   std::uint64_t newest_seq_ = 0;
   std::int64_t newest_recv_us_ = 0;
   std::uint64_t unit_resyncs_ = 0;
-  int consecutive_timing_rejects_ = 0;
+  struct RestartRun {
+    int n = 0;
+    std::uint64_t seq = 0;
+    std::int64_t t_us = 0;
+  } run_;
+  struct PendingStep {
+    std::uint64_t seq = 0;
+    std::int64_t step_us = 0;
+  } pending_step_;
+  // A restarted plant counts seqs from 1: a contradiction with a seq this small can be one
+  // (the first few may be lost); a larger seq below the newest is a stale packet.
+  static constexpr std::uint64_t kRestartFirstSeqs = 16;
+  // Stamps of this session's first seqs (INT64_MIN: not seen), so that a late repeat of one
+  // after the window moved on is known for what it is.
+  std::array<std::int64_t, kRestartFirstSeqs + 1> first_stamps_;
+  std::int64_t shift_us_ = 0;
+  static constexpr std::size_t kUplinkWindow = 64;
+  std::array<std::int64_t, kUplinkWindow> uplink_{};  // recv - stamp of recent samples
+  std::size_t uplink_next_ = 0, uplink_count_ = 0;
+  std::int64_t uplink_min_ = INT64_MAX;
   std::int64_t period_us_ = 0;
   std::int64_t next_command_us_ = 0;
 };

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <functional>
 
+#include "aemc/control/delay.h"
 #include "aemc/control/types.h"
 #include "aemc/proto/reject.h"
 
@@ -32,6 +33,7 @@ enum class Counter : std::uint8_t {
   kRejectedTimingMode,      ///< `ticks` for a stamp-mode plant or `t_us` for a counter one
   kRejectedRetained,        ///< a retained measurement (stale by construction)
   kRejectedStampBackwards,  ///< stamp order contradicts seq order (newer seq, older stamp)
+  kRejectedStampAhead,      ///< stamp ahead of its arrival: a plant clock step, unconfirmed
   // Controller rejections (rejected_<to_string(status)>).
   kRejectedUnknownChannel,
   kRejectedStampNotIncreasing,
@@ -47,6 +49,13 @@ enum class Counter : std::uint8_t {
   kTargetsReceived,
   kTargetsApplied,
   kTargetsRejected,
+  // Echoes the plausibility gate refused (the measurement was used, its echo was not).
+  kEchoRefusedAfterSample,
+  kEchoRefusedBeforeAnswered,
+  kEchoRefusedBeforeApplyAt,
+  kEchoRefusedAcrossClockStep,
+  kCommandsNotApplied,  ///< a scheduled command overdue: the delay re-learned from probes
+  kClockSteps,          ///< forward plant clock steps absorbed
   kCount
 };
 
@@ -57,6 +66,8 @@ const char* Name(Counter c) noexcept;
 Counter CounterFor(proto::Reject reason) noexcept;
 /// The counter of a controller rejection (kOk and kNotInitialized map to kCount).
 Counter CounterFor(control::Status status) noexcept;
+/// The counter of an echo the gate refused (kOk and kUnknown map to kCount).
+Counter CounterFor(control::EchoVerdict verdict) noexcept;
 
 /// Relaxed atomics: exact counts, no ordering with anything else.
 class PlantCounters {
