@@ -8,6 +8,9 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <spdlog/spdlog.h>
+
+#include "aemc/control/certificate.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/controller_config.h"
 #include "aemc/proto/topics.h"
@@ -102,7 +105,16 @@ PlantConfig ParsePlant(const json& j, const std::string& path) {
   p.execution = ParseExecution(f.Object("execution"));
   p.command = ParseCommand(f.Object("command"), &p.controller);
   p.max_payload_bytes = static_cast<std::size_t>(f.Integer("max_payload_bytes", 4096, 64, 1 << 20));
+  p.allow_uncertified = f.Boolean("allow_uncertified", false);
   f.RejectUnknown();
+  // The design certificate: the frozen-interval closed loop over [min, max]_interval_s.
+  const control::CertificateReport cert = control::CertifyDesign(p.controller);
+  if (!cert.certified) {
+    if (!p.allow_uncertified) f.Fail("controller", cert.message);
+    p.uncertified_warning = f.Path("controller") + ": " + cert.message +
+                            " (running anyway: allow_uncertified is set)";
+    spdlog::warn("{}", p.uncertified_warning);
+  }
   return p;
 }
 

@@ -37,6 +37,44 @@ TEST(ServerConfig, ExampleFilesParse) {
   EXPECT_DOUBLE_EQ(r.plants[0].timing.tick_s, 1e-4);
 }
 
+// Issue 10 item 4: the design certificate refuses a controller whose frozen-interval closed
+// loop is unstable somewhere in [min_interval_s, max_interval_s], naming the field, the
+// interval and the radius; allow_uncertified runs it with a warning. The paper's Euler rotary
+// design (config/rotary-paper-euler.json) is the bad one; its loop goes unstable near 28 ms.
+TEST(ServerConfig, DesignCertificateRefusesAnUnstableDesign) {
+  const ServerConfig ok = LoadServerConfig(AEMC_SOURCE_DIR "/config/server-rotary.json");
+  EXPECT_FALSE(ok.plants[0].allow_uncertified);
+  EXPECT_TRUE(ok.plants[0].uncertified_warning.empty());
+  json j = ConfigJson();
+  j["plants"][0]["controller"] = json::parse(R"({
+    "model": {"kind": "rotary", "inertia_kg_m2": 0.01},
+    "eso": {"kind": "dynamic", "discretization": "euler", "mapping": "euler", "gamma_max": 1.0,
+            "eigenvalues_rad_s": [-25.0, -25.0, -25.0, -25.0]},
+    "control": {"discretization": "euler", "mapping": "euler", "gamma_max": 1.0,
+                "eigenvalues_rad_s": [-8.0, -8.0], "u_min": [-0.5], "u_max": [0.5]},
+    "interval": {"min_interval_s": 1e-4, "max_interval_s": 1.0}
+  })");
+  const std::string err = ErrorOf(j);
+  EXPECT_NE(err.find("plants[0].controller: closed loop unstable at T = 0.03162 s (spectral "
+                     "radius 1.2"),
+            std::string::npos)
+      << err;
+  EXPECT_NE(err.find("or set allow_uncertified"), std::string::npos) << err;
+  // The same design inside its stable range passes.
+  j["plants"][0]["controller"]["interval"]["max_interval_s"] = 0.02;
+  EXPECT_EQ(ErrorOf(j), "(accepted)");
+  j["plants"][0]["controller"]["interval"]["max_interval_s"] = 1.0;
+  j["plants"][0]["allow_uncertified"] = true;
+  const ServerConfig c = ParseServerConfig(j);
+  EXPECT_TRUE(c.plants[0].allow_uncertified);
+  EXPECT_NE(c.plants[0].uncertified_warning.find("plants[0].controller: closed loop unstable"),
+            std::string::npos)
+      << c.plants[0].uncertified_warning;
+  j["plants"][0]["allow_uncertified"] = "yes";
+  EXPECT_NE(ErrorOf(j).find("plants[0].allow_uncertified: must be true or false"),
+            std::string::npos);
+}
+
 TEST(ServerConfig, Defaults) {
   json j = ConfigJson();
   j.erase("topic_prefix");
@@ -48,6 +86,7 @@ TEST(ServerConfig, Defaults) {
   j["plants"][0].erase("command");
   j["plants"][0].erase("max_payload_bytes");
   const ServerConfig c = ParseServerConfig(j);
+  EXPECT_FALSE(c.plants[0].allow_uncertified);
   EXPECT_EQ(c.topic_prefix, "aemc/v1");
   EXPECT_EQ(c.broker.uri, "tcp://127.0.0.1:1883");
   EXPECT_EQ(c.broker.client_id, "aemc-server-s1");

@@ -31,6 +31,10 @@ struct PlantConfig {
   ExecutionConfig execution;
   CommandConfig command;
   std::size_t max_payload_bytes = 4096;  ///< [64, 1048576]
+  /// Run a controller design the certificate (control/certificate.h) refuses, with a warning.
+  bool allow_uncertified = false;
+  /// The certificate's refusal when allow_uncertified let the design through, else empty.
+  std::string uncertified_warning;
 };
 
 struct TlsConfig {
