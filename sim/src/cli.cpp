@@ -122,6 +122,9 @@ int SimMain(const std::vector<std::string>& args, std::ostream& out, std::ostrea
     Apply(o, &s);
     if (duration > 0) s.duration_s = duration;
     control::ControllerUnit probe(EmcConfig(s));  // the overridden design must still be valid
+    // ... and certified (ParseScenario certified the file's design; the overrides may change it).
+    const std::string warning = CertifyScenario(s, "scenario");
+    if (!warning.empty()) err << "aemc-sim: warning: " << warning << "\n";
     s.uplink.validate("--uplink-delay/--loss/--jitter (uplink)");
     s.downlink.validate("--downlink-delay/--loss/--jitter (downlink)");
     MakeController(controller, s);

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "aemc/control/certificate.h"
 #include "aemc/plant/json_config.h"
 #include "aemc/proto/controller_config.h"
 
@@ -66,6 +67,7 @@ Scenario ParseScenario(const json& j, const std::string& path) {
     s.design.v_max = d.Number("v_max", 1.0, 0.0, 1e9, true);
     s.design.a_max = d.Number("a_max", 1.0, 0.0, 1e9, true);
     s.design.max_interval_s = d.Number("max_interval_s", 5.0, 0.0, 3600.0, true);
+    s.design.allow_uncertified = d.Boolean("allow_uncertified", false);
     d.RejectUnknown();
   }
   {
@@ -116,7 +118,15 @@ Scenario ParseScenario(const json& j, const std::string& path) {
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(path + ".design: " + e.what());
   }
+  CertifyScenario(s, path);
   return s;
+}
+
+std::string CertifyScenario(const Scenario& s, const std::string& path) {
+  const control::CertificateReport rep = control::CertifyDesign(EmcConfig(s));
+  if (rep.certified) return "";
+  if (!s.design.allow_uncertified) throw std::invalid_argument(path + ".design: " + rep.message);
+  return path + ".design: " + rep.message + " (running anyway: allow_uncertified is set)";
 }
 
 control::ControllerConfig EmcConfig(const Scenario& s) {

@@ -2,6 +2,8 @@
 // scenario, and bad configurations and flags with errors that name the field.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -80,15 +82,85 @@ TEST(Sim, RotaryCounterWrapIsHandled) {
   EXPECT_EQ(c["resyncs"], 0u);
   EXPECT_TRUE(r.summary.stable);
   EXPECT_LT(r.summary.estimation_rms_ratio, 0.25);
-  // The ESO eigenvalues follow T_i: the longest intervals (standstill) give the poles
-  // nearest the clamp limit |gamma| = 1, i.e. lambda closest to 0 (Fig. 3).
+  // The ESO eigenvalues follow T_i (Fig. 3): with the exact mapping lambda = exp(s T_i), so
+  // the longest intervals (standstill) put them nearest 0 and short ones near 1.
   double lam_long = 1, lam_short = 0;
   for (const TraceRow& row : r.trace) {
     if (row.T_i_s > 0.04) lam_long = std::min(lam_long, row.eso_eig_re);
     if (row.T_i_s > 0 && row.T_i_s < 0.003) lam_short = std::max(lam_short, row.eso_eig_re);
   }
-  EXPECT_LT(lam_long, 0.05);
-  EXPECT_GT(lam_short, 0.9);
+  const double pole = -s.design.observer_bandwidth_rad_s;
+  EXPECT_LT(lam_long, std::exp(pole * 0.04) + 1e-9);
+  EXPECT_GT(lam_long, 0.0);
+  EXPECT_GT(lam_short, std::exp(pole * 0.003) - 1e-9);
+}
+
+// Issue 10 item 4: the shipped rotary design tracks a velocity step at 0.5, 1, 2 and 20 rad/s
+// (with the -0.05 N m disturbance step at 6 s). Band, after settle_after_s: the mean rate
+// (angle travelled over the window / its length, which the encoder resolves to one step over
+// 7.5 s) within 1 % of the target, and the rate error RMS at the samples under 0.3 rad/s or
+// 5 % of the target, whichever is larger. The 0.3 rad/s floor is the encoder's: at 0.5 rad/s
+// a tick comes every 105 ms, the 50 ms timeouts in between repeat a stale angle, and one
+// timeout sample resolves the rate only to delta-theta / 50 ms = 1 rad/s; the loop settles in
+// a limit cycle around the target (measured 0.20 rad/s RMS at 0.5, 0.075 at 1, 0.11 at 2,
+// 0.08 at 20).
+TEST(Sim, RotaryTracksLowAndHighSpeeds) {
+  for (const double r : {0.5, 1.0, 2.0, 20.0}) {
+    Scenario s = Load("rotary.json");
+    s.targets = {TargetStep{0.5, r}};
+    RunOptions opt;
+    opt.keep_trace = true;
+    const RunResult run = sim::Run(s, "async-emc", opt);
+    EXPECT_TRUE(run.summary.stable) << r;
+    EXPECT_LT(run.summary.tracking_rms, std::max(0.3, 0.05 * r)) << r;
+    const double t0 = 0.5 + s.metrics.settle_after_s;
+    const TraceRow* first = nullptr;
+    for (const TraceRow& row : run.trace) {
+      if (row.t_s >= t0) {
+        first = &row;
+        break;
+      }
+    }
+    ASSERT_NE(first, nullptr);
+    const TraceRow& last = run.trace.back();
+    const double mean_rate = (last.y_true - first->y_true) / (last.t_s - first->t_s);
+    EXPECT_NEAR(mean_rate, r, 0.01 * r) << r;
+  }
+}
+
+// ... while the paper's forward-Euler design is refused (the frozen-interval loop is unstable
+// from about 28 ms, below the encoder's 50 ms longest wait), and, run anyway with
+// allow_uncertified as config/rotary-paper-euler.json ships, diverges at 0.5 and 1 rad/s.
+TEST(Sim, RotaryPaperEulerDesignIsRefusedAndDiverges) {
+  nlohmann::json j = proto::ReadJsonFile(kConfigDir + "/rotary-paper-euler.json");
+  ASSERT_TRUE(j.at("design").at("allow_uncertified").get<bool>());
+  j["design"].erase("allow_uncertified");
+  try {
+    ParseScenario(j, "scenario");
+    ADD_FAILURE() << "the paper's Euler design was accepted";
+  } catch (const std::invalid_argument& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("scenario.design: closed loop unstable at T = 0.03162 s (spectral "
+                        "radius 1.2"),
+              std::string::npos)
+        << what;
+    EXPECT_NE(what.find("or set allow_uncertified"), std::string::npos) << what;
+  }
+  std::string out, err;
+  EXPECT_EQ(RunCli({"--config", kConfigDir + "/rotary-paper-euler.json", "--quiet",
+                    "--duration", "1"},
+                   &out, &err),
+            0)
+      << err;
+  EXPECT_NE(err.find("aemc-sim: warning: scenario.design: closed loop unstable"),
+            std::string::npos)
+      << err;
+  for (const double r : {0.5, 1.0}) {
+    Scenario s = Load("rotary-paper-euler.json");
+    s.targets = {TargetStep{0.5, r}};
+    const Summary sum = sim::Run(s, "async-emc", RunOptions{}).summary;
+    EXPECT_FALSE(sum.stable) << r;
+  }
 }
 
 TEST(Sim, CompareRunsEveryControllerOnTheSameImpairments) {
@@ -180,6 +252,30 @@ TEST(Sim, ServerConfigRunsTheSimulatedDesign) {
   EXPECT_EQ(plant.at("command").at("apply_margin_us").get<std::int64_t>(),
             s.server.apply_margin_us);
   EXPECT_EQ(plant.at("command").at("horizon_steps").get<int>(), s.server.horizon_steps);
+}
+
+}  // namespace
+}  // namespace aemc::sim
+
+namespace aemc::sim {
+namespace {
+
+// config/server-rotary.json runs the certified design of config/rotary.json (issue 10 item 4:
+// both shipped the paper's Euler-mapped dynamic ESO before; its interval limits are its own).
+TEST(Sim, ServerRotaryConfigRunsTheSimulatedDesign) {
+  const control::ControllerConfig sim = EmcConfig(Load("rotary.json"));
+  const nlohmann::json server = proto::ReadJsonFile(kConfigDir + "/server-rotary.json");
+  const control::ControllerConfig srv = proto::ParseControllerConfig(
+      server.at("plants").at(0).at("controller"), "server.plants[0].controller");
+  EXPECT_EQ(srv.model.B(1, 0), sim.model.B(1, 0));
+  EXPECT_EQ(srv.eso.kind, sim.eso.kind);
+  EXPECT_EQ(srv.eso.discretization, sim.eso.discretization);
+  EXPECT_EQ(srv.eso.mapping.kind, sim.eso.mapping.kind);
+  EXPECT_EQ(srv.eso.eigenvalues_rad_s, sim.eso.eigenvalues_rad_s);
+  EXPECT_EQ(srv.law.discretization, sim.law.discretization);
+  EXPECT_EQ(srv.law.mapping.kind, sim.law.mapping.kind);
+  EXPECT_EQ(srv.law.eigenvalues_rad_s, sim.law.eigenvalues_rad_s);
+  EXPECT_EQ(srv.law.u_max, sim.law.u_max);
 }
 
 }  // namespace

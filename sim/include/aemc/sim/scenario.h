@@ -33,6 +33,9 @@ struct Design {
   double v_max = 1.0;                ///< reference limits
   double a_max = 1.0;
   double max_interval_s = 5.0;
+  /// Run a design the certificate (control/certificate.h) refuses, with a warning: for study
+  /// of the paper's Euler design only.
+  bool allow_uncertified = false;
 };
 
 /// How the "server" side runs.
@@ -85,5 +88,12 @@ Scenario ParseScenario(const nlohmann::json& j, const std::string& path = "scena
 
 /// The async-emc ControllerConfig derived from the design (also what aemc-server should run).
 control::ControllerConfig EmcConfig(const Scenario& s);
+
+/// The design certificate of EmcConfig(s) (control::CertifyDesign): returns "" if certified,
+/// else the warning "<path>.design: closed loop unstable at T = ... (allow_uncertified)" when
+/// design.allow_uncertified is set. @throws std::invalid_argument "<path>.design: closed loop
+/// unstable at T = ..." otherwise. ParseScenario calls it; call it again after changing the
+/// design (aemc-sim's bandwidth overrides do).
+std::string CertifyScenario(const Scenario& s, const std::string& path = "scenario");
 
 }  // namespace aemc::sim
