@@ -58,7 +58,10 @@ struct CertificateReport {
 };
 
 /// Checks the frozen-interval loop on CertificateGrid(max(min_interval_s, 1e-6),
-/// max_interval_s, points_per_decade) for every sensor row. @throws std::invalid_argument for
+/// max_interval_s, points_per_decade) for every sensor row. A necessary condition: intervals
+/// that change from step to step, a command delay, periodic execution and saturation are not
+/// modelled (docs/results.md, "Design certificate", has an interval pattern that diverges
+/// although every frozen loop is stable). @throws std::invalid_argument for
 /// an invalid config (as ControllerUnit) or points_per_decade < 1.
 CertificateReport CertifyDesign(const ControllerConfig& config, int points_per_decade = 8);
 
