@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <random>
@@ -115,11 +116,19 @@ TEST(Evidence, PlantClockStepIsAbsorbedAndCommandsAreBackOnTimeWithinASecond) {
     if (r.accepted()) longest_interval = std::max(longest_interval, a.server.unit().last_interval_s());
   };
   a.station.StepClock(3'000'000);
-  a.RunUntil(21'000'000);
-  const std::uint64_t expired_1s = a.station.counters().expired;
-  EXPECT_GT(expired_1s, 0u);  // the commands out at the step were timed on the old clock
-  a.RunUntil(60'000'000);
-  EXPECT_EQ(a.station.counters().expired, expired_1s);  // none sent after detection expired
+  // The last command to expire at the plant, in 10 ms steps.
+  std::int64_t last_expiry_us = 0;
+  for (std::int64_t t = 20'010'000; t <= 60'000'000; t += 10'000) {
+    const std::uint64_t before = a.station.counters().expired;
+    a.RunUntil(t);
+    if (a.station.counters().expired != before) last_expiry_us = t;
+  }
+  std::printf("clock step +3 s at 20 s: %llu commands expired, the last at %.2f s\n",
+              static_cast<unsigned long long>(a.station.counters().expired),
+              static_cast<double>(last_expiry_us) * 1e-6);
+  // The commands out at the step were timed on the old clock; none sent after detection.
+  EXPECT_GT(a.station.counters().expired, 0u);
+  EXPECT_LE(last_expiry_us, 21'000'000);
   EXPECT_EQ(a.server.counters().clock_steps, 1u);
   EXPECT_EQ(a.server.clock_shift_us(), 3'000'000);  // constant delays: the step exactly
   EXPECT_EQ(a.server.counters().resyncs, 0u);
@@ -141,12 +150,18 @@ TEST(Evidence, CommandsNotAppliedAreNoticedAndTheDelayIsRelearnedFromProbes) {
   a.RunUntil(20'000'000);
   a.downlink_us += 1'000'000;
   // Detection: stale_after (0.4 s) after the first overdue apply time, seen one uplink later;
-  // then the probes' round trip (0.4 + 1.43 s) and 9 of their echoes.
-  a.RunUntil(24'000'000);
-  const std::uint64_t expired = a.station.counters().expired;
-  EXPECT_GT(expired, 0u);
-  a.RunUntil(60'000'000);
-  EXPECT_EQ(a.station.counters().expired, expired);
+  // the first on-arrival command then reaches the plant 1.43 s after it is sent.
+  std::int64_t last_expiry_us = 0;
+  for (std::int64_t t = 20'010'000; t <= 60'000'000; t += 10'000) {
+    const std::uint64_t before = a.station.counters().expired;
+    a.RunUntil(t);
+    if (a.station.counters().expired != before) last_expiry_us = t;
+  }
+  std::printf("downlink +1 s at 20 s: %llu commands expired, the last at %.2f s\n",
+              static_cast<unsigned long long>(a.station.counters().expired),
+              static_cast<double>(last_expiry_us) * 1e-6);
+  EXPECT_GT(a.station.counters().expired, 0u);
+  EXPECT_LE(last_expiry_us, 20'000'000 + 430'000 + 1'000'000 + 400'000 + 400'000 + 1'430'000);
   EXPECT_GE(a.server.delay().counters().commands_not_applied, 1u);
   EXPECT_LE(a.server.delay().counters().commands_not_applied, 3u);
   EXPECT_EQ(a.server.delay().offset_down_us(), a.downlink_us - 3'000'000);  // plant - server
