@@ -250,8 +250,16 @@ bool Server::Start() {
       all = w->transport().WaitConnected(std::max(std::chrono::milliseconds(0), left)) && all;
     }
     if (!all) {
-      spdlog::error("no connection to the broker {} within {} ms", config_.broker.uri,
-                    options_.broker_wait.count());
+      std::string why;
+      for (auto& w : workers_) {
+        const std::string e = w->transport().last_connect_error();
+        if (!e.empty()) {
+          why = ": " + e;
+          break;
+        }
+      }
+      spdlog::error("no connection to the broker {} within {} ms{}", config_.broker.uri,
+                    options_.broker_wait.count(), why);
       stopping_ = true;
       for (auto& w : workers_) w->StopTimer();
       for (auto& w : workers_) w->transport().Stop(std::nullopt, std::chrono::milliseconds(500));

@@ -4,6 +4,9 @@
 // commands ignored with a reason while measurements keep flowing, SIGTERM and the last will,
 // a broker restart, exit codes.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
+
+#include <cstdlib>
 #include <signal.h>
 
 #include <condition_variable>
@@ -348,6 +351,41 @@ TEST(PlantAppIntegration, BrokerGoneFallbackThenReconnectAndOnlineAgain) {
   EXPECT_EQ(s["applied_after_validity"], 0);
   const std::string log = plant.process().ReadLog();
   EXPECT_NE(log.find("fallback: command seq 1 ran out of validity"), std::string::npos) << log;
+}
+
+// Issue 11 item 5: a broker that refuses the plant's credentials. The plant must say so (the
+// reason code and its meaning, the fields to check) and, never having connected, exit 4
+// instead of 0 at the end of its run.
+TEST(PlantAppIntegration, RefusedCredentialsAreNamedAndExitFour) {
+  TempDir dir;
+  dir.Write("passwd", "");
+  ASSERT_EQ(std::system(("/usr/bin/mosquitto_passwd -b " + dir.path() + "/passwd aemc s3cret")
+                            .c_str()),
+            0);
+  // mosquitto drops root privileges before it reads the password file.
+  ::chmod(dir.path().c_str(), 0755);
+  ::chmod((dir.path() + "/passwd").c_str(), 0644);
+  aemc::test::MosquittoOptions mo;
+  mo.allow_anonymous = false;
+  mo.extra_config = "password_file " + dir.path() + "/passwd\n";
+  MosquittoBroker broker(mo);
+  broker.Start();
+  json j = PlantJson(broker);
+  j["broker"]["username"] = "aemc";
+  j["broker"]["password_file"] = dir.Write("bad.pw", "guess\n");
+  j["broker"]["connect_wait_s"] = 0.5;
+  j["duration_s"] = 1.5;
+  Subprocess plant({AEMC_PLANT_EXE, "--config", dir.Write("plant.json", j.dump())},
+                   dir.path() + "/plant.log");
+  const auto code = plant.Wait(milliseconds(15000));
+  ASSERT_TRUE(code.has_value());
+  EXPECT_EQ(*code, 4) << plant.ReadLog();
+  const std::string log = plant.ReadLog();
+  EXPECT_NE(log.find("never connected to the broker: the broker refused the connection: reason "
+                     "code 135 (Not authorized)"),
+            std::string::npos)
+      << log;
+  EXPECT_NE(log.find("broker.password_file"), std::string::npos) << log;
 }
 
 TEST(PlantAppIntegration, BadConfigurationAndBadCommandLineExitCodes) {

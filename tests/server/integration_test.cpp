@@ -515,18 +515,34 @@ TEST(ServerIntegration, TlsAndCredentials) {
   j["broker"]["username"] = "aemc";
   j["broker"]["password_file"] = dir.Write("good.pw", "s3cret\n");
   j["broker"]["tls"] = {{"ca_file", d + "/ca.crt"}};
+  std::string error;  // the transport's account of the last failed attempt
   auto connects = [&](const nlohmann::json& cfg, milliseconds wait) {
     auto t = mqtt::MakePahoTransport(MakeClientOptions(testing::Config(cfg)));
     t->Start();
-    return t->WaitConnected(wait);
+    const bool ok = t->WaitConnected(wait);
+    error = t->last_connect_error();
+    std::printf("%s: %s\n", ok ? "connected" : "refused", error.c_str());
+    return ok;
   };
   EXPECT_TRUE(connects(j, seconds(10))) << broker.ReadLog();
+  EXPECT_EQ(error, "");
+  // Issue 11 item 5: the operator is told the broker refused the credentials, with the
+  // reason code and its meaning (mosquitto 2.0 answers 135, Not authorized), and which fields.
   nlohmann::json wrong = j;
   wrong["broker"]["password_file"] = dir.Write("bad.pw", "guess\n");
   EXPECT_FALSE(connects(wrong, seconds(3)));
+  EXPECT_NE(error.find("the broker refused the connection: reason code 135 (Not authorized)"),
+            std::string::npos) << error;
+  EXPECT_NE(error.find("broker.password_file"), std::string::npos) << error;
   nlohmann::json untrusted = j;
   untrusted["broker"]["tls"] = nlohmann::json::object();  // system CAs: the test CA is unknown
   EXPECT_FALSE(connects(untrusted, seconds(3)));
+  EXPECT_NE(error.find("certificate verify failed"), std::string::npos) << error;
+  // The certificate names 127.0.0.1 only: "localhost" does not match it.
+  nlohmann::json wrong_host = j;
+  wrong_host["broker"]["uri"] = "ssl://localhost:" + std::to_string(broker.port());
+  EXPECT_FALSE(connects(wrong_host, seconds(3)));
+  EXPECT_NE(error.find("TLS"), std::string::npos) << error;
   untrusted["broker"]["tls"] = {{"verify", false}};  // unless verification is off
   EXPECT_TRUE(connects(untrusted, seconds(10))) << broker.ReadLog();
 }

@@ -872,6 +872,7 @@ Summary PlantApp::Impl::Run() {
   sum.stopped_by = stopped_by;
   sum.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
   Finish(std::max(t_final, last_t));
+  sum.connect_error = transport.last_connect_error();
   return sum;
 }
 

@@ -79,7 +79,7 @@ int PlantMain(const std::vector<std::string>& args, std::ostream& out, std::ostr
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
   app.footer(
       "Exit codes: 0 done (duration reached, SIGINT or SIGTERM), 2 bad command line or "
-      "unwritable output file, 3 bad configuration.");
+      "unwritable output file, 3 bad configuration, 4 never connected to the broker.");
 
   std::vector<const char*> argv;
   for (const auto& a : args) argv.push_back(a.c_str());
@@ -190,6 +190,13 @@ int PlantMain(const std::vector<std::string>& args, std::ostream& out, std::ostr
     std::ofstream f(summary_json, std::ios::out | std::ios::trunc);
     f << summary.ToJson().dump(2) << "\n";
     if (!f) spdlog::error("--summary-json: write to \"{}\" failed", summary_json);
+  }
+  if (summary.connects == 0) {
+    spdlog::error("never connected to the broker{}",
+                  summary.connect_error.empty() ? std::string(" (no attempt finished)")
+                                                : ": " + summary.connect_error);
+    spdlog::default_logger()->flush();
+    return kExitNoBroker;
   }
   spdlog::default_logger()->flush();
   return kExitOk;

@@ -134,7 +134,10 @@ json Summary::ToJson() const {
         {"changes", targets.changes}}},
       {"T_i", {{"sampled", ti_sampled.ToJson()}, {"published", ti_published.ToJson()}}},
       {"inbox_overflow", inbox_overflow},
-      {"transport", {{"connects", connects}, {"connection_losses", connection_losses}}},
+      {"transport",
+       {{"connects", connects},
+        {"connection_losses", connection_losses},
+        {"connect_error", connect_error}}},
   };
 }
 

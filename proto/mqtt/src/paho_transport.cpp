@@ -179,6 +179,56 @@ class RefusalLog {
 // the library never reports for a dead connection cannot leak slots.
 constexpr std::uint64_t kCountMask = 0xffffffffULL;
 
+// What an operator needs from a failed connect: who refused and why, with the config fields to
+// look at. MQTT 5 refusals (CONNACK reason >= 0x80) arrive as the token's return code or its
+// reason code depending on the path; TLS failures carry OpenSSL's own text (tls_error).
+std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptions& o,
+                                   const std::string& tls_error) {
+  int reason = 0;
+  for (const int c : {e.get_return_code(), e.get_reason_code()}) {
+    if (c >= 0x80 && c <= 0xFF) reason = c;
+  }
+  std::string s;
+  if (reason != 0) {
+    const char* text = ::MQTTReasonCode_toString(static_cast<MQTTReasonCodes>(reason));
+    s = "the broker refused the connection: reason code " + std::to_string(reason) + " (" +
+        (text != nullptr ? text : "unknown") + ")";
+    switch (reason) {
+      case 0x86:  // bad user name or password
+      case 0x87:  // not authorized
+      case 0x8C:  // bad authentication method
+        s += o.username.empty()
+                 ? ": it requires credentials and none were given (broker.username, "
+                   "broker.password_file)"
+                 : ": it does not accept the credentials of user \"" + o.username +
+                       "\" (check broker.username and broker.password_file)";
+        break;
+      case 0x85:
+        s += ": client id \"" + o.client_id + "\" not accepted";
+        break;
+      case 0x8A:
+        s += ": this client is banned by the broker";
+        break;
+      default:
+        break;
+    }
+    return s;
+  }
+  s = e.what();
+  if (!tls_error.empty()) {
+    s += "; TLS: " + tls_error;
+    if (tls_error.find("verify") != std::string::npos ||
+        tls_error.find("certificate") != std::string::npos) {
+      s += " (the broker's certificate did not verify against broker.tls.ca_file, or its name "
+           "does not match the host in broker.uri)";
+    }
+  } else if (o.tls) {
+    s += " (TLS connection: check broker.uri's host against the broker certificate, and "
+         "broker.tls.ca_file)";
+  }
+  return s;
+}
+
 class PahoTransport final : public Transport {
  public:
   explicit PahoTransport(const ClientOptions& options)
@@ -304,6 +354,11 @@ class PahoTransport final : public Transport {
     }
   }
 
+  std::string last_connect_error() const override {
+    std::lock_guard<std::mutex> lock(error_mu_);
+    return last_error_;
+  }
+
   TransportCounters counters() const override {
     TransportCounters c;
     c.published = c_published_.load();
@@ -376,6 +431,14 @@ class PahoTransport final : public Transport {
     }
     if (options_.tls) {
       ::mqtt::ssl_options ssl;
+      // OpenSSL's reason for a failed handshake (certificate verify failed, host mismatch).
+      ssl.set_error_handler([this](const std::string& msg) {
+        std::lock_guard<std::mutex> lock(error_mu_);
+        tls_error_ = msg;
+        while (!tls_error_.empty() && (tls_error_.back() == '\n' || tls_error_.back() == '\r')) {
+          tls_error_.pop_back();
+        }
+      });
       if (!options_.tls->ca_file.empty()) ssl.set_trust_store(options_.tls->ca_file);
       if (!options_.tls->cert_file.empty()) ssl.set_key_store(options_.tls->cert_file);
       if (!options_.tls->key_file.empty()) ssl.set_private_key(options_.tls->key_file);
@@ -400,7 +463,14 @@ class PahoTransport final : public Transport {
         return;  // connected: OnConnected() has subscribed and published the status
       } catch (const ::mqtt::exception& e) {
         ++c_connect_failures_;
-        if (on_connection_ && !stopping_.load()) on_connection_(false, e.what());
+        std::string why;
+        {
+          std::lock_guard<std::mutex> lock(error_mu_);
+          why = DescribeConnectFailure(e, options_, tls_error_);
+          tls_error_.clear();
+          last_error_ = why;
+        }
+        if (on_connection_ && !stopping_.load()) on_connection_(false, why);
       }
       std::unique_lock<std::mutex> lock(mu_);
       cv_.wait_for(lock, std::chrono::seconds(backoff_s), [this] { return stopping_.load(); });
@@ -484,6 +554,9 @@ class PahoTransport final : public Transport {
   }
 
   const ClientOptions options_;
+  mutable std::mutex error_mu_;  // tls_error_, last_error_
+  std::string tls_error_;
+  std::string last_error_;
   // The listeners outlive the client: pending tokens refer to them.
   PublishListener publish_listener_;
   SubscribeListener subscribe_listener_;

@@ -126,6 +126,7 @@ struct Summary {
 
   std::uint64_t inbox_overflow = 0;  ///< inbound messages dropped because the loop fell behind
   std::uint64_t connects = 0, connection_losses = 0;
+  std::string connect_error;  ///< why the newest connection attempt failed (empty: none did)
 
   nlohmann::json ToJson() const;
   void WriteText(std::ostream& os) const;

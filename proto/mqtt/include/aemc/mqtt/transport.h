@@ -92,6 +92,9 @@ class Transport {
                     std::chrono::milliseconds timeout) = 0;
 
   virtual TransportCounters counters() const = 0;
+  /// Why the newest connection attempt failed, in words an operator can act on (the broker's
+  /// reason code and its meaning, the TLS error); empty if none failed.
+  virtual std::string last_connect_error() const { return {}; }
 };
 
 }  // namespace aemc::mqtt
