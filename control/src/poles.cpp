@@ -107,7 +107,73 @@ MatX CharPolyOf(const MatX& N, const CVecX& gamma) {
   return p;
 }
 
+// Levels of a structural walk: R_k = A^k R_0 (one column per input or output), state i at
+// the first k whose row i is non-zero; lead(i) the largest magnitude of that row. An entry
+// counts as non-zero only above the round-off of the sums forming it (|A|^k |R_0|), so that a
+// cancellation which should give zero does not make a state look reached early.
+int Levels(const MatX& A, MatX R, TimeScaling* s, int sign) {
+  const Eigen::Index n = A.rows();
+  s->gain = VecX::Ones(n);
+  s->power.setConstant(n, -1);
+  MatX Rabs = R.cwiseAbs();
+  const MatX Aabs = A.cwiseAbs();
+  for (Eigen::Index k = 0; k < n; ++k) {
+    for (Eigen::Index i = 0; i < n; ++i) {
+      if (s->power(i) >= 0) continue;
+      double lead = 0.0;
+      for (Eigen::Index j = 0; j < R.cols(); ++j) {
+        if (std::abs(R(i, j)) > 1e-12 * Rabs(i, j)) lead = std::max(lead, std::abs(R(i, j)));
+      }
+      if (lead > 0.0) {
+        s->power(i) = static_cast<int>(k);
+        // A power of two: S and S^-1 are then applied without rounding (as LAPACK's gebal).
+        s->gain(i) = std::ldexp(1.0, sign * static_cast<int>(std::lround(std::log2(lead))));
+      }
+    }
+    R = A * R;
+    Rabs = Aabs * Rabs;
+  }
+  int unreached = -1;
+  for (Eigen::Index i = n - 1; i >= 0; --i) {
+    if (s->power(i) < 0) {
+      s->power(i) = 0;
+      unreached = static_cast<int>(i);
+    } else {
+      s->power(i) *= sign;
+    }
+  }
+  return unreached;
+}
+
 }  // namespace
+
+VecX TimeScaling::At(double T_s) const {
+  VecX s(gain.size());
+  for (Eigen::Index i = 0; i < gain.size(); ++i) s(i) = gain(i) * std::pow(T_s, power(i));
+  return s;
+}
+
+int InputScaling(const MatX& A, const MatXU& B, TimeScaling* s) {
+  return Levels(A, MatX(B), s, +1);
+}
+
+int OutputScaling(const MatX& A, const MatYX& C, TimeScaling* s) {
+  return Levels(A.transpose(), MatX(C.transpose()), s, -1);
+}
+
+double PlacementPivotRatio(const MatX& N, const VecX& b) {
+  const Eigen::Index n = N.rows();
+  MatX W(n, n);
+  VecX col = b;
+  for (Eigen::Index j = 0; j < n; ++j) {
+    W.col(j) = col;
+    col = N * col;
+  }
+  Eigen::FullPivLU<MatX> lu(W);
+  // FullPivLU::rcond() allocates a heap matrix: the pivot ratio instead.
+  return lu.isInvertible() ? lu.matrixLU().diagonal().cwiseAbs().minCoeff() / lu.maxPivot()
+                           : 0.0;
+}
 
 bool PlaceStateFeedback(const MatX& N, const VecX& b, const CVecX& gamma, RowVecX* K) {
   const Eigen::Index n = N.rows();
@@ -120,7 +186,7 @@ bool PlaceStateFeedback(const MatX& N, const VecX& b, const CVecX& gamma, RowVec
   Eigen::FullPivLU<MatX> lu(W);
   // Pivot ratio as the conditioning test (FullPivLU::rcond() allocates a heap matrix).
   const double pivot_ratio = lu.matrixLU().diagonal().cwiseAbs().minCoeff() / lu.maxPivot();
-  if (!lu.isInvertible() || !(pivot_ratio > 1e-13)) return false;
+  if (!lu.isInvertible() || !(pivot_ratio > kMinPivotRatio)) return false;
   // e_n^T W^{-1}: solve W^T r = e_n.
   VecX en = VecX::Zero(n);
   en(n - 1) = 1.0;

@@ -38,6 +38,34 @@ int MapEigenvalues(const CVecX& s, double T_s, const EigenMapConfig& map, CVecX*
 /// Real coefficients c_0..c_{n-1} of the monic polynomial prod_k (x - r_k).
 VecX MonicFromRoots(const CVecX& roots);
 
+/// Diagonal state scaling x = S(T) x_tilde applied inside placement, S_ii = gain_i T^power_i,
+/// for models that carry no analytic scaling of their own (the `matrices` ones). Chosen once
+/// from the continuous pair; see InputScaling / OutputScaling.
+struct TimeScaling {
+  VecX gain;                                                  ///< n, powers of two
+  Eigen::Matrix<int, Eigen::Dynamic, 1, 0, kMaxStates, 1> power;  ///< n
+  /// Diagonal of S(T). No heap allocation. @pre T_s > 0.
+  VecX At(double T_s) const;
+};
+
+/// Scaling for state feedback on (A, B): state i first reached by the input through A^d_i
+/// (d_i = min k with (A^k B)_i != 0, leading coefficient l_i) gets S_ii = 2^round(log2 l_i)
+/// T^d_i. Since the discrete (N, Gamma) ~ (T A, T B) at short T, the scaled controllability
+/// matrix S^-1 [Gamma, N Gamma, ...] then has O(T) leading entries in every row instead of rows
+/// of order T^(1 + d_i) mixed with the states' units. Returns the first state never reached
+/// (-1 if none; its S_ii is then 1).
+int InputScaling(const MatX& A, const MatXU& B, TimeScaling* s);
+
+/// Dual scaling for an observer on (A, C): state i first seen at the output through A^o_i
+/// (o_i = min k with (C A^k)_i != 0, leading coefficient l_i) gets S_ii = 2^-round(log2 l_i)
+/// T^-o_i. Returns the first state no row of C ever sees (-1 if none; its S_ii is then 1).
+int OutputScaling(const MatX& A, const MatYX& C, TimeScaling* s);
+
+/// Conditioning measure of the placement for (Phi = I + N, b): min/max pivot of the full-pivot
+/// LU of [b, N b, ..., N^{n-1} b]. PlaceStateFeedback refuses at or below kMinPivotRatio.
+double PlacementPivotRatio(const MatX& N, const VecX& b);
+inline constexpr double kMinPivotRatio = 1e-13;
+
 /// Ackermann state feedback in complementary form for a single-input pair (Phi = I + N, b):
 /// K = e_n^T [b, N b, ..., N^{n-1} b]^{-1} prod_k (N - gamma_k I), so eig(Phi - b K) =
 /// 1 + gamma. Returns false (K untouched) if the pair is numerically uncontrollable.
