@@ -2,6 +2,7 @@
 #include "aemc/control/control_law.h"
 
 #include <Eigen/QR>
+#include <algorithm>
 #include <sstream>
 #include <stdexcept>
 
@@ -69,6 +70,37 @@ ControlLaw::ControlLaw(const EmbeddedModel& model, const ControlLawConfig& confi
   dr_ = SolveDisturbanceRejection(model);
   s_.resize(model.nc);
   for (int k = 0; k < model.nc; ++k) s_(k) = config.eigenvalues_rad_s[static_cast<size_t>(k)];
+  // A model without its own S(T) (FromMatrices leaves S = I) gets the structural input
+  // scaling of (A_c, B_c): placement in these coordinates stays well conditioned down to
+  // T = 1 us, where unscaled the controllability matrix spans T^1..T^nc times the states'
+  // units (poles.h, InputScaling).
+  own_scaling_ = (model.scale_order.array() == 0).all() && (model.scale_gain.array() == 1.0).all();
+  const int unreached = InputScaling(model.Ac(), model.Bc(), &scaling_);
+  if (unreached >= 0) {
+    throw std::invalid_argument("control: the model's (A_c, B_c) is not controllable: state " +
+                                std::to_string(unreached) +
+                                " is reached by no column of B, directly or through A_c");
+  }
+  double best = 0.0;
+  for (double T : {1e-5, 1e-3, 0.1}) {
+    DiscreteModel dm;
+    Discretize(model, T, config.discretization, &dm);
+    const VecX S = ScalingAt(T);
+    const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N.topLeftCorner(model.nc, model.nc) *
+                    S.asDiagonal();
+    best = std::max(best, PlacementPivotRatio(Nt, S.cwiseInverse().cwiseProduct(
+                                                       dm.Gamma.topRows(model.nc).col(0))));
+  }
+  if (!(best > kMinPivotRatio)) {
+    std::ostringstream os;
+    os << "control: the model's (A_c, B_c) is not controllable (placement pivot ratio " << best
+       << " at best, at T = 1e-5, 1e-3, 0.1 s)";
+    throw std::invalid_argument(os.str());
+  }
+}
+
+VecX ControlLaw::ScalingAt(double T_s) const {
+  return own_scaling_ ? scaling_.At(T_s) : VecX(model_.scaling(T_s).head(model_.nc));
 }
 
 void ControlLaw::ComputeGains(double T_s, ControlGains* g) const {
@@ -77,7 +109,8 @@ void ControlLaw::ComputeGains(double T_s, ControlGains* g) const {
   g->clamped = MapEigenvalues(s_, T_s, config_.mapping, &g->gamma);
   DiscreteModel dm;
   Discretize(model_, T_s, config_.discretization, &dm);
-  const VecX S = model_.scaling(T_s).head(nc);
+  // Place in scaled coordinates x_c = S x_tilde; K = K_t S^-1.
+  const VecX S = ScalingAt(T_s);
   const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N.topLeftCorner(nc, nc) * S.asDiagonal();
   const VecX bt = S.cwiseInverse().cwiseProduct(dm.Gamma.topRows(nc).col(0));
   RowVecX Kt;

@@ -3,6 +3,7 @@
 
 #include "small_kernels.h"
 
+#include <algorithm>
 #include <sstream>
 #include <stdexcept>
 
@@ -19,6 +20,46 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
   }
   s_.resize(order_);
   for (int k = 0; k < order_; ++k) s_(k) = config.eigenvalues_rad_s[static_cast<size_t>(k)];
+  // A model without its own S(T) (FromMatrices leaves S = I) gets the structural output
+  // scaling of each sensor row: placement in these coordinates stays well conditioned down
+  // to T = 1 us, where unscaled the observability matrix spans T^0..T^(n-1) times the
+  // states' units (poles.h, OutputScaling).
+  own_scaling_ = (model.scale_order.array() == 0).all() && (model.scale_gain.array() == 1.0).all();
+  if (own_scaling_) {
+    for (int r = 0; r < model.ny; ++r) OutputScaling(model.A, model.C.row(r), &row_scaling_[r]);
+  }
+  TimeScaling all;
+  const int unseen = OutputScaling(model.A, model.C, &all);
+  if (unseen >= 0) {
+    throw std::invalid_argument("eso: the model's (A, C) is not observable: state " +
+                                std::to_string(unseen) +
+                                " is seen by no row of C, directly or through A");
+  }
+  if (config.kind == EsoKind::kDynamic) return;
+  // The static ESO places with one row at a time: some row must make the pair numerically
+  // observable (the same test as the per-interval placement).
+  double best = 0.0;
+  for (double T : {1e-5, 1e-3, 0.1}) {
+    DiscreteModel dm;
+    Discretize(model, T, config.discretization, &dm);
+    for (int r = 0; r < model.ny; ++r) {
+      const VecX S = ScalingAt(T, r);
+      const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N * S.asDiagonal();
+      const VecX ct = model.C.row(r).transpose().cwiseProduct(S);
+      best = std::max(best, PlacementPivotRatio(Nt.transpose(), ct));
+    }
+  }
+  if (!(best > kMinPivotRatio)) {
+    std::ostringstream os;
+    os << "eso: the model's (A, C) is not observable from any single row of C (placement "
+          "pivot ratio "
+       << best << " at best, at T = 1e-5, 1e-3, 0.1 s)";
+    throw std::invalid_argument(os.str());
+  }
+}
+
+VecX Eso::ScalingAt(double T_s, int row) const {
+  return own_scaling_ ? row_scaling_[row].At(T_s) : model_.scaling(T_s);
 }
 
 void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
@@ -27,8 +68,8 @@ void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
   g->clamped = MapEigenvalues(s_, T_s, config_.mapping, &g->gamma);
   g->Lp.setZero(n);
   g->beta = 0.0;
-  const VecX S = model_.scaling(T_s);
   if (config_.kind == EsoKind::kDynamic) {
+    const VecX S = model_.scaling(T_s);
     // Characteristic polynomial of the error dynamics in gamma (normalised chain, x_tilde =
     // (p, T v, T^2 d / m)):  gamma^4 + beta gamma^3 + l0' gamma^2 + (beta l0' + l1 + m0) gamma
     // + beta l1 with l0' = l0 (Euler) or l0 + l1/2 (ZOH, from the T^2/2 term of Phi).
@@ -49,7 +90,8 @@ void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
   }
   DiscreteModel dm;
   Discretize(model_, T_s, config_.discretization, &dm);
-  // Place in scaled coordinates x = S x_tilde, where the pair is well conditioned.
+  // Place in scaled coordinates x = S x_tilde, where the pair is well conditioned; L = S L_t.
+  const VecX S = ScalingAt(T_s, c_row);
   const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N * S.asDiagonal();
   const RowVecX ct = model_.C.row(c_row).cwiseProduct(S.transpose());
   VecX Lt;

@@ -42,7 +42,9 @@ struct ControlGains {
 class ControlLaw {
  public:
   /// @throws std::invalid_argument for multi-input models (Ackermann is single-input), wrong
-  ///         eigenvalue counts, or u_min/u_max of the wrong size or with u_min > u_max.
+  ///         eigenvalue counts, u_min/u_max of the wrong size or with u_min > u_max, or a
+  ///         model whose (A_c, B_c) is not controllable (a state B never reaches, or placement
+  ///         numerically impossible at T = 1e-5, 1e-3 and 0.1 s).
   ControlLaw(const EmbeddedModel& model, const ControlLawConfig& config);
 
   /// K(T_s) by pole placement of (A_c, B_c) discretised over T_s. No heap allocation.
@@ -59,8 +61,14 @@ class ControlLaw {
  private:
   EmbeddedModel model_;
   ControlLawConfig config_;
+  // S(T) of the placement: the model's own (chain factories) or the input scaling of
+  // (A_c, B_c), chosen at construction.
+  VecX ScalingAt(double T_s) const;
+
   DisturbanceRejection dr_;
   CVecX s_;
+  bool own_scaling_ = false;  // the model carries no S(T): scaling_ is used
+  TimeScaling scaling_;
 };
 
 }  // namespace aemc::control

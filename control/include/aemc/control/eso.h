@@ -45,8 +45,10 @@ struct EsoState {
 /// snapshot and replay it.
 class Eso {
  public:
-  /// @throws std::invalid_argument for wrong eigenvalue counts, unstable requests, or a
-  ///         dynamic ESO on a model that is not the 3-state chain.
+  /// @throws std::invalid_argument for wrong eigenvalue counts, unstable requests, a
+  ///         dynamic ESO on a model that is not the 3-state chain, or a model whose (A, C) is
+  ///         not observable (a state no row of C sees, or no single row with which the
+  ///         placement is numerically possible at T = 1e-5, 1e-3 or 0.1 s).
   Eso(const EmbeddedModel& model, const EsoConfig& config);
 
   /// Order of the observer (n for static, n + 1 for dynamic).
@@ -66,10 +68,16 @@ class Eso {
   MatX ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const;
 
  private:
+  // S(T) of the placement for sensor row `row`: the model's own (chain factories) or the
+  // output scaling of that row, chosen at construction.
+  VecX ScalingAt(double T_s, int row) const;
+
   EmbeddedModel model_;
   EsoConfig config_;
   CVecX s_;
   int order_ = 0;
+  bool own_scaling_ = false;  // the model carries no S(T): row_scaling_ is used
+  TimeScaling row_scaling_[kMaxOutputs];
 };
 
 }  // namespace aemc::control
