@@ -67,7 +67,6 @@ ControlLaw::ControlLaw(const EmbeddedModel& model, const ControlLawConfig& confi
       throw std::invalid_argument(os.str());
     }
   }
-  dr_ = SolveDisturbanceRejection(model);
   s_.resize(model.nc);
   for (int k = 0; k < model.nc; ++k) s_(k) = config.eigenvalues_rad_s[static_cast<size_t>(k)];
   // A model without its own S(T) (FromMatrices leaves S = I) gets the structural input
@@ -97,6 +96,7 @@ ControlLaw::ControlLaw(const EmbeddedModel& model, const ControlLawConfig& confi
        << " at best, at T = 1e-5, 1e-3, 0.1 s)";
     throw std::invalid_argument(os.str());
   }
+  dr_ = SolveDisturbanceRejection(model);
 }
 
 VecX ControlLaw::ScalingAt(double T_s) const {

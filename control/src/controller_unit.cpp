@@ -20,6 +20,7 @@ void Counters::ForEach(const std::function<void(const char*, std::uint64_t)>& f)
   f("rejected_interval_long", rejected_interval_long);
   f("too_old", too_old);
   f("duplicates", duplicates);
+  f("rejected_no_gains", rejected_no_gains);
   f("resyncs", resyncs);
   f("eso_clamped", eso_clamped);
   f("control_clamped", control_clamped);
@@ -161,7 +162,7 @@ void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   }
   if (!g->ok) {
     ++counters_.placement_failures;
-    g = &eso_gains_;  // keep the previous gains
+    g = &eso_gains_;  // keep the previous gains (CheckFeed refuses a step without any)
   } else if (g->T_s != eso_gains_.T_s || row_prev != eso_gains_row_) {
     eso_gains_ = *g;  // (a replay repeats the same gains: no copy then)
     eso_gains_row_ = row_prev;
@@ -215,6 +216,19 @@ ControllerUnit::FeedPlan ControllerUnit::CheckFeed(const MeasurementIn& m) const
     const Status s = CheckInterval(newest, m.t_us, config_.interval);
     if (s == Status::kIntervalTooLong) return resync_or(s, &Counters::rejected_interval_long);
     if (s != Status::kOk) return reject(s, &Counters::rejected_stamp);
+    if (eso_gains_.L.size() == 0) {
+      // No placement has succeeded yet, so Step would have no previous gains to fall back on:
+      // refuse the measurement if this interval's fails too. (An insert needs two entries,
+      // hence an earlier successful step, so only the append can get here without gains.)
+      const double T = static_cast<double>(m.t_us - newest) * 1e-6;
+      const int row = history_.back().state.e_channel_row;
+      const EsoGains* hit = eso_cache_.Find(T, row);
+      EsoGains g;
+      if (hit == nullptr) eso_.ComputeGains(T, row, &g);
+      if (!(hit != nullptr ? hit->ok : g.ok)) {
+        return reject(Status::kNoGains, &Counters::rejected_no_gains);
+      }
+    }
     p.action = FeedPlan::kAppend;
     p.index = history_.size();
     return p;

@@ -149,6 +149,7 @@ const char* to_string(Status s) {
     case Status::kTooOld: return "too_old";
     case Status::kDuplicate: return "duplicate";
     case Status::kNotInitialized: return "not_initialized";
+    case Status::kNoGains: return "no_gains";
   }
   return "unknown";
 }

@@ -45,6 +45,8 @@ const char* Name(Counter c) noexcept {
       return "rejected_interval_too_long";
     case Counter::kRejectedDuplicate:
       return "rejected_duplicate";
+    case Counter::kRejectedNoGains:
+      return "rejected_no_gains";
     case Counter::kTooOld:
       return "too_old";
     case Counter::kDuplicates:
@@ -113,6 +115,8 @@ Counter CounterFor(control::Status status) noexcept {
       return Counter::kTooOld;
     case control::Status::kDuplicate:
       return Counter::kRejectedDuplicate;
+    case control::Status::kNoGains:
+      return Counter::kRejectedNoGains;
     case control::Status::kOk:
     case control::Status::kNotInitialized:
       break;

@@ -293,7 +293,7 @@ TEST(Counters, ForEachNamesEveryCounter) {
     EXPECT_NE(std::string(name), "");
     ++n;
   });
-  EXPECT_EQ(n, 18);
+  EXPECT_EQ(n, 19);
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <cmath>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -169,6 +170,116 @@ INSTANTIATE_TEST_SUITE_P(Disc, MotorPlacement,
                          [](const auto& i) {
                            return i.param == Discretization::kZoh ? "Zoh" : "Euler";
                          });
+
+// Construction refuses a pair that no interval can place, naming the matrix.
+TEST(GenericModel, UncontrollableOrUnobservablePairIsRefusedAtConstruction) {
+  auto message = [](auto&& f) {
+    try {
+      f();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  const EmbeddedModel motor = MotorModel();
+  ControlLawConfig law;
+  law.eigenvalues_rad_s = {-2.0, -3.0, -4.0};
+  EsoConfig eso;
+  eso.eigenvalues_rad_s = {-5.0, -6.0, -7.0, -8.0};
+  EXPECT_NO_THROW(ControlLaw(motor, law));
+  EXPECT_NO_THROW(Eso(motor, eso));
+  // The current no longer drives the shaft, nor the shaft the current: theta and omega are not
+  // reached from B, the current is seen by no row of C.
+  Eigen::MatrixXd A = motor.A, B = motor.B, C = motor.C;
+  A(1, 2) = 0.0;
+  A(2, 1) = 0.0;
+  const EmbeddedModel cut =
+      EmbeddedModel::FromMatrices(A, B, C, Eigen::MatrixXd::Identity(4, 4), C, 3);
+  EXPECT_NE(message([&] { ControlLaw(cut, law); }).find("(A_c, B_c) is not controllable"),
+            std::string::npos);
+  EXPECT_NE(message([&] { Eso(cut, eso); }).find("(A, C) is not observable"), std::string::npos);
+  // Numerically, not structurally: two identical decoupled integrators driven by one input.
+  Eigen::MatrixXd A2 = Eigen::MatrixXd::Zero(3, 3), B2(3, 1), C2(1, 3);
+  A2(0, 2) = 1.0;
+  B2 << 1.0, 1.0, 0.0;
+  C2 << 1.0, 1.0, 0.0;
+  const EmbeddedModel twin =
+      EmbeddedModel::FromMatrices(A2, B2, C2, Eigen::MatrixXd::Identity(3, 3), C2, 2);
+  ControlLawConfig law2;
+  law2.eigenvalues_rad_s = {-2.0, -3.0};
+  EsoConfig eso2;
+  eso2.eigenvalues_rad_s = {-5.0, -6.0, -7.0};
+  EXPECT_NE(message([&] { ControlLaw(twin, law2); }).find("not controllable"), std::string::npos);
+  EXPECT_NE(message([&] { Eso(twin, eso2); }).find("not observable"), std::string::npos);
+}
+
+// Undamped oscillator (omega = pi rad/s) with a matched force disturbance: over T = 1 s,
+// omega T = pi and the sampled pair loses both observability and controllability (the rate
+// no longer shows in the sampled position, nor is it steered), so the very first placement of
+// a unit whose first interval is 1 s fails. Construction accepts the model (it is fine at
+// every other interval).
+ControllerConfig OscillatorConfig() {
+  const double w = M_PI;
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(3, 3), B = Eigen::MatrixXd::Zero(3, 1),
+                  C = Eigen::MatrixXd::Zero(1, 3);
+  A(0, 1) = 1.0;
+  A(1, 0) = -w * w;
+  A(1, 2) = 1.0;
+  B(1, 0) = 1.0;
+  C(0, 0) = 1.0;
+  ControllerConfig c;
+  c.model = EmbeddedModel::FromMatrices(A, B, C, Eigen::MatrixXd::Identity(3, 3), C, 2);
+  c.eso.eigenvalues_rad_s = {-20.0, -30.0, -40.0};
+  c.law.eigenvalues_rad_s = {-5.0, -6.0};
+  return c;
+}
+
+MeasurementIn At(std::int64_t t_us, double y) {
+  MeasurementIn m;
+  m.t_us = t_us;
+  m.y = VecY::Constant(1, y);
+  return m;
+}
+
+TEST(GenericModel, FirstEverPlacementFailureLeavesNoEmptyGainsInUse) {
+  const ControllerConfig cfg = OscillatorConfig();
+  {
+    EsoGains g;
+    Eso(cfg.model, cfg.eso).ComputeGains(1.0, 0, &g);
+    ASSERT_FALSE(g.ok) << "the premise: placement fails at omega T = pi";
+    ControlGains k;
+    ControlLaw(cfg.model, cfg.law).ComputeGains(1.0, &k);
+    ASSERT_FALSE(k.ok);
+  }
+  ControllerUnit u(cfg);
+  ASSERT_EQ(u.Feed(At(0, 0.01)).status, Status::kOk);
+  const VecX x0 = u.estimate();
+  // The command before any control gains exist: a status, counted, nothing recorded.
+  const CommandOut c0 = u.CommandAt(0, 1.0, 1);
+  EXPECT_EQ(c0.status, Status::kNotInitialized);
+  EXPECT_EQ(u.counters().placement_failures, 1u);
+  EXPECT_EQ(u.counters().commands, 0u);
+  // The first ESO step would have no gains: the measurement is refused, state untouched.
+  const FeedResult r = u.Feed(At(1000000, 0.01));
+  EXPECT_EQ(r.status, Status::kNoGains);
+  EXPECT_EQ(u.counters().rejected_no_gains, 1u);
+  EXPECT_EQ(u.counters().accepted, 1u);
+  EXPECT_EQ(u.last_stamp_us(), 0);
+  EXPECT_EQ(u.estimate(), x0);
+  // A placeable interval is accepted; afterwards a failing one keeps those gains.
+  ASSERT_EQ(u.Feed(At(1000, 0.01)).status, Status::kOk);
+  EXPECT_TRUE(u.estimate().allFinite());
+  ASSERT_EQ(u.Feed(At(1001000, 0.01)).status, Status::kOk);
+  EXPECT_EQ(u.counters().placement_failures, 2u);  // the command's and this step's
+  EXPECT_TRUE(u.estimate().allFinite());
+  const CommandOut c1 = u.CommandAt(1001000, 0.001, 2);
+  EXPECT_EQ(c1.status, Status::kOk);
+  const CommandOut c2 = u.CommandAt(1001000, 1.0, 3);  // fails, keeps the 1 ms gains
+  EXPECT_EQ(c2.status, Status::kOk);
+  EXPECT_TRUE(c2.u.allFinite());
+  EXPECT_EQ(u.counters().placement_failures, 3u);
+  EXPECT_STREQ(to_string(Status::kNoGains), "no_gains");
+}
 
 }  // namespace
 }  // namespace aemc::control

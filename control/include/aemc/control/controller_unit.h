@@ -47,6 +47,7 @@ struct Counters {
   std::uint64_t rejected_interval_long = 0;
   std::uint64_t too_old = 0;             ///< older than the replay buffer
   std::uint64_t duplicates = 0;
+  std::uint64_t rejected_no_gains = 0;   ///< ESO placement failed, no earlier gains to keep
   std::uint64_t resyncs = 0;
   std::uint64_t eso_clamped = 0;         ///< steps where the Euler clamp limited an ESO pole
   std::uint64_t control_clamped = 0;

@@ -43,6 +43,7 @@ enum class Status : std::uint8_t {
   kTooOld,             ///< older than everything in the replay buffer
   kDuplicate,          ///< same stamp and channel already processed
   kNotInitialized,     ///< no measurement accepted yet
+  kNoGains,            ///< placement failed for this interval and none ever succeeded
 };
 
 /// Stable snake_case name of a status, used for counters and logs.

@@ -37,6 +37,7 @@ enum class Counter : std::uint8_t {
   kRejectedStampNotIncreasing,
   kRejectedIntervalTooLong,
   kRejectedDuplicate,  ///< same stamp and channel as one already processed
+  kRejectedNoGains,    ///< ESO placement failed and no earlier gains exist
   kTooOld,             ///< older than the replay buffer (or the seq window)
   kDuplicates,         ///< seq seen before
   kLateReplayed,       ///< accepted out of order, history replayed
