@@ -89,6 +89,10 @@ ControlLaw::ControlLaw(const EmbeddedModel& model, const ControlLawConfig& confi
                     S.asDiagonal();
     best = std::max(best, PlacementPivotRatio(Nt, S.cwiseInverse().cwiseProduct(
                                                        dm.Gamma.topRows(model.nc).col(0))));
+    if (own_scaling_) {  // ComputeGains' fallback
+      best = std::max(best, PlacementPivotRatio(dm.N.topLeftCorner(model.nc, model.nc),
+                                                dm.Gamma.topRows(model.nc).col(0)));
+    }
   }
   if (!(best > kMinPivotRatio)) {
     std::ostringstream os;
@@ -115,7 +119,15 @@ void ControlLaw::ComputeGains(double T_s, ControlGains* g) const {
   const VecX bt = S.cwiseInverse().cwiseProduct(dm.Gamma.topRows(nc).col(0));
   RowVecX Kt;
   g->ok = PlaceStateFeedback(Nt, bt, g->gamma, &Kt);
-  if (g->ok) g->K = Kt.cwiseProduct(S.cwiseInverse().transpose());
+  if (g->ok) {
+    g->K = Kt.cwiseProduct(S.cwiseInverse().transpose());
+  } else if (own_scaling_) {
+    // S(T) ~ T^d_i is right for short intervals; at long ones a fast stable mode saturates
+    // and the unscaled pair may be the better conditioned: never refuse what S = I places.
+    g->ok = PlaceStateFeedback(dm.N.topLeftCorner(nc, nc), dm.Gamma.topRows(nc).col(0),
+                               g->gamma, &Kt);
+    if (g->ok) g->K = Kt;
+  }
 }
 
 bool ControlLaw::Command(const ControlGains& g, const VecX& x_hat, const VecX& x_ref,

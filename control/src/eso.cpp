@@ -47,6 +47,9 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
       const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N * S.asDiagonal();
       const VecX ct = model.C.row(r).transpose().cwiseProduct(S);
       best = std::max(best, PlacementPivotRatio(Nt.transpose(), ct));
+      if (own_scaling_) {  // ComputeGains' fallback
+        best = std::max(best, PlacementPivotRatio(dm.N.transpose(), model.C.row(r).transpose()));
+      }
     }
   }
   if (!(best > kMinPivotRatio)) {
@@ -96,7 +99,14 @@ void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
   const RowVecX ct = model_.C.row(c_row).cwiseProduct(S.transpose());
   VecX Lt;
   g->ok = PlaceObserver(Nt, ct, g->gamma, &Lt);
-  if (g->ok) g->L = S.cwiseProduct(Lt);
+  if (g->ok) {
+    g->L = S.cwiseProduct(Lt);
+  } else if (own_scaling_) {
+    // S(T) ~ T^-o_i is right for short intervals; at long ones a fast stable mode saturates
+    // and the unscaled pair may be the better conditioned: never refuse what S = I places.
+    g->ok = PlaceObserver(dm.N, model_.C.row(c_row), g->gamma, &Lt);
+    if (g->ok) g->L = Lt;
+  }
 }
 
 void Eso::Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du,

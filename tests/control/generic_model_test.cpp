@@ -171,6 +171,70 @@ INSTANTIATE_TEST_SUITE_P(Disc, MotorPlacement,
                            return i.param == Discretization::kZoh ? "Zoh" : "Euler";
                          });
 
+// Two masses and a stiff spring (k = 1e4 N/m, 1 kg and 0.1 kg), force on the first, the
+// second's position measured, force disturbance on the first: 5 states.
+EmbeddedModel TwoMassModel() {
+  const double m1 = 1.0, m2 = 0.1, k = 1e4, c = 1.0;
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(5, 5), B = Eigen::MatrixXd::Zero(5, 1),
+                  C = Eigen::MatrixXd::Zero(1, 5);
+  A(0, 1) = 1.0;
+  A(1, 0) = -k / m1;
+  A(1, 1) = -c / m1;
+  A(1, 2) = k / m1;
+  A(1, 3) = c / m1;
+  A(1, 4) = 1.0 / m1;
+  A(2, 3) = 1.0;
+  A(3, 0) = k / m2;
+  A(3, 1) = c / m2;
+  A(3, 2) = -k / m2;
+  A(3, 3) = -c / m2;
+  B(1, 0) = 1.0 / m1;
+  C(0, 2) = 1.0;
+  return EmbeddedModel::FromMatrices(A, B, C, Eigen::MatrixXd::Identity(5, 5), C, 4);
+}
+
+// The scaled placement never refuses an interval the unscaled one (main's) accepts, and
+// accepts the short ones it refused. Measured over the 46 intervals, ESO + law, before/now:
+// motor ZOH 26/0, Euler 39/0; two-mass ZOH 13/2 (ESO and law at T = 5 s, refused by both:
+// the spring modes have decayed by e^-27 over the interval), Euler 11/0.
+TEST(GenericModel, ScaledPlacementAcceptsWhereverUnscaledDoes) {
+  for (const EmbeddedModel& model : {MotorModel(), TwoMassModel()}) {
+    const int n = model.n(), nc = model.nc;
+    EsoConfig ecfg;
+    ControlLawConfig lcfg;
+    for (int k = 0; k < n; ++k) ecfg.eigenvalues_rad_s.push_back(-20.0 - 10.0 * k);
+    for (int k = 0; k < nc; ++k) lcfg.eigenvalues_rad_s.push_back(-2.0 - 1.0 * k);
+    for (Discretization disc : {Discretization::kZoh, Discretization::kEuler}) {
+      ecfg.discretization = lcfg.discretization = disc;
+      const Eso eso(model, ecfg);
+      const ControlLaw law(model, lcfg);
+      int refused_before = 0, refused_now = 0;
+      for (double T : testing::LogSweep(1e-6, 5.0, 46)) {
+        DiscreteModel dm;
+        Discretize(model, T, disc, &dm);
+        const bool eso_before =
+            PlacementPivotRatio(dm.N.transpose(), model.C.row(0).transpose()) > kMinPivotRatio;
+        const bool law_before = PlacementPivotRatio(dm.N.topLeftCorner(nc, nc),
+                                                    dm.Gamma.topRows(nc).col(0)) > kMinPivotRatio;
+        EsoGains g;
+        eso.ComputeGains(T, 0, &g);
+        ControlGains kg;
+        law.ComputeGains(T, &kg);
+        EXPECT_TRUE(g.ok || !eso_before) << "T=" << T;
+        EXPECT_TRUE(kg.ok || !law_before) << "T=" << T;
+        if (T <= 1e-3) {
+          EXPECT_TRUE(g.ok) << "T=" << T;
+          EXPECT_TRUE(kg.ok) << "T=" << T;
+        }
+        refused_before += (eso_before ? 0 : 1) + (law_before ? 0 : 1);
+        refused_now += (g.ok ? 0 : 1) + (kg.ok ? 0 : 1);
+      }
+      EXPECT_GT(refused_before, 0);
+      EXPECT_LT(refused_now, refused_before);
+    }
+  }
+}
+
 // Construction refuses a pair that no interval can place, naming the matrix.
 TEST(GenericModel, UncontrollableOrUnobservablePairIsRefusedAtConstruction) {
   auto message = [](auto&& f) {
