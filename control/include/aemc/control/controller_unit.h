@@ -126,7 +126,8 @@ class ControllerUnit {
   /// reference there, K(hold), eq. 15 and saturation; with a horizon, the closed-loop
   /// prediction of the next commands (model propagation under the commands themselves).
   /// Recorded in the command history, so the observer and later predictions use it.
-  /// kNotInitialized before the first measurement; kNonFinite/kWrongSize for a bad request.
+  /// kNotInitialized before the first measurement or while no control placement has succeeded
+  /// (counted in placement_failures); kNonFinite/kWrongSize for a bad request.
   CommandOut CommandAt(const CommandRequest& req);
   /// Shorthand without validity or horizon.
   CommandOut CommandAt(std::int64_t t_apply_us, double hold_s, std::uint64_t seq);

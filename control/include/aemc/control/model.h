@@ -17,7 +17,8 @@ namespace aemc::control {
 /// For time-scaled numerics the model carries a diagonal state scaling S(T) with
 /// S_ii = scale_gain_i / T^scale_order_i: in x = S x_tilde the discrete matrices of an
 /// integrator chain do not depend on T, which keeps pole placement well conditioned from
-/// T = 1e-4 s to 1 s. Generic models default to S = I.
+/// T = 1e-4 s to 1 s. Generic models leave S = I here: the ESO and the control law then derive
+/// their own S(T) from the model's structure (poles.h, TimeScaling).
 struct EmbeddedModel {
   int nc = 0;  ///< controllable states
   int nd = 0;  ///< disturbance states

@@ -40,7 +40,11 @@ VecX MonicFromRoots(const CVecX& roots);
 
 /// Diagonal state scaling x = S(T) x_tilde applied inside placement, S_ii = gain_i T^power_i,
 /// for models that carry no analytic scaling of their own (the `matrices` ones). Chosen once
-/// from the continuous pair; see InputScaling / OutputScaling.
+/// from the continuous pair; see InputScaling / OutputScaling. Why T-dependent rather than a
+/// constant balancing (gebal/Osborne, Gramian or row norms): at short T the rows of the
+/// discrete controllability/observability matrix spread as T^0..T^(n-1) (1e-42 at 1 us for
+/// n = 8), which no T-independent diagonal removes; the power-of-two leading coefficients
+/// then take out the units (m against mA), as a constant balancing would.
 struct TimeScaling {
   VecX gain;                                                  ///< n, powers of two
   Eigen::Matrix<int, Eigen::Dynamic, 1, 0, kMaxStates, 1> power;  ///< n
