@@ -49,6 +49,7 @@ struct Counters {
   std::uint64_t rejected_interval_long = 0;
   std::uint64_t too_old = 0;             ///< older than the replay buffer
   std::uint64_t duplicates = 0;
+  std::uint64_t rejected_no_gains = 0;   ///< ESO placement failed, no earlier gains to keep
   std::uint64_t resyncs = 0;
   std::uint64_t eso_clamped = 0;         ///< steps where the Euler clamp limited an ESO pole
   std::uint64_t control_clamped = 0;
@@ -127,7 +128,8 @@ class ControllerUnit {
   /// reference there, K(hold), eq. 15 and saturation; with a horizon, the closed-loop
   /// prediction of the next commands (model propagation under the commands themselves).
   /// Recorded in the command history, so the observer and later predictions use it.
-  /// kNotInitialized before the first measurement; kNonFinite/kWrongSize for a bad request.
+  /// kNotInitialized before the first measurement or while no control placement has succeeded
+  /// (counted in placement_failures); kNonFinite/kWrongSize for a bad request.
   CommandOut CommandAt(const CommandRequest& req);
   /// Shorthand without validity or horizon.
   CommandOut CommandAt(std::int64_t t_apply_us, double hold_s, std::uint64_t seq);
