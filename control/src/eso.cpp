@@ -3,6 +3,8 @@
 
 #include "small_kernels.h"
 
+#include <Eigen/LU>
+
 #include <sstream>
 #include <stdexcept>
 
@@ -62,6 +64,23 @@ void Eso::Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du,
   internal::MulVec(dm.Phi, &s->x);
   s->x += du + g.L * s->e + g.Lp * s->p;
   if (config_.kind == EsoKind::kDynamic) s->p = (1.0 - g.beta) * s->p + s->e;
+}
+
+bool Eso::Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s,
+                 VecX* x) const {
+  // Phi w = L e + Lp p in x = S x_tilde, where Phi_tilde = S^-1 Phi S does not depend on T
+  // for the integrator chains (well conditioned at any T).
+  const VecX S = model_.scaling(g.T_s);
+  const VecX z = (g.L * s.e + g.Lp * s.p).cwiseQuotient(S);
+  const MatX Pt = S.cwiseInverse().asDiagonal() * dm.Phi * S.asDiagonal();
+  const Eigen::FullPivLU<MatX> lu(Pt);
+  const double big = lu.maxPivot();
+  const double small = lu.matrixLU().diagonal().cwiseAbs().minCoeff();
+  if (!(big > 0.0) || !(small > 1e-12 * big)) return false;
+  const VecX w = S.cwiseProduct(VecX(lu.solve(z)));
+  if (!w.allFinite()) return false;
+  *x = s.x + w;
+  return true;
 }
 
 MatX Eso::ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const {

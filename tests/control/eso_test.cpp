@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "test_util.h"
 
 namespace aemc::control {
@@ -125,6 +127,83 @@ INSTANTIATE_TEST_SUITE_P(
         Case{"dynamic_euler_exact", EsoKind::kDynamic, Discretization::kEuler,
              EigenMapping::kExact}),
     [](const ::testing::TestParamInfo<Case>& i) { return std::string(i.param.name); });
+
+// The filtered estimate's defining property: x+ = x + M e (+ Mp p) with Phi M = L (Phi Mp =
+// Lp), propagated open loop over T with the commands, is the predictor-form step over T with
+// the same innovation, for both kinds, both discretisations, both chain models, T over four
+// decades and arbitrary states.
+TEST_P(EsoProperty, FilteredEstimatePropagatesToThePredictorStep) {
+  const Case c = GetParam();
+  for (const EmbeddedModel& model : {MakeMassModel(50.0), MakeRotaryModel(0.01)}) {
+    EsoConfig cfg;
+    cfg.kind = c.kind;
+    cfg.discretization = c.disc;
+    cfg.mapping.kind = c.map;
+    cfg.eigenvalues_rad_s = c.kind == EsoKind::kStatic
+                                ? ContinuousEigenvalues{-6.0, {-9.0, 3.0}, {-9.0, -3.0}}
+                                : ContinuousEigenvalues{-5.0, -8.0, {-12.0, 4.0}, {-12.0, -4.0}};
+    const Eso eso(model, cfg);
+    const int n = model.n();
+    int k = 0;
+    for (double T : testing::LogSweep(1e-4, 1.0, 21)) {
+      ++k;
+      EsoGains g;
+      eso.ComputeGains(T, 0, &g);
+      ASSERT_TRUE(g.ok);
+      DiscreteModel dm;
+      Discretize(model, T, c.disc, &dm);
+      EsoState s;
+      s.x = VecX(n);
+      for (int i = 0; i < n; ++i) s.x(i) = std::sin(1.0 + k + 3.0 * i) * (i == 2 ? 40.0 : 3.0);
+      s.e = 0.7 * std::cos(2.0 * k);
+      s.p = c.kind == EsoKind::kDynamic ? 0.3 * std::sin(5.0 * k) : 0.0;
+      const VecX du = dm.Gamma * VecU::Constant(1, 12.5);
+      VecX xf;
+      ASSERT_TRUE(eso.Filter(dm, g, s, &xf)) << c.name << " T=" << T;
+      VecX open = dm.Phi * xf + du;
+      EsoState next = s;
+      eso.Propagate(dm, g, du, &next);
+      // Entries of order 1 and m/T^2: compare each in the scaled coordinates.
+      const VecX S = model.scaling(T);
+      const VecX d = (open - next.x).cwiseQuotient(S);
+      const VecX ref = next.x.cwiseQuotient(S);
+      EXPECT_LT(d.cwiseAbs().maxCoeff(), 1e-12 * (1.0 + ref.cwiseAbs().maxCoeff()))
+          << c.name << " T=" << T;
+      // No pending innovation: nothing to fold in.
+      s.e = 0.0;
+      s.p = 0.0;
+      ASSERT_TRUE(eso.Filter(dm, g, s, &xf));
+      EXPECT_EQ(xf, s.x);
+    }
+  }
+}
+
+// Phi singular (an Euler I + A T of a generic model with an eigenvalue -1/T): no M, refused.
+TEST(EsoFilter, RefusesASingularPhi) {
+  Eigen::MatrixXd A(2, 2), B(2, 1), C(1, 2), G = Eigen::MatrixXd::Identity(2, 2);
+  A << -10.0, 1.0, 0.0, 0.0;
+  B << 1.0, 0.0;
+  C << 1.0, 0.0;
+  const EmbeddedModel model = EmbeddedModel::FromMatrices(A, B, C, G, C, 1);
+  EsoConfig cfg;
+  cfg.discretization = Discretization::kEuler;
+  cfg.eigenvalues_rad_s = {-2.0, -3.0};
+  const Eso eso(model, cfg);
+  EsoGains g;
+  eso.ComputeGains(0.1, 0, &g);
+  ASSERT_TRUE(g.ok);
+  DiscreteModel dm;
+  Discretize(model, 0.1, Discretization::kEuler, &dm);
+  EsoState s;
+  s.x = VecX::Constant(2, 1.0);
+  s.e = 0.5;
+  VecX x = VecX::Constant(2, 7.0);
+  EXPECT_FALSE(eso.Filter(dm, g, s, &x));
+  EXPECT_EQ(x, VecX::Constant(2, 7.0));
+  Discretize(model, 0.05, Discretization::kEuler, &dm);  // I + A T regular again
+  eso.ComputeGains(0.05, 0, &g);
+  EXPECT_TRUE(eso.Filter(dm, g, s, &x));
+}
 
 // Eq. 27 as corrected in architecture.md: with Euler, the normalised gains satisfy
 // beta = c3, l0 = c2, l1 = c0 / beta, m0 = c1 - beta l0 - l1, and the physical gains are

@@ -61,6 +61,14 @@ class Eso {
   /// du is the (already integrated) command contribution over the interval.
   void Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du, EsoState* s) const;
 
+  /// A posteriori (filtered) estimate at the stamp of `s`, which uses the pending innovation:
+  /// x+ = x + M e + Mp p with Phi [M Mp] = [L Lp] for the gains `g` of an interval T (dm and
+  /// g for that T). Then Phi x+ + du is exactly what Propagate(dm, g, du) gives for x, so
+  /// propagating x+ open loop over T reproduces the predictor-form step. Solved in the
+  /// model's scaled coordinates. Returns false (x untouched) if Phi is numerically singular
+  /// (possible only for an Euler Phi = I + A T of a generic model). No heap allocation.
+  bool Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s, VecX* x) const;
+
   /// Closed-loop error matrix of one interval in the observer's own coordinates (x, p):
   /// what Propagate does to the error when the measurement is exact. For reports and tests.
   MatX ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const;
