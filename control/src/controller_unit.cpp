@@ -29,6 +29,7 @@ void Counters::ForEach(const std::function<void(const char*, std::uint64_t)>& f)
   f("saturated", saturated);
   f("confirms_unknown", confirms_unknown);
   f("echo_replays", echo_replays);
+  f("filter_fallbacks", filter_fallbacks);
 }
 
 namespace {
@@ -309,8 +310,47 @@ VecX ControllerUnit::estimate() const {
   return history_.back().state.x;
 }
 
+bool ControllerUnit::FilteredEstimate(VecX* x) const {
+  if (history_.empty()) return false;
+  const HistoryEntry& h = history_.back();
+  if (h.state.e == 0.0 && h.state.p == 0.0) {
+    *x = h.state.x;  // nothing pending (e.g. the initialisation)
+    return true;
+  }
+  // M for the newest interval T_i: the observer's own rate, known at the stamp, and the one
+  // whose gains the next step reuses when the rate is steady (then x+ propagated to the next
+  // stamp is exactly the next a priori estimate). The hold is a command-side interval.
+  if (!(h.T_s > 0.0) || history_.size() < 2) return false;
+  const int row = h.state.e_channel_row;
+  const EsoGains* g = eso_cache_.Find(h.T_s, row);
+  EsoGains local;
+  if (g == nullptr) {
+    eso_.ComputeGains(h.T_s, row, &local);
+    g = &local;
+  }
+  if (!g->ok) return false;
+  const std::int64_t T_us = h.t_us - history_[history_.size() - 2].t_us;
+  return eso_.Filter(Discrete(T_us, config_.eso.discretization), *g, h.state, x);
+}
+
+VecX ControllerUnit::filtered_estimate() const {
+  VecX x = estimate();
+  FilteredEstimate(&x);
+  return x;
+}
+
+bool ControllerUnit::CommandEstimateAt(VecX* x) const {
+  *x = estimate();
+  return config_.estimate_for_command != CommandEstimate::kFiltered || FilteredEstimate(x);
+}
+
 VecX ControllerUnit::PredictTo(std::int64_t t_us) const {
-  const VecX x = estimate();
+  VecX x;
+  CommandEstimateAt(&x);
+  return PropagateTo(x, t_us);
+}
+
+VecX ControllerUnit::PropagateTo(const VecX& x, std::int64_t t_us) const {
   if (history_.empty() || t_us <= history_.back().t_us) return x;
   // Prediction is always exact (ZOH): it is model propagation, not the observer.
   const std::int64_t t0 = history_.back().t_us;
@@ -368,7 +408,9 @@ CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
     return out;
   }
   counters_.control_clamped += g.clamped > 0 ? 1 : 0;
-  out.x_pred = config_.predict_to_apply ? PredictTo(req.t_apply_us) : estimate();
+  VecX x0;
+  if (!CommandEstimateAt(&x0)) ++counters_.filter_fallbacks;
+  out.x_pred = config_.predict_to_apply ? PropagateTo(x0, req.t_apply_us) : x0;
   const auto& model = config_.model;
   // The reference drives the first two controllable states as position and rate.
   auto law_at = [&](std::int64_t t, const ControlGains& gains, const VecX& x, VecU* u,

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "test_util.h"
@@ -191,6 +192,101 @@ TEST(Prediction, PredictsThroughTheCommandHistory) {
   EXPECT_NEAR(x(1), p.v, 1e-12);
 }
 
+// A closed-loop history with jittered stamps and commands, for the estimate-choice tests.
+void Drive(ControllerUnit* unit, int steps, double last_y) {
+  TruePlant plant;
+  plant.d = 3.0;
+  std::int64_t t = 1'000'000;
+  std::uint64_t seq = 0;
+  for (int k = 0; k < steps; ++k) {
+    const std::int64_t T_us = 40'000 + ((k * 7919) % 21 - 10) * 1'000;
+    const double y = k + 1 == steps ? last_y : plant.p + 0.01 * std::sin(3.0 * k);
+    ASSERT_EQ(unit->Feed(Meas(t, y)).status, Status::kOk);
+    if (k == 1) unit->SetTarget(t, 2.0, TargetMode::kPosition);
+    if (k + 1 == steps) return;
+    const CommandOut out = unit->CommandAt(t + 20'000, 0.04, ++seq);
+    ASSERT_EQ(out.status, Status::kOk);
+    plant.Advance(static_cast<double>(T_us) * 1e-6, out.u(0));
+    t += T_us;
+  }
+}
+
+// The filtered estimate predicted over the newest interval T_i through the commands is the
+// next a priori estimate when the next sample comes T_i later (whatever it measures).
+TEST(FilteredEstimate, PredictedOverTiIsTheNextAPrioriEstimate) {
+  for (EsoKind kind : {EsoKind::kStatic, EsoKind::kDynamic}) {
+    ControllerConfig cfg = MassConfig(kind, Discretization::kZoh, EigenMapping::kExact);
+    ControllerUnit unit(cfg);
+    Drive(&unit, 60, 0.5);
+    const CommandOut c = unit.CommandAt(unit.last_stamp_us() + 20'000, 0.04, 999);
+    ASSERT_EQ(c.status, Status::kOk);
+    const VecX xf = unit.filtered_estimate();
+    EXPECT_NE(xf, unit.estimate());
+    const std::int64_t T_us = std::llround(unit.last_interval_s() * 1e6);
+    const std::int64_t t_next = unit.last_stamp_us() + T_us;
+    const VecX predicted = unit.PredictTo(t_next);
+    ASSERT_EQ(unit.Feed(Meas(t_next, -3.0)).status, Status::kOk);
+    const VecX next = unit.estimate();
+    EXPECT_LT((predicted - next).cwiseAbs().maxCoeff(), 1e-12 * next.cwiseAbs().maxCoeff())
+        << static_cast<int>(kind) << "\n" << predicted.transpose() << "\n" << next.transpose();
+    EXPECT_EQ(unit.counters().filter_fallbacks, 0u);
+  }
+}
+
+// Issue 10 item 5's harness: identical histories but for the newest sample (0 m or 5 m). The
+// paper's predictor form gives the same command (the sample counts one step later), the
+// filtered estimate does not.
+TEST(FilteredEstimate, TheNewestSampleMovesTheCommand) {
+  for (EsoKind kind : {EsoKind::kStatic, EsoKind::kDynamic}) {
+    for (Discretization disc : {Discretization::kZoh, Discretization::kEuler}) {
+      for (CommandEstimate est : {CommandEstimate::kFiltered, CommandEstimate::kPredictor}) {
+        ControllerConfig cfg = MassConfig(kind, disc, EigenMapping::kExact);
+        cfg.estimate_for_command = est;
+        ControllerUnit a(cfg), b(cfg);
+        Drive(&a, 40, 0.0);
+        Drive(&b, 40, 5.0);
+        const std::int64_t t = a.last_stamp_us() + 20'000;
+        const CommandOut ca = a.CommandAt(t, 0.04, 1000), cb = b.CommandAt(t, 0.04, 1000);
+        ASSERT_EQ(ca.status, Status::kOk);
+        ASSERT_EQ(cb.status, Status::kOk);
+        EXPECT_EQ(a.estimate(), b.estimate());  // the a priori estimates agree
+        if (est == CommandEstimate::kPredictor) {
+          EXPECT_EQ(ca.u, cb.u);
+        } else {
+          // 5 m more measured: the estimate moves towards it and the command pushes back.
+          // The dynamic ESO injects e into rate and disturbance only (eqs. 22-25), so its x+
+          // carries the sample in the rate (and moves the position at t_i back by T_i times
+          // that: the position at t_i + T_i is the predictor's).
+          const int i = kind == EsoKind::kStatic ? 0 : 1;
+          EXPECT_GT(b.filtered_estimate()(i), a.filtered_estimate()(i) + 0.5);
+          EXPECT_LT(cb.u(0), ca.u(0) - 1.0) << ca.u(0) << " " << cb.u(0);
+        }
+      }
+    }
+  }
+}
+
+// Phi singular for the filtered estimate (Euler I + A T with an eigenvalue -1/T at T = 0.1 s):
+// the a priori estimate is used and counted.
+TEST(FilteredEstimate, SingularPhiFallsBackToTheAPrioriEstimate) {
+  Eigen::MatrixXd A(2, 2), B(2, 1), C(1, 2), G = Eigen::MatrixXd::Identity(2, 2);
+  A << -10.0, 1.0, 0.0, 0.0;
+  B << 1.0, 0.0;
+  C << 1.0, 0.0;
+  ControllerConfig cfg;
+  cfg.model = EmbeddedModel::FromMatrices(A, B, C, G, C, 1);
+  cfg.eso.discretization = Discretization::kEuler;
+  cfg.eso.eigenvalues_rad_s = {-2.0, -3.0};
+  cfg.law.eigenvalues_rad_s = {-1.0};
+  ControllerUnit unit(cfg);
+  unit.Feed(Meas(0, 0.0));
+  unit.Feed(Meas(100'000, 1.0));
+  ASSERT_EQ(unit.Feed(Meas(200'000, 2.0)).status, Status::kOk);
+  EXPECT_EQ(unit.filtered_estimate(), unit.estimate());
+  ASSERT_EQ(unit.CommandAt(200'000, 0.1, 1).status, Status::kOk);
+  EXPECT_EQ(unit.counters().filter_fallbacks, 1u);
+}
+
 // Bad inputs: status with the reason, the right counter, state untouched; the next good
 // measurement is handled exactly as if the bad one never came (twin comparison).
 TEST(BadInput, RejectedWithReasonAndNoStateChange) {
@@ -293,7 +389,7 @@ TEST(Counters, ForEachNamesEveryCounter) {
     EXPECT_NE(std::string(name), "");
     ++n;
   });
-  EXPECT_EQ(n, 18);
+  EXPECT_EQ(n, 19);
 }
 
 }  // namespace

@@ -14,6 +14,16 @@
 
 namespace aemc::control {
 
+/// Which estimate at the newest stamp the command is computed from.
+enum class CommandEstimate : std::uint8_t {
+  /// A posteriori: the newest measurement's innovation folded in (ControllerUnit::
+  /// filtered_estimate()), so a new sample moves the very next command.
+  kFiltered,
+  /// A priori, the paper's predictor form (eqs. 12, 22-25): the newest measurement counts
+  /// only from the next ESO step, one sample later.
+  kPredictor,
+};
+
 /// Everything that defines a unit. Set-up only: validated by the constructor.
 struct ControllerConfig {
   EmbeddedModel model = MakeMassModel(50.0);
@@ -28,6 +38,8 @@ struct ControllerConfig {
   /// Predict the estimate from the measurement stamp to the command's apply time through the
   /// commands already sent (architecture.md section 4). Off = async-emc-nocomp.
   bool predict_to_apply = true;
+  /// Estimate the command starts from (JSON "estimate_for_command": "filtered" | "predictor").
+  CommandEstimate estimate_for_command = CommandEstimate::kFiltered;
   /// After this many consecutive too-old or too-long-interval rejections the unit concludes
   /// the plant clock was reset and re-initialises from the next measurement (0 = never).
   int resync_after_rejects = 5;
@@ -56,6 +68,7 @@ struct Counters {
   std::uint64_t saturated = 0;
   std::uint64_t confirms_unknown = 0;    ///< echo of a command not in the history
   std::uint64_t echo_replays = 0;        ///< ESO replays after an echo corrected the inputs
+  std::uint64_t filter_fallbacks = 0;    ///< filtered command estimate undefined, a priori used
 
   /// Calls f(name, value) for every counter (stable snake_case names).
   void ForEach(const std::function<void(const char*, std::uint64_t)>& f) const;
@@ -150,9 +163,17 @@ class ControllerUnit {
   bool initialized() const { return !history_.empty(); }
   /// Stamp of the newest measurement (plant clock).
   std::int64_t last_stamp_us() const { return history_.empty() ? 0 : history_.back().t_us; }
-  /// Estimate at the newest stamp (controllable states then disturbance states).
+  /// Estimate at the newest stamp (controllable states then disturbance states), a priori:
+  /// the ESO's predictor-form state, which has not used the newest measurement yet (its
+  /// innovation is pending for the next step).
   VecX estimate() const;
-  /// Estimate propagated open loop through the command history to t_us.
+  /// A posteriori estimate at the newest stamp, x+ = x + M e (+ Mp p for the dynamic ESO)
+  /// with Phi(T_i) M = L(T_i), T_i the newest interval (see eso.h, Eso::Filter): propagating
+  /// it over T_i reproduces the next predictor step. estimate() where that is undefined
+  /// (single measurement: equal anyway; failed placement; Phi singular).
+  VecX filtered_estimate() const;
+  /// The estimate the commands use (config estimate_for_command) propagated open loop
+  /// through the command history to t_us.
   VecX PredictTo(std::int64_t t_us) const;
   double last_interval_s() const { return last_T_s_; }
   /// Current discrete eigenvalues lambda = 1 + gamma of the ESO and of A_c - B_c K.
@@ -235,6 +256,12 @@ class ControllerUnit {
   // Command contribution over [ta, tb], consistent with the ESO's discretisation.
   void InputResponse(std::int64_t ta_us, std::int64_t tb_us, Discretization method,
                      VecX* du) const;
+  // filtered_estimate() into *x; false (x untouched) if it is undefined.
+  bool FilteredEstimate(VecX* x) const;
+  // The estimate for commands; false if the filtered one was asked for but undefined.
+  bool CommandEstimateAt(VecX* x) const;
+  // x at the newest stamp propagated open loop through the command history to t_us.
+  VecX PropagateTo(const VecX& x, std::int64_t t_us) const;
   // Recomputes every history entry stamped after t_us.
   void ReplayFrom(std::int64_t t_us);
 
