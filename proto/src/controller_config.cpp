@@ -277,6 +277,10 @@ control::ControllerConfig ParseControllerConfig(const json& j, const std::string
   c.history_capacity = static_cast<std::size_t>(f.Integer("history_capacity", 64, 2, 4096));
   c.command_capacity = static_cast<std::size_t>(f.Integer("command_capacity", 256, 2, 4096));
   c.predict_to_apply = f.Boolean("predict_to_apply", true);
+  c.estimate_for_command =
+      f.String("estimate_for_command", "filtered", {"filtered", "predictor"}) == "predictor"
+          ? control::CommandEstimate::kPredictor
+          : control::CommandEstimate::kFiltered;
   c.resync_after_rejects = static_cast<int>(f.Integer("resync_after_rejects", 5, 0, 1000000));
   f.RejectUnknown();
   try {

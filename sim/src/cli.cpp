@@ -19,11 +19,17 @@ struct Overrides {
   double control_bw = -1, observer_bw = -1;
   double uplink_delay_s = -1, downlink_delay_s = -1, loss = -1, burst_loss = -1,
          burst_length = 4.0, jitter_s = -1;
+  std::string estimate_for_command;  // empty: the scenario's
 };
 
 void Apply(const Overrides& o, Scenario* s) {
   if (o.control_bw > 0) s->design.control_bandwidth_rad_s = o.control_bw;
   if (o.observer_bw > 0) s->design.observer_bandwidth_rad_s = o.observer_bw;
+  if (!o.estimate_for_command.empty()) {
+    s->design.estimate_for_command = o.estimate_for_command == "predictor"
+                                         ? control::CommandEstimate::kPredictor
+                                         : control::CommandEstimate::kFiltered;
+  }
   if (o.uplink_delay_s >= 0) s->uplink.delay_s = o.uplink_delay_s;
   if (o.downlink_delay_s >= 0) s->downlink.delay_s = o.downlink_delay_s;
   if (o.loss >= 0) {
@@ -83,6 +89,9 @@ int SimMain(const std::vector<std::string>& args, std::ostream& out, std::ostrea
   app.add_option("--observer-bandwidth", o.observer_bw,
                  "every controller's observer bandwidth [rad/s] (overrides the design)")
       ->check(CLI::PositiveNumber);
+  app.add_option("--estimate-for-command", o.estimate_for_command,
+                 "filtered | predictor: the EMC variants' command estimate (overrides the design)")
+      ->check(CLI::IsMember({"filtered", "predictor"}));
   app.add_option("--uplink-delay", o.uplink_delay_s, "constant uplink delay [s]")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--downlink-delay", o.downlink_delay_s, "constant downlink delay [s]")

@@ -35,6 +35,11 @@ TEST(ControllerConfig, ParsesAFullDeclaration) {
   EXPECT_EQ(c.law.u_max(0), 500.0);
   EXPECT_EQ(c.reference.a_max, 0.5);
   EXPECT_EQ(c.eso.discretization, control::Discretization::kZoh);  // default
+  EXPECT_EQ(c.estimate_for_command, control::CommandEstimate::kFiltered);  // default
+  json j = Valid();
+  j["estimate_for_command"] = "predictor";
+  EXPECT_EQ(ParseControllerConfig(j, "p").estimate_for_command,
+            control::CommandEstimate::kPredictor);
 }
 
 TEST(ControllerConfig, BadFieldsAreNamedWithTheirValue) {
@@ -45,6 +50,12 @@ TEST(ControllerConfig, BadFieldsAreNamedWithTheirValue) {
   j = Valid();
   j["eso"]["kind"] = "magic";
   EXPECT_NE(Error(j).find("eso.kind: must be one of \"static\", \"dynamic\" (got \"magic\")"),
+            std::string::npos)
+      << Error(j);
+  j = Valid();
+  j["estimate_for_command"] = "smoothed";
+  EXPECT_NE(Error(j).find("plants[0].controller.estimate_for_command: must be one of "
+                          "\"filtered\", \"predictor\" (got \"smoothed\")"),
             std::string::npos)
       << Error(j);
   j = Valid();

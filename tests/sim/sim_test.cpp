@@ -145,6 +145,16 @@ TEST(Sim, BadFlagsAndConfigsNameTheField) {
                 .find("scenario.design.control_bandwidth_rad_s"),
             std::string::npos)
       << err;
+  EXPECT_NE(bad("\"eso\": \"static\"",
+                "\"eso\": \"static\", \"estimate_for_command\": \"late\"")
+                .find("scenario.design.estimate_for_command: must be one of \"filtered\", "
+                      "\"predictor\" (got \"late\")"),
+            std::string::npos)
+      << err;
+  EXPECT_EQ(RunCli({"--config", kConfigDir + "/cil.json", "--estimate-for-command", "late"},
+                   &out, &err),
+            2);
+  EXPECT_NE(err.find("--estimate-for-command"), std::string::npos) << err;
 }
 
 }  // namespace

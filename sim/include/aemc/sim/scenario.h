@@ -27,6 +27,8 @@ struct Design {
   control::EsoKind eso = control::EsoKind::kStatic;
   control::Discretization discretization = control::Discretization::kZoh;
   control::EigenMapping mapping = control::EigenMapping::kExact;
+  /// EMC variants: command from the filtered estimate, or the paper's predictor form.
+  control::CommandEstimate estimate_for_command = control::CommandEstimate::kFiltered;
   double gamma_max = 1.0;
   double u_max = 1e300;              ///< |u| limit [N or N m]
   double nominal_period_s = 0.04;    ///< what fixed-rate controllers assume (T_con)
