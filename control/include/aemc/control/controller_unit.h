@@ -207,9 +207,11 @@ class ControllerUnit {
     int used = 0, next = 0;
     mutable int last = 0;
     const V* Find(double t, int k) const {
-      for (int n = 0, i = (last + 1) % N; n < used; ++n, i = (i + 1) % N) {
+      // Over the used entries only (modulo used): modulo N, a cache not yet full skipped the
+      // ones before `last` and missed entries it held.
+      for (int n = 0, i = used > 0 ? (last + 1) % used : 0; n < used; ++n, i = (i + 1) % used) {
         const auto j = static_cast<std::size_t>(i);
-        if (i < used && T[j] == t && key[j] == k) {
+        if (T[j] == t && key[j] == k) {
           last = i;
           return &value[j];
         }
