@@ -322,7 +322,10 @@ bool ControllerUnit::FilteredEstimate(VecX* x) const {
   // stamp is exactly the next a priori estimate). The hold is a command-side interval.
   if (!(h.T_s > 0.0) || history_.size() < 2) return false;
   const int row = h.state.e_channel_row;
-  const EsoGains* g = eso_cache_.Find(h.T_s, row);
+  // Usually the gains of the newest step itself (same T_i, one sensor channel).
+  const EsoGains* g = eso_gains_.T_s == h.T_s && eso_gains_row_ == row
+                          ? &eso_gains_
+                          : eso_cache_.Find(h.T_s, row);
   EsoGains local;
   if (g == nullptr) {
     eso_.ComputeGains(h.T_s, row, &local);

@@ -5,6 +5,8 @@
 
 #include <Eigen/LU>
 
+#include <algorithm>
+#include <cmath>
 #include <sstream>
 #include <stdexcept>
 
@@ -68,16 +70,37 @@ void Eso::Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du,
 
 bool Eso::Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s,
                  VecX* x) const {
-  // Phi w = L e + Lp p in x = S x_tilde, where Phi_tilde = S^-1 Phi S does not depend on T
-  // for the integrator chains (well conditioned at any T).
-  const VecX S = model_.scaling(g.T_s);
-  const VecX z = (g.L * s.e + g.Lp * s.p).cwiseQuotient(S);
-  const MatX Pt = S.cwiseInverse().asDiagonal() * dm.Phi * S.asDiagonal();
-  const Eigen::FullPivLU<MatX> lu(Pt);
-  const double big = lu.maxPivot();
-  const double small = lu.matrixLU().diagonal().cwiseAbs().minCoeff();
-  if (!(big > 0.0) || !(small > 1e-12 * big)) return false;
-  const VecX w = S.cwiseProduct(VecX(lu.solve(z)));
+  const int n = model_.n();
+  VecX z = g.L * s.e;
+  if (config_.kind == EsoKind::kDynamic) z += g.Lp * s.p;
+  VecX w(n);
+  bool upper = true;
+  for (int j = 0; j < n - 1 && upper; ++j) {
+    for (int i = j + 1; i < n; ++i) upper = upper && dm.Phi(i, j) == 0.0;
+  }
+  if (upper) {
+    // Upper triangular (every integrator chain, ZOH and Euler: unit diagonal): back
+    // substitution, backward stable without scaling or pivoting.
+    for (int i = n - 1; i >= 0; --i) {
+      const double d = dm.Phi(i, i);
+      double r = z(i), row_max = std::abs(d);
+      for (int j = i + 1; j < n; ++j) {
+        r -= dm.Phi(i, j) * w(j);
+        row_max = std::max(row_max, std::abs(dm.Phi(i, j)));
+      }
+      if (!(std::abs(d) > 1e-12 * row_max)) return false;
+      w(i) = r / d;
+    }
+  } else {
+    // General Phi: solve Phi_tilde w_tilde = z_tilde in x = S x_tilde, Phi_tilde = S^-1 Phi S.
+    const VecX S = model_.scaling(g.T_s);
+    const MatX Pt = S.cwiseInverse().asDiagonal() * dm.Phi * S.asDiagonal();
+    const Eigen::FullPivLU<MatX> lu(Pt);
+    const double big = lu.maxPivot();
+    const double small = lu.matrixLU().diagonal().cwiseAbs().minCoeff();
+    if (!(big > 0.0) || !(small > 1e-12 * big)) return false;
+    w = S.cwiseProduct(VecX(lu.solve(VecX(z.cwiseQuotient(S)))));
+  }
   if (!w.allFinite()) return false;
   *x = s.x + w;
   return true;

@@ -134,7 +134,15 @@ INSTANTIATE_TEST_SUITE_P(
 // decades and arbitrary states.
 TEST_P(EsoProperty, FilteredEstimatePropagatesToThePredictorStep) {
   const Case c = GetParam();
-  for (const EmbeddedModel& model : {MakeMassModel(50.0), MakeRotaryModel(0.01)}) {
+  // A generic model with a full (not triangular) Phi: the LU path.
+  Eigen::MatrixXd A(3, 3), B(3, 1), C(1, 3);
+  A << 0.0, 1.0, 0.0, -0.5, -0.5, 1.0, 0.0, 0.0, 0.0;  // complex modes: I + A T regular
+  B << 0.0, 1.0, 0.0;
+  C << 1.0, 0.0, 0.0;
+  const EmbeddedModel generic =
+      EmbeddedModel::FromMatrices(A, B, C, Eigen::MatrixXd::Identity(3, 3), C, 2);
+  for (const EmbeddedModel& model : {MakeMassModel(50.0), MakeRotaryModel(0.01), generic}) {
+    if (c.kind == EsoKind::kDynamic && !model.chain3) continue;
     EsoConfig cfg;
     cfg.kind = c.kind;
     cfg.discretization = c.disc;

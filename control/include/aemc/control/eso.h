@@ -64,9 +64,10 @@ class Eso {
   /// A posteriori (filtered) estimate at the stamp of `s`, which uses the pending innovation:
   /// x+ = x + M e + Mp p with Phi [M Mp] = [L Lp] for the gains `g` of an interval T (dm and
   /// g for that T). Then Phi x+ + du is exactly what Propagate(dm, g, du) gives for x, so
-  /// propagating x+ open loop over T reproduces the predictor-form step. Solved in the
-  /// model's scaled coordinates. Returns false (x untouched) if Phi is numerically singular
-  /// (possible only for an Euler Phi = I + A T of a generic model). No heap allocation.
+  /// propagating x+ open loop over T reproduces the predictor-form step. Back substitution
+  /// for an upper-triangular Phi (the integrator chains), else full-pivot LU in the model's
+  /// scaled coordinates. Returns false (x untouched) if Phi is numerically singular (possible
+  /// only for an Euler Phi = I + A T of a generic model). No heap allocation.
   bool Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s, VecX* x) const;
 
   /// Closed-loop error matrix of one interval in the observer's own coordinates (x, p):
