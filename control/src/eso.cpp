@@ -23,9 +23,54 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
   }
   s_.resize(order_);
   for (int k = 0; k < order_; ++k) s_(k) = config.eigenvalues_rad_s[static_cast<size_t>(k)];
+  const double tc = config.gain_interval_max_s;
+  if (!(std::isfinite(tc) && tc >= 0.0)) {
+    std::ostringstream os;
+    os << "eso.gain_interval_max_s = " << tc << ": must be finite and >= 0 (0 = off)";
+    throw std::invalid_argument(os.str());
+  }
+  if (tc > 0.0) {
+    DiscreteModel dc;
+    Discretize(model_, tc, config_.discretization, &dc);
+    for (int r = 0; r < model_.ny; ++r) {
+      EsoGains g;
+      PlaceGains(tc, r, &g);
+      MatX m = MatX::Zero(n, 2);
+      EsoState unit_e, unit_p;
+      unit_e.x = unit_p.x = VecX::Zero(n);
+      unit_e.e = 1.0;
+      unit_p.p = config.kind == EsoKind::kDynamic ? 1.0 : 0.0;
+      VecX col;
+      if (g.ok && Filter(dc, g, unit_e, &col)) {
+        m.col(0) = col;
+        if (Filter(dc, g, unit_p, &col)) m.col(1) = col;
+        else g.ok = false;
+      } else {
+        g.ok = false;
+      }
+      cap_gains_.push_back(g);
+      cap_m_.push_back(m);
+    }
+  }
 }
 
 void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
+  const double tc = config_.gain_interval_max_s;
+  if (tc > 0.0 && T_s > tc) {
+    // Loss-aware: the correction of T_c, then open-loop prediction over T.
+    const auto r = static_cast<std::size_t>(c_row);
+    *g = cap_gains_[r];
+    g->T_s = T_s;
+    DiscreteModel dm;
+    Discretize(model_, T_s, config_.discretization, &dm);
+    g->L = dm.Phi * cap_m_[r].col(0);
+    g->Lp = dm.Phi * cap_m_[r].col(1);
+    return;
+  }
+  PlaceGains(T_s, c_row, g);
+}
+
+void Eso::PlaceGains(double T_s, int c_row, EsoGains* g) const {
   const int n = model_.n();
   g->T_s = T_s;
   g->clamped = MapEigenvalues(s_, T_s, config_.mapping, &g->gamma);

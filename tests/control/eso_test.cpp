@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 #include "test_util.h"
 
@@ -183,6 +185,63 @@ TEST_P(EsoProperty, FilteredEstimatePropagatesToThePredictorStep) {
       ASSERT_TRUE(eso.Filter(dm, g, s, &xf));
       EXPECT_EQ(xf, s.x);
     }
+  }
+}
+
+// Loss-aware gains: up to T_c the placed gains; beyond, the correction of T_c followed by
+// open-loop prediction, i.e. the filtered estimate of T_c propagated over T.
+TEST(EsoLossAware, LongIntervalsGetTheCorrectionOfTcThenPrediction) {
+  for (EsoKind kind : {EsoKind::kStatic, EsoKind::kDynamic}) {
+    for (Discretization disc : {Discretization::kZoh, Discretization::kEuler}) {
+      const EmbeddedModel model = MakeMassModel(50.0);
+      EsoConfig cfg;
+      cfg.kind = kind;
+      cfg.discretization = disc;
+      cfg.eigenvalues_rad_s = kind == EsoKind::kStatic ? ContinuousEigenvalues{-1.0, -1.0, -1.0}
+                                                       : ContinuousEigenvalues{-1.0, -1.0, -1.0, -1.0};
+      const Eso plain(model, cfg);
+      cfg.gain_interval_max_s = 0.06;
+      const Eso capped(model, cfg);
+      EsoGains a, b, c;
+      plain.ComputeGains(0.05, 0, &a);
+      capped.ComputeGains(0.05, 0, &b);
+      EXPECT_EQ(a.L, b.L);  // at or below T_c: the paper's gains
+      EXPECT_EQ(a.Lp, b.Lp);
+      plain.ComputeGains(0.06, 0, &c);
+      capped.ComputeGains(0.2, 0, &b);
+      ASSERT_TRUE(b.ok);
+      EXPECT_EQ(b.T_s, 0.2);
+      EXPECT_EQ(b.beta, c.beta);
+      // State with a pending innovation: over T = 0.2 s the capped step is x+(T_c) predicted.
+      DiscreteModel dc, dt;
+      Discretize(model, 0.06, disc, &dc);
+      Discretize(model, 0.2, disc, &dt);
+      EsoState s;
+      s.x = VecX::Zero(3);
+      s.x << 1.0, -0.5, 4.0;
+      s.e = 0.8;
+      s.p = kind == EsoKind::kDynamic ? -0.3 : 0.0;
+      VecX xf;
+      ASSERT_TRUE(plain.Filter(dc, c, s, &xf));
+      EsoState next = s;
+      capped.Propagate(dt, b, VecX::Zero(3), &next);
+      const VecX want = dt.Phi * xf;
+      EXPECT_LT((next.x - want).cwiseAbs().maxCoeff(), 1e-12 * want.cwiseAbs().maxCoeff());
+      // Smaller per-sample correction than the paper's gains for 0.2 s.
+      plain.ComputeGains(0.2, 0, &a);
+      EXPECT_LT(std::abs(b.L(kind == EsoKind::kStatic ? 0 : 1)),
+                std::abs(a.L(kind == EsoKind::kStatic ? 0 : 1)));
+    }
+  }
+  EsoConfig bad;
+  bad.eigenvalues_rad_s = {-1.0, -1.0, -1.0};
+  bad.gain_interval_max_s = -0.1;
+  try {
+    Eso e(MakeMassModel(50.0), bad);
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("eso.gain_interval_max_s = -0.1"), std::string::npos)
+        << e.what();
   }
 }
 

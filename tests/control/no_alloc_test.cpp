@@ -33,12 +33,13 @@ void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 namespace aemc::control {
 namespace {
 
-void RunLoop(EsoKind kind, Discretization disc, EigenMapping map) {
+void RunLoop(EsoKind kind, Discretization disc, EigenMapping map, double gain_cap_s = 0.0) {
   ControllerConfig c;
   c.model = MakeMassModel(50.0);
   c.eso.kind = kind;
   c.eso.discretization = disc;
   c.eso.mapping.kind = map;
+  c.eso.gain_interval_max_s = gain_cap_s;
   c.eso.eigenvalues_rad_s = kind == EsoKind::kStatic
                                 ? ContinuousEigenvalues{-4.0, -5.0, -6.0}
                                 : ContinuousEigenvalues{-3.0, -4.0, -5.0, -6.0};
@@ -164,6 +165,11 @@ TEST(NoAlloc, FullHistoryEchoHorizonAndReplay) {
 TEST(NoAlloc, StaticZoh) { RunLoop(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact); }
 TEST(NoAlloc, DynamicEuler) {
   RunLoop(EsoKind::kDynamic, Discretization::kEuler, EigenMapping::kEulerComplementary);
+}
+// Loss-aware gains: the steady-state intervals 33-54 ms straddle the 42 ms cap.
+TEST(NoAlloc, LossAwareGains) {
+  RunLoop(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact, 0.042);
+  RunLoop(EsoKind::kDynamic, Discretization::kEuler, EigenMapping::kEulerComplementary, 0.042);
 }
 
 }  // namespace

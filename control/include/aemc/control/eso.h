@@ -2,6 +2,8 @@
 // (eqs. 13, 22-27), gains recomputed for every interval T_i.
 #pragma once
 
+#include <vector>
+
 #include "aemc/control/discretize.h"
 #include "aemc/control/model.h"
 #include "aemc/control/poles.h"
@@ -19,6 +21,13 @@ struct EsoConfig {
   EigenMapConfig mapping;
   /// Continuous observer eigenvalues [rad/s]: n of them (static), n + 1 (dynamic).
   ContinuousEigenvalues eigenvalues_rad_s;
+  /// Loss-aware gains (0 = off, the paper: gains placed for every T). An interval T longer
+  /// than this (lost samples) gets the correction designed for this interval T_c followed by
+  /// open-loop prediction over T: L(T) = Phi(T) M(T_c), Lp(T) = Phi(T) Mp(T_c), beta(T_c),
+  /// with Phi(T_c) M(T_c) = L(T_c) (see Filter). The mapped eigenvalues then hold only up to
+  /// T_c: set it above the plant's regular sampling interval (e.g. 1.5 periods), not for
+  /// plants whose rate varies by design.
+  double gain_interval_max_s = 0.0;
 };
 
 /// Gains for one interval.
@@ -75,10 +84,16 @@ class Eso {
   MatX ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const;
 
  private:
+  // The gains placed for T (no cap).
+  void PlaceGains(double T_s, int c_row, EsoGains* g) const;
+
   EmbeddedModel model_;
   EsoConfig config_;
   CVecX s_;
   int order_ = 0;
+  // With gain_interval_max_s: per row of C, the gains for T_c and M, Mp (columns 0, 1).
+  std::vector<EsoGains> cap_gains_;
+  std::vector<MatX> cap_m_;
 };
 
 }  // namespace aemc::control
