@@ -20,11 +20,13 @@ struct Overrides {
   double uplink_delay_s = -1, downlink_delay_s = -1, loss = -1, burst_loss = -1,
          burst_length = 4.0, jitter_s = -1;
   std::string estimate_for_command;  // empty: the scenario's
+  double gain_interval_max_s = -1;
 };
 
 void Apply(const Overrides& o, Scenario* s) {
   if (o.control_bw > 0) s->design.control_bandwidth_rad_s = o.control_bw;
   if (o.observer_bw > 0) s->design.observer_bandwidth_rad_s = o.observer_bw;
+  if (o.gain_interval_max_s >= 0) s->design.gain_interval_max_s = o.gain_interval_max_s;
   if (!o.estimate_for_command.empty()) {
     s->design.estimate_for_command = o.estimate_for_command == "predictor"
                                          ? control::CommandEstimate::kPredictor
@@ -92,6 +94,10 @@ int SimMain(const std::vector<std::string>& args, std::ostream& out, std::ostrea
   app.add_option("--estimate-for-command", o.estimate_for_command,
                  "filtered | predictor: the EMC variants' command estimate (overrides the design)")
       ->check(CLI::IsMember({"filtered", "predictor"}));
+  app.add_option("--gain-interval-max", o.gain_interval_max_s,
+                 "async-emc's loss-aware ESO gains above this interval [s], 0 = off "
+                 "(overrides the design)")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--uplink-delay", o.uplink_delay_s, "constant uplink delay [s]")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--downlink-delay", o.downlink_delay_s, "constant downlink delay [s]")

@@ -53,6 +53,11 @@ TEST(ControllerConfig, BadFieldsAreNamedWithTheirValue) {
             std::string::npos)
       << Error(j);
   j = Valid();
+  j["eso"]["gain_interval_max_s"] = -1;
+  EXPECT_NE(Error(j).find("eso.gain_interval_max_s: must be in [0, 3600] (got -1)"),
+            std::string::npos)
+      << Error(j);
+  j = Valid();
   j["estimate_for_command"] = "smoothed";
   EXPECT_NE(Error(j).find("plants[0].controller.estimate_for_command: must be one of "
                           "\"filtered\", \"predictor\" (got \"smoothed\")"),

@@ -178,6 +178,8 @@ TEST(Sim, ServerConfigRunsTheSimulatedDesign) {
   EXPECT_EQ(srv.eso.discretization, sim.eso.discretization);
   EXPECT_EQ(srv.eso.mapping.kind, sim.eso.mapping.kind);
   EXPECT_EQ(srv.eso.eigenvalues_rad_s, sim.eso.eigenvalues_rad_s);
+  EXPECT_EQ(srv.eso.gain_interval_max_s, sim.eso.gain_interval_max_s);
+  EXPECT_EQ(srv.estimate_for_command, sim.estimate_for_command);
   EXPECT_EQ(srv.law.eigenvalues_rad_s, sim.law.eigenvalues_rad_s);
   EXPECT_EQ(srv.law.u_max, sim.law.u_max);
   EXPECT_EQ(srv.law.u_min, sim.law.u_min);
