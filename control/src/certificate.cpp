@@ -22,7 +22,10 @@
 //   ControlLaw::ComputeGains, u_k = -K (xh_c + Q xh_d) - M xh_d (reference zero, no
 //   saturation: the certificate is about the linear loop). The unit predicts the estimate to
 //   the apply time (predict_to_apply); with a frozen interval and zero delay the apply time
-//   is the stamp, where the prediction is the estimate itself, so the command uses xh_k.
+//   is the stamp, where the prediction is the estimate itself, so the command uses xh_k, or
+//   with estimate_for_command = filtered (the default) the a posteriori estimate
+//   xh_k + M e_k + Mp p_k, Phi_e (M, Mp) = (L, Lp), which Eso::Filter computes (the unit
+//   falls back to xh_k where Phi_e is singular, and so does the certificate).
 //   A command delay (apply margin, link delay) or periodic execution is not modelled.
 //
 // The joint state z = (x_c, xh, p) then evolves as z_{k+1} = (I + N_cl) z_k with
@@ -138,6 +141,22 @@ FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const Control
   // For a ZOH observer the x -> eps block is exactly zero (the same discretisation computed
   // twice), the loop is block triangular (separation), and each block's eigenvalues are
   // computed alone: a joint cluster near 0 or 1 is more sensitive than either block's.
+  // The command's dependence on (eps, p): u = -K x + Ku_eps eps + Ku_p p. Predictor form:
+  // Ku_eps = Kx, Ku_p = 0. Filtered: e = c eps, so u = -Kx (xh + M c eps + Mp p) gives
+  // Ku_eps = Kx (I - M c), Ku_p = -Kx Mp.
+  Eigen::RowVectorXd Ku_eps = Kx;
+  double Ku_p = 0.0;
+  if (config.estimate_for_command == CommandEstimate::kFiltered) {
+    EsoState unit_e, unit_p;
+    unit_e.x = unit_p.x = VecX::Zero(n);
+    unit_e.e = 1.0;
+    unit_p.p = o > n ? 1.0 : 0.0;
+    VecX M, Mp;
+    if (eso.Filter(obs, eg, unit_e, &M) && eso.Filter(obs, eg, unit_p, &Mp)) {
+      Ku_eps = Kx - (Kx * Eigen::VectorXd(M)) * c;
+      Ku_p = -(Kx * Eigen::VectorXd(Mp))(0);
+    }
+  }
   const int dim = nc + o;
   Eigen::MatrixXd E = Eigen::MatrixXd::Zero(n, nc);
   E.topRows(nc).setIdentity();
@@ -146,11 +165,12 @@ FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const Control
   const Eigen::MatrixXd Nc = plant.N.topLeftCorner(nc, nc);
   const Eigen::MatrixXd Ne = obs.N;
   N.topLeftCorner(nc, nc) = Nc - Gc * kg.K;
-  N.block(0, nc, nc, n) = Gc * Kx;
+  N.block(0, nc, nc, n) = Gc * Ku_eps;
   N.block(nc, 0, n, nc) = E * Nc - Ne * E - dG * kg.K;
-  N.block(nc, nc, n, n) = Ne - L * c + dG * Kx;
+  N.block(nc, nc, n, n) = Ne - L * c + dG * Ku_eps;
   if (o > n) {
-    N.block(nc, nc + n, n, 1) = -Eigen::VectorXd(eg.Lp);
+    N.block(0, nc + n, nc, 1) = Gc * Ku_p;
+    N.block(nc, nc + n, n, 1) = -Eigen::VectorXd(eg.Lp) + dG * Ku_p;
     N.block(nc + n, nc, 1, n) = c;
     N(nc + n, nc + n) = -eg.beta;
   }

@@ -3,7 +3,10 @@
 
 #include "small_kernels.h"
 
+#include <Eigen/LU>
+
 #include <algorithm>
+#include <cmath>
 #include <sstream>
 #include <stdexcept>
 
@@ -34,6 +37,35 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
     throw std::invalid_argument("eso: the model's (A, C) is not observable: state " +
                                 std::to_string(unseen) +
                                 " is seen by no row of C, directly or through A");
+  }
+  const double tc = config.gain_interval_max_s;
+  if (!(std::isfinite(tc) && tc >= 0.0)) {
+    std::ostringstream os;
+    os << "eso.gain_interval_max_s = " << tc << ": must be finite and >= 0 (0 = off)";
+    throw std::invalid_argument(os.str());
+  }
+  if (tc > 0.0) {
+    DiscreteModel dc;
+    Discretize(model_, tc, config_.discretization, &dc);
+    for (int r = 0; r < model_.ny; ++r) {
+      EsoGains g;
+      PlaceGains(tc, r, &g);
+      MatX m = MatX::Zero(n, 2);
+      EsoState unit_e, unit_p;
+      unit_e.x = unit_p.x = VecX::Zero(n);
+      unit_e.e = 1.0;
+      unit_p.p = config.kind == EsoKind::kDynamic ? 1.0 : 0.0;
+      VecX col;
+      if (g.ok && Filter(dc, g, unit_e, &col)) {
+        m.col(0) = col;
+        if (Filter(dc, g, unit_p, &col)) m.col(1) = col;
+        else g.ok = false;
+      } else {
+        g.ok = false;
+      }
+      cap_gains_.push_back(g);
+      cap_m_.push_back(m);
+    }
   }
   if (config.kind == EsoKind::kDynamic) return;
   // The static ESO places with one row at a time: some row must make the pair numerically
@@ -66,6 +98,22 @@ VecX Eso::ScalingAt(double T_s, int row) const {
 }
 
 void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
+  const double tc = config_.gain_interval_max_s;
+  if (tc > 0.0 && T_s > tc) {
+    // Loss-aware: the correction of T_c, then open-loop prediction over T.
+    const auto r = static_cast<std::size_t>(c_row);
+    *g = cap_gains_[r];
+    g->T_s = T_s;
+    DiscreteModel dm;
+    Discretize(model_, T_s, config_.discretization, &dm);
+    g->L = dm.Phi * cap_m_[r].col(0);
+    g->Lp = dm.Phi * cap_m_[r].col(1);
+    return;
+  }
+  PlaceGains(T_s, c_row, g);
+}
+
+void Eso::PlaceGains(double T_s, int c_row, EsoGains* g) const {
   const int n = model_.n();
   g->T_s = T_s;
   g->clamped = MapEigenvalues(s_, T_s, config_.mapping, &g->gamma);
@@ -114,6 +162,44 @@ void Eso::Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du,
   internal::MulVec(dm.Phi, &s->x);
   s->x += du + g.L * s->e + g.Lp * s->p;
   if (config_.kind == EsoKind::kDynamic) s->p = (1.0 - g.beta) * s->p + s->e;
+}
+
+bool Eso::Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s,
+                 VecX* x) const {
+  const int n = model_.n();
+  VecX z = g.L * s.e;
+  if (config_.kind == EsoKind::kDynamic) z += g.Lp * s.p;
+  VecX w(n);
+  bool upper = true;
+  for (int j = 0; j < n - 1 && upper; ++j) {
+    for (int i = j + 1; i < n; ++i) upper = upper && dm.Phi(i, j) == 0.0;
+  }
+  if (upper) {
+    // Upper triangular (every integrator chain, ZOH and Euler: unit diagonal): back
+    // substitution, backward stable without scaling or pivoting.
+    for (int i = n - 1; i >= 0; --i) {
+      const double d = dm.Phi(i, i);
+      double r = z(i), row_max = std::abs(d);
+      for (int j = i + 1; j < n; ++j) {
+        r -= dm.Phi(i, j) * w(j);
+        row_max = std::max(row_max, std::abs(dm.Phi(i, j)));
+      }
+      if (!(std::abs(d) > 1e-12 * row_max)) return false;
+      w(i) = r / d;
+    }
+  } else {
+    // General Phi: solve Phi_tilde w_tilde = z_tilde in x = S x_tilde, Phi_tilde = S^-1 Phi S.
+    const VecX S = model_.scaling(g.T_s);
+    const MatX Pt = S.cwiseInverse().asDiagonal() * dm.Phi * S.asDiagonal();
+    const Eigen::FullPivLU<MatX> lu(Pt);
+    const double big = lu.maxPivot();
+    const double small = lu.matrixLU().diagonal().cwiseAbs().minCoeff();
+    if (!(big > 0.0) || !(small > 1e-12 * big)) return false;
+    w = S.cwiseProduct(VecX(lu.solve(VecX(z.cwiseQuotient(S)))));
+  }
+  if (!w.allFinite()) return false;
+  *x = s.x + w;
+  return true;
 }
 
 MatX Eso::ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const {

@@ -189,9 +189,16 @@ TEST(Certificate, RadiusIsTheUnitsClosedLoopGrowth) {
 }
 
 // Issue 10 item 4, from its independent review: the paper's forward-Euler rotary design has
-// spectral radius 1.12 at T = 30 ms and 1.96 at 50 ms, and the certificate refuses it.
+// spectral radius 1.12 at T = 30 ms and 1.96 at 50 ms, and the certificate refuses it. The
+// review ran the paper's predictor form (commands from the a priori estimate); with the
+// filtered estimate (the default since item 5) the same design is refused too.
 TEST(Certificate, RefusesThePaperEulerRotaryDesign) {
-  const ControllerConfig cfg = PaperEulerRotary();
+  ControllerConfig cfg = PaperEulerRotary();
+  ControllerConfig filtered = cfg;
+  filtered.estimate_for_command = CommandEstimate::kFiltered;
+  EXPECT_FALSE(CertifyDesign(filtered).certified);
+  EXPECT_FALSE(AnalyzeFrozenLoop(filtered, 0.050, 0).stable);
+  cfg.estimate_for_command = CommandEstimate::kPredictor;
   EXPECT_NEAR(AnalyzeFrozenLoop(cfg, 0.030, 0).radius, 1.12, 0.005);
   EXPECT_NEAR(AnalyzeFrozenLoop(cfg, 0.050, 0).radius, 1.96, 0.005);
   EXPECT_FALSE(AnalyzeFrozenLoop(cfg, 0.030, 0).stable);

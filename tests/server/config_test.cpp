@@ -56,7 +56,7 @@ TEST(ServerConfig, DesignCertificateRefusesAnUnstableDesign) {
   })");
   const std::string err = ErrorOf(j);
   EXPECT_NE(err.find("plants[0].controller: closed loop unstable at T = 0.03162 s (spectral "
-                     "radius 1.2"),
+                     "radius 1.3"),
             std::string::npos)
       << err;
   EXPECT_NE(err.find("or set allow_uncertified"), std::string::npos) << err;

@@ -217,6 +217,16 @@ TEST(Sim, BadFlagsAndConfigsNameTheField) {
                 .find("scenario.design.control_bandwidth_rad_s"),
             std::string::npos)
       << err;
+  EXPECT_NE(bad("\"eso\": \"static\"",
+                "\"eso\": \"static\", \"estimate_for_command\": \"late\"")
+                .find("scenario.design.estimate_for_command: must be one of \"filtered\", "
+                      "\"predictor\" (got \"late\")"),
+            std::string::npos)
+      << err;
+  EXPECT_EQ(RunCli({"--config", kConfigDir + "/cil.json", "--estimate-for-command", "late"},
+                   &out, &err),
+            2);
+  EXPECT_NE(err.find("--estimate-for-command"), std::string::npos) << err;
 }
 
 }  // namespace
@@ -240,6 +250,8 @@ TEST(Sim, ServerConfigRunsTheSimulatedDesign) {
   EXPECT_EQ(srv.eso.discretization, sim.eso.discretization);
   EXPECT_EQ(srv.eso.mapping.kind, sim.eso.mapping.kind);
   EXPECT_EQ(srv.eso.eigenvalues_rad_s, sim.eso.eigenvalues_rad_s);
+  EXPECT_EQ(srv.eso.gain_interval_max_s, sim.eso.gain_interval_max_s);
+  EXPECT_EQ(srv.estimate_for_command, sim.estimate_for_command);
   EXPECT_EQ(srv.law.eigenvalues_rad_s, sim.law.eigenvalues_rad_s);
   EXPECT_EQ(srv.law.u_max, sim.law.u_max);
   EXPECT_EQ(srv.law.u_min, sim.law.u_min);

@@ -2,6 +2,8 @@
 // (eqs. 13, 22-27), gains recomputed for every interval T_i.
 #pragma once
 
+#include <vector>
+
 #include "aemc/control/discretize.h"
 #include "aemc/control/model.h"
 #include "aemc/control/poles.h"
@@ -19,6 +21,13 @@ struct EsoConfig {
   EigenMapConfig mapping;
   /// Continuous observer eigenvalues [rad/s]: n of them (static), n + 1 (dynamic).
   ContinuousEigenvalues eigenvalues_rad_s;
+  /// Loss-aware gains (0 = off, the paper: gains placed for every T). An interval T longer
+  /// than this (lost samples) gets the correction designed for this interval T_c followed by
+  /// open-loop prediction over T: L(T) = Phi(T) M(T_c), Lp(T) = Phi(T) Mp(T_c), beta(T_c),
+  /// with Phi(T_c) M(T_c) = L(T_c) (see Filter). The mapped eigenvalues then hold only up to
+  /// T_c: set it above the plant's regular sampling interval (e.g. 1.5 periods), not for
+  /// plants whose rate varies by design.
+  double gain_interval_max_s = 0.0;
 };
 
 /// Gains for one interval.
@@ -63,6 +72,15 @@ class Eso {
   /// du is the (already integrated) command contribution over the interval.
   void Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du, EsoState* s) const;
 
+  /// A posteriori (filtered) estimate at the stamp of `s`, which uses the pending innovation:
+  /// x+ = x + M e + Mp p with Phi [M Mp] = [L Lp] for the gains `g` of an interval T (dm and
+  /// g for that T). Then Phi x+ + du is exactly what Propagate(dm, g, du) gives for x, so
+  /// propagating x+ open loop over T reproduces the predictor-form step. Back substitution
+  /// for an upper-triangular Phi (the integrator chains), else full-pivot LU in the model's
+  /// scaled coordinates. Returns false (x untouched) if Phi is numerically singular (possible
+  /// only for an Euler Phi = I + A T of a generic model). No heap allocation.
+  bool Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s, VecX* x) const;
+
   /// Closed-loop error matrix of one interval in the observer's own coordinates (x, p):
   /// what Propagate does to the error when the measurement is exact. For reports and tests.
   MatX ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const;
@@ -71,6 +89,8 @@ class Eso {
   // S(T) of the placement for sensor row `row`: the model's own (chain factories) or the
   // output scaling of that row, chosen at construction.
   VecX ScalingAt(double T_s, int row) const;
+  // The gains placed for T (no cap).
+  void PlaceGains(double T_s, int c_row, EsoGains* g) const;
 
   EmbeddedModel model_;
   EsoConfig config_;
@@ -78,6 +98,9 @@ class Eso {
   int order_ = 0;
   bool own_scaling_ = false;  // the model carries no S(T): row_scaling_ is used
   TimeScaling row_scaling_[kMaxOutputs];
+  // With gain_interval_max_s: per row of C, the gains for T_c and M, Mp (columns 0, 1).
+  std::vector<EsoGains> cap_gains_;
+  std::vector<MatX> cap_m_;
 };
 
 }  // namespace aemc::control
