@@ -44,29 +44,6 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
     os << "eso.gain_interval_max_s = " << tc << ": must be finite and >= 0 (0 = off)";
     throw std::invalid_argument(os.str());
   }
-  if (tc > 0.0) {
-    DiscreteModel dc;
-    Discretize(model_, tc, config_.discretization, &dc);
-    for (int r = 0; r < model_.ny; ++r) {
-      EsoGains g;
-      PlaceGains(tc, r, &g);
-      MatX m = MatX::Zero(n, 2);
-      EsoState unit_e, unit_p;
-      unit_e.x = unit_p.x = VecX::Zero(n);
-      unit_e.e = 1.0;
-      unit_p.p = config.kind == EsoKind::kDynamic ? 1.0 : 0.0;
-      VecX col;
-      if (g.ok && Filter(dc, g, unit_e, &col)) {
-        m.col(0) = col;
-        if (Filter(dc, g, unit_p, &col)) m.col(1) = col;
-        else g.ok = false;
-      } else {
-        g.ok = false;
-      }
-      cap_gains_.push_back(g);
-      cap_m_.push_back(m);
-    }
-  }
   if (config.kind == EsoKind::kDynamic) return;
   // The static ESO places with one row at a time: some row must make the pair numerically
   // observable (the same test as the per-interval placement).
@@ -100,23 +77,24 @@ VecX Eso::ScalingAt(double T_s, int row) const {
 void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
   const double tc = config_.gain_interval_max_s;
   if (tc > 0.0 && T_s > tc) {
-    // Loss-aware: the correction of T_c, then open-loop prediction over T.
-    const auto r = static_cast<std::size_t>(c_row);
-    *g = cap_gains_[r];
-    g->T_s = T_s;
-    DiscreteModel dm;
-    Discretize(model_, T_s, config_.discretization, &dm);
-    g->L = dm.Phi * cap_m_[r].col(0);
-    g->Lp = dm.Phi * cap_m_[r].col(1);
+    // Loss-aware: gains placed for the model over T (the gap) with the per-step eigenvalues
+    // mapped at T_c, so the sample after lost ones is corrected like a regular sample instead
+    // of being trusted for a (k+1)-period step; a frozen interval T > T_c keeps its requested
+    // eigenvalues (inside the unit circle): the design certificate still holds.
+    PlaceGainsWith(T_s, tc, c_row, g);
     return;
   }
   PlaceGains(T_s, c_row, g);
 }
 
 void Eso::PlaceGains(double T_s, int c_row, EsoGains* g) const {
+  PlaceGainsWith(T_s, T_s, c_row, g);
+}
+
+void Eso::PlaceGainsWith(double T_s, double T_map, int c_row, EsoGains* g) const {
   const int n = model_.n();
   g->T_s = T_s;
-  g->clamped = MapEigenvalues(s_, T_s, config_.mapping, &g->gamma);
+  g->clamped = MapEigenvalues(s_, T_map, config_.mapping, &g->gamma);
   g->Lp.setZero(n);
   g->beta = 0.0;
   if (config_.kind == EsoKind::kDynamic) {

@@ -188,17 +188,19 @@ TEST_P(EsoProperty, FilteredEstimatePropagatesToThePredictorStep) {
   }
 }
 
-// Loss-aware gains: up to T_c the placed gains; beyond, the correction of T_c followed by
-// open-loop prediction, i.e. the filtered estimate of T_c propagated over T.
-TEST(EsoLossAware, LongIntervalsGetTheCorrectionOfTcThenPrediction) {
+// Loss-aware gains: up to T_c the paper's gains; beyond, gains placed for T with the
+// eigenvalues mapped at T_c. Defining property (exact mapping): the error matrix over T has
+// the eigenvalues requested at T_c (exp(s T_c) for the exact mapping), not those of T; and
+// the correction is smaller than the paper's.
+TEST(EsoLossAware, LongIntervalsKeepThePerStepEigenvaluesOfTc) {
   for (EsoKind kind : {EsoKind::kStatic, EsoKind::kDynamic}) {
     for (Discretization disc : {Discretization::kZoh, Discretization::kEuler}) {
       const EmbeddedModel model = MakeMassModel(50.0);
       EsoConfig cfg;
       cfg.kind = kind;
       cfg.discretization = disc;
-      cfg.eigenvalues_rad_s = kind == EsoKind::kStatic ? ContinuousEigenvalues{-1.0, -1.0, -1.0}
-                                                       : ContinuousEigenvalues{-1.0, -1.0, -1.0, -1.0};
+      cfg.eigenvalues_rad_s = kind == EsoKind::kStatic ? ContinuousEigenvalues{-1.0, -2.0, -3.0}
+                                                       : ContinuousEigenvalues{-1.0, -2.0, -3.0, -4.0};
       const Eso plain(model, cfg);
       cfg.gain_interval_max_s = 0.06;
       const Eso capped(model, cfg);
@@ -207,30 +209,27 @@ TEST(EsoLossAware, LongIntervalsGetTheCorrectionOfTcThenPrediction) {
       capped.ComputeGains(0.05, 0, &b);
       EXPECT_EQ(a.L, b.L);  // at or below T_c: the paper's gains
       EXPECT_EQ(a.Lp, b.Lp);
-      plain.ComputeGains(0.06, 0, &c);
-      capped.ComputeGains(0.2, 0, &b);
-      ASSERT_TRUE(b.ok);
-      EXPECT_EQ(b.T_s, 0.2);
-      EXPECT_EQ(b.beta, c.beta);
-      // State with a pending innovation: over T = 0.2 s the capped step is x+(T_c) predicted.
-      DiscreteModel dc, dt;
-      Discretize(model, 0.06, disc, &dc);
-      Discretize(model, 0.2, disc, &dt);
-      EsoState s;
-      s.x = VecX::Zero(3);
-      s.x << 1.0, -0.5, 4.0;
-      s.e = 0.8;
-      s.p = kind == EsoKind::kDynamic ? -0.3 : 0.0;
-      VecX xf;
-      ASSERT_TRUE(plain.Filter(dc, c, s, &xf));
-      EsoState next = s;
-      capped.Propagate(dt, b, VecX::Zero(3), &next);
-      const VecX want = dt.Phi * xf;
-      EXPECT_LT((next.x - want).cwiseAbs().maxCoeff(), 1e-12 * want.cwiseAbs().maxCoeff());
-      // Smaller per-sample correction than the paper's gains for 0.2 s.
-      plain.ComputeGains(0.2, 0, &a);
-      EXPECT_LT(std::abs(b.L(kind == EsoKind::kStatic ? 0 : 1)),
-                std::abs(a.L(kind == EsoKind::kStatic ? 0 : 1)));
+      for (const double T : {0.2, 1.0, 5.0}) {
+        capped.ComputeGains(T, 0, &b);
+        ASSERT_TRUE(b.ok) << T;
+        EXPECT_EQ(b.T_s, T);
+        DiscreteModel dm;
+        Discretize(model, T, disc, &dm);
+        // The eigenvalues the paper's design requests at T_c (its mapping of s at T_c).
+        EsoGains at_tc;
+        plain.ComputeGains(0.06, 0, &at_tc);
+        const CVecX got = Eigenvalues(capped.ErrorMatrix(dm, b, 0));
+        for (Eigen::Index k = 0; k < at_tc.gamma.size(); ++k) {
+          const std::complex<double> want = 1.0 + at_tc.gamma(k);
+          double best = 1e300;
+          for (Eigen::Index i = 0; i < got.size(); ++i) best = std::min(best, std::abs(got(i) - want));
+          EXPECT_LT(best, 1e-6) << "T = " << T << " s, lambda = " << want;
+        }
+        // Smaller per-sample correction than the paper's gains for T.
+        plain.ComputeGains(T, 0, &c);
+        const int k = kind == EsoKind::kStatic ? 0 : 1;
+        EXPECT_LT(std::abs(b.L(k)), std::abs(c.L(k))) << T;
+      }
     }
   }
   EsoConfig bad;

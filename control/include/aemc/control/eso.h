@@ -21,12 +21,15 @@ struct EsoConfig {
   EigenMapConfig mapping;
   /// Continuous observer eigenvalues [rad/s]: n of them (static), n + 1 (dynamic).
   ContinuousEigenvalues eigenvalues_rad_s;
-  /// Loss-aware gains (0 = off, the paper: gains placed for every T). An interval T longer
-  /// than this (lost samples) gets the correction designed for this interval T_c followed by
-  /// open-loop prediction over T: L(T) = Phi(T) M(T_c), Lp(T) = Phi(T) Mp(T_c), beta(T_c),
-  /// with Phi(T_c) M(T_c) = L(T_c) (see Filter). The mapped eigenvalues then hold only up to
-  /// T_c: set it above the plant's regular sampling interval (e.g. 1.5 periods), not for
-  /// plants whose rate varies by design.
+  /// Loss-aware gains (0 = off, the paper: eigenvalues mapped at every T). An interval T
+  /// longer than this (lost samples) gets gains placed for the model over T with the per-step
+  /// eigenvalues mapped at T_c (lambda = exp(s T_c) for the exact mapping) instead of at T:
+  /// the sample after a burst of losses is corrected as much as a regular sample, not trusted
+  /// for the whole gap (lambda -> 0, near deadbeat, its noise weighted several times). The
+  /// error dynamics over a long interval still have the requested (T_c) eigenvalues, so a
+  /// frozen long interval stays stable (the design certificate holds). Set it above the
+  /// plant's regular sampling interval (e.g. 1.5 periods), not for plants whose rate varies by
+  /// design.
   double gain_interval_max_s = 0.0;
 };
 
@@ -91,6 +94,8 @@ class Eso {
   VecX ScalingAt(double T_s, int row) const;
   // The gains placed for T (no cap).
   void PlaceGains(double T_s, int c_row, EsoGains* g) const;
+  // The gains placed for T with the eigenvalues mapped at T_map (T_map = T: the paper's).
+  void PlaceGainsWith(double T_s, double T_map, int c_row, EsoGains* g) const;
 
   EmbeddedModel model_;
   EsoConfig config_;
@@ -98,9 +103,6 @@ class Eso {
   int order_ = 0;
   bool own_scaling_ = false;  // the model carries no S(T): row_scaling_ is used
   TimeScaling row_scaling_[kMaxOutputs];
-  // With gain_interval_max_s: per row of C, the gains for T_c and M, Mp (columns 0, 1).
-  std::vector<EsoGains> cap_gains_;
-  std::vector<MatX> cap_m_;
 };
 
 }  // namespace aemc::control
