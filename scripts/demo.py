@@ -31,7 +31,6 @@ def main():
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     case = "rotary" if a.rotary else "cil"
-    plant_id = "rot1" if a.rotary else "cil1"
     server_cfg = os.path.join(ROOT, "config", "server-rotary.json" if a.rotary else "server.json")
     plant_cfg = os.path.join(ROOT, "config", "plant-rotary.json" if a.rotary else "plant-cil.json")
     with open(server_cfg) as f:
