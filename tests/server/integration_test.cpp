@@ -537,7 +537,10 @@ TEST(ServerIntegration, TlsAndCredentials) {
   nlohmann::json untrusted = j;
   untrusted["broker"]["tls"] = nlohmann::json::object();  // system CAs: the test CA is unknown
   EXPECT_FALSE(connects(untrusted, seconds(3)));
-  EXPECT_NE(error.find("certificate verify failed"), std::string::npos) << error;
+  EXPECT_NE(error.find("TLS connection: check broker.uri's host against the broker certificate, "
+                       "and broker.tls.ca_file"),
+            std::string::npos)
+      << error;
   // The certificate names 127.0.0.1 only: "localhost" does not match it.
   nlohmann::json wrong_host = j;
   wrong_host["broker"]["uri"] = "ssl://localhost:" + std::to_string(broker.port());

@@ -181,9 +181,9 @@ constexpr std::uint64_t kCountMask = 0xffffffffULL;
 
 // What an operator needs from a failed connect: who refused and why, with the config fields to
 // look at. MQTT 5 refusals (CONNACK reason >= 0x80) arrive as the token's return code or its
-// reason code depending on the path; TLS failures carry OpenSSL's own text (tls_error).
-std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptions& o,
-                                   const std::string& tls_error) {
+// reason code depending on the path. Paho reports a TLS failure only as "TCP/TLS connect
+// failure", so the hint names the usual causes.
+std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptions& o) {
   int reason = 0;
   for (const int c : {e.get_return_code(), e.get_reason_code()}) {
     if (c >= 0x80 && c <= 0xFF) reason = c;
@@ -215,14 +215,7 @@ std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptio
     return s;
   }
   s = e.what();
-  if (!tls_error.empty()) {
-    s += "; TLS: " + tls_error;
-    if (tls_error.find("verify") != std::string::npos ||
-        tls_error.find("certificate") != std::string::npos) {
-      s += " (the broker's certificate did not verify against broker.tls.ca_file, or its name "
-           "does not match the host in broker.uri)";
-    }
-  } else if (o.tls) {
+  if (o.tls) {
     s += " (TLS connection: check broker.uri's host against the broker certificate, and "
          "broker.tls.ca_file)";
   }
@@ -431,14 +424,10 @@ class PahoTransport final : public Transport {
     }
     if (options_.tls) {
       ::mqtt::ssl_options ssl;
-      // OpenSSL's reason for a failed handshake (certificate verify failed, host mismatch).
-      ssl.set_error_handler([this](const std::string& msg) {
-        std::lock_guard<std::mutex> lock(error_mu_);
-        tls_error_ = msg;
-        while (!tls_error_.empty() && (tls_error_.back() == '\n' || tls_error_.back() == '\r')) {
-          tls_error_.pop_back();
-        }
-      });
+      // No ssl.set_error_handler(): Paho C++ 1.2.0 hands Paho C a pointer to the ssl_options
+      // inside the by-value connect() argument as the callback's context, which is gone when
+      // the handshake fails (AddressSanitizer: stack-use-after-scope). Without OpenSSL's text
+      // the failure names both possible causes.
       if (!options_.tls->ca_file.empty()) ssl.set_trust_store(options_.tls->ca_file);
       if (!options_.tls->cert_file.empty()) ssl.set_key_store(options_.tls->cert_file);
       if (!options_.tls->key_file.empty()) ssl.set_private_key(options_.tls->key_file);
@@ -466,8 +455,7 @@ class PahoTransport final : public Transport {
         std::string why;
         {
           std::lock_guard<std::mutex> lock(error_mu_);
-          why = DescribeConnectFailure(e, options_, tls_error_);
-          tls_error_.clear();
+          why = DescribeConnectFailure(e, options_);
           last_error_ = why;
         }
         if (on_connection_ && !stopping_.load()) on_connection_(false, why);
@@ -554,8 +542,7 @@ class PahoTransport final : public Transport {
   }
 
   const ClientOptions options_;
-  mutable std::mutex error_mu_;  // tls_error_, last_error_
-  std::string tls_error_;
+  mutable std::mutex error_mu_;  // last_error_
   std::string last_error_;
   // The listeners outlive the client: pending tokens refer to them.
   PublishListener publish_listener_;
