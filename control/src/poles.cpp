@@ -161,7 +161,11 @@ int OutputScaling(const MatX& A, const MatYX& C, TimeScaling* s) {
   return Levels(A.transpose(), MatX(C.transpose()), s, -1);
 }
 
-double PlacementPivotRatio(const MatX& N, const VecX& b) {
+namespace {
+// Factorises the controllability (Krylov) matrix W = [b, N b, ..., N^(n-1) b] into *lu and
+// returns its pivot ratio as the conditioning measure (FullPivLU::rcond() allocates a heap
+// matrix), 0 if W is singular.
+double FactorKrylov(const MatX& N, const VecX& b, Eigen::FullPivLU<MatX>* lu) {
   const Eigen::Index n = N.rows();
   MatX W(n, n);
   VecX col = b;
@@ -169,24 +173,21 @@ double PlacementPivotRatio(const MatX& N, const VecX& b) {
     W.col(j) = col;
     col = N * col;
   }
-  Eigen::FullPivLU<MatX> lu(W);
-  // FullPivLU::rcond() allocates a heap matrix: the pivot ratio instead.
-  return lu.isInvertible() ? lu.matrixLU().diagonal().cwiseAbs().minCoeff() / lu.maxPivot()
-                           : 0.0;
+  lu->compute(W);
+  return lu->isInvertible() ? lu->matrixLU().diagonal().cwiseAbs().minCoeff() / lu->maxPivot()
+                            : 0.0;
+}
+}  // namespace
+
+double PlacementPivotRatio(const MatX& N, const VecX& b) {
+  Eigen::FullPivLU<MatX> lu(N.rows(), N.cols());
+  return FactorKrylov(N, b, &lu);
 }
 
 bool PlaceStateFeedback(const MatX& N, const VecX& b, const CVecX& gamma, RowVecX* K) {
   const Eigen::Index n = N.rows();
-  MatX W(n, n);
-  VecX col = b;
-  for (Eigen::Index j = 0; j < n; ++j) {
-    W.col(j) = col;
-    col = N * col;
-  }
-  Eigen::FullPivLU<MatX> lu(W);
-  // Pivot ratio as the conditioning test (FullPivLU::rcond() allocates a heap matrix).
-  const double pivot_ratio = lu.matrixLU().diagonal().cwiseAbs().minCoeff() / lu.maxPivot();
-  if (!lu.isInvertible() || !(pivot_ratio > kMinPivotRatio)) return false;
+  Eigen::FullPivLU<MatX> lu(n, n);
+  if (!(FactorKrylov(N, b, &lu) > kMinPivotRatio)) return false;
   // e_n^T W^{-1}: solve W^T r = e_n.
   VecX en = VecX::Zero(n);
   en(n - 1) = 1.0;
