@@ -58,8 +58,7 @@ void ServerLoop::ResetForRestart() {
   delay_.Reset();
   if (unwrapper_) unwrapper_->Reset();
   shift_us_ = 0;
-  uplink_next_ = uplink_count_ = 0;
-  uplink_min_ = INT64_MAX;
+  ResetUplink();
   run_ = RestartRun{};
   pending_step_ = PendingStep{};
   first_stamps_.fill(INT64_MIN);
@@ -102,6 +101,11 @@ std::int64_t ServerLoop::ClockStep(std::uint64_t seq, std::int64_t t_us,
   // Absorbed it must still be the newest sample (a delay that dropped after a gap is not a
   // step of the clock).
   return t_us - step > unit_.last_stamp_us() ? step : 0;
+}
+
+void ServerLoop::ResetUplink() {
+  uplink_next_ = uplink_count_ = 0;
+  uplink_min_ = INT64_MAX;
 }
 
 void ServerLoop::AddUplink(std::int64_t lag_us) {
@@ -221,7 +225,7 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
     shift_us_ = shift;
     ++counters_.clock_steps;
     delay_.ClockStepped(next_seq_);
-    uplink_next_ = uplink_count_ = 0;
+    ResetUplink();
   }
   if (!unwrapper_) AddUplink(recv_us - r.t_us);
   window_.Insert(m.seq, r.t_us);

@@ -162,6 +162,7 @@ class ServerLoop {
   // A forward plant clock step shown by sample (t_us, recv_us): its size, else 0.
   std::int64_t ClockStep(std::uint64_t seq, std::int64_t t_us, std::int64_t recv_us) const;
   void AddUplink(std::int64_t lag_us);
+  void ResetUplink();
 
   LoopConfig config_;
   control::ControllerUnit unit_;
