@@ -11,6 +11,8 @@
 #include "test_util.h"
 
 namespace aemc::control {
+
+using testing::Meas;
 namespace {
 
 using testing::EigenSetDistance;
@@ -60,13 +62,6 @@ std::vector<std::int64_t> GridUs() {
     if (out.empty() || us != out.back()) out.push_back(us);
   }
   return out;
-}
-
-MeasurementIn Meas(std::int64_t t_us, double y) {
-  MeasurementIn m;
-  m.t_us = t_us;
-  m.y = VecY::Constant(1, y);
-  return m;
 }
 
 TEST(CertificateGrid, LogGridWithBothEnds) {

@@ -11,6 +11,8 @@
 #include "test_util.h"
 
 namespace aemc::control {
+
+using testing::Meas;
 namespace {
 
 ControllerConfig MassConfig(EsoKind kind, Discretization disc, EigenMapping map) {
@@ -39,13 +41,6 @@ struct TruePlant {
     v += a * T;
   }
 };
-
-MeasurementIn Meas(std::int64_t t_us, double y) {
-  MeasurementIn m;
-  m.t_us = t_us;
-  m.y = VecY::Constant(1, y);
-  return m;
-}
 
 struct ConvCase {
   const char* name;

@@ -16,6 +16,8 @@
 #include "test_util.h"
 
 namespace aemc::control {
+
+using testing::Meas;
 namespace {
 
 using testing::ToC;
@@ -298,13 +300,6 @@ ControllerConfig OscillatorConfig() {
   return c;
 }
 
-MeasurementIn At(std::int64_t t_us, double y) {
-  MeasurementIn m;
-  m.t_us = t_us;
-  m.y = VecY::Constant(1, y);
-  return m;
-}
-
 TEST(GenericModel, FirstEverPlacementFailureLeavesNoEmptyGainsInUse) {
   const ControllerConfig cfg = OscillatorConfig();
   {
@@ -316,7 +311,7 @@ TEST(GenericModel, FirstEverPlacementFailureLeavesNoEmptyGainsInUse) {
     ASSERT_FALSE(k.ok);
   }
   ControllerUnit u(cfg);
-  ASSERT_EQ(u.Feed(At(0, 0.01)).status, Status::kOk);
+  ASSERT_EQ(u.Feed(Meas(0, 0.01)).status, Status::kOk);
   const VecX x0 = u.estimate();
   // The command before any control gains exist: a status, counted, nothing recorded.
   const CommandOut c0 = u.CommandAt(0, 1.0, 1);
@@ -324,16 +319,16 @@ TEST(GenericModel, FirstEverPlacementFailureLeavesNoEmptyGainsInUse) {
   EXPECT_EQ(u.counters().placement_failures, 1u);
   EXPECT_EQ(u.counters().commands, 0u);
   // The first ESO step would have no gains: the measurement is refused, state untouched.
-  const FeedResult r = u.Feed(At(1000000, 0.01));
+  const FeedResult r = u.Feed(Meas(1000000, 0.01));
   EXPECT_EQ(r.status, Status::kNoGains);
   EXPECT_EQ(u.counters().rejected_no_gains, 1u);
   EXPECT_EQ(u.counters().accepted, 1u);
   EXPECT_EQ(u.last_stamp_us(), 0);
   EXPECT_EQ(u.estimate(), x0);
   // A placeable interval is accepted; afterwards a failing one keeps those gains.
-  ASSERT_EQ(u.Feed(At(1000, 0.01)).status, Status::kOk);
+  ASSERT_EQ(u.Feed(Meas(1000, 0.01)).status, Status::kOk);
   EXPECT_TRUE(u.estimate().allFinite());
-  ASSERT_EQ(u.Feed(At(1001000, 0.01)).status, Status::kOk);
+  ASSERT_EQ(u.Feed(Meas(1001000, 0.01)).status, Status::kOk);
   EXPECT_EQ(u.counters().placement_failures, 2u);  // the command's and this step's
   EXPECT_TRUE(u.estimate().allFinite());
   const CommandOut c1 = u.CommandAt(1001000, 0.001, 2);

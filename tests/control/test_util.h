@@ -7,9 +7,18 @@
 #include <complex>
 #include <vector>
 
+#include "aemc/control/controller_unit.h"
 #include "aemc/control/types.h"
 
 namespace aemc::control::testing {
+
+/// A one-output measurement y at t_us (channel 0).
+inline MeasurementIn Meas(std::int64_t t_us, double y) {
+  MeasurementIn m;
+  m.t_us = t_us;
+  m.y = VecY::Constant(1, y);
+  return m;
+}
 
 /// Matches each expected eigenvalue to the nearest unused actual one and returns the largest
 /// distance (order-independent set comparison).

@@ -21,6 +21,18 @@ using testing::ClosedLoop;
 using testing::MassLoopConfig;
 using testing::PositionTarget;
 
+// Runs the loop from from_us to end_us in 10 ms steps; returns the step in which the last
+// command expired at the plant (0 if none did).
+std::int64_t RunToLastExpiry(ClosedLoop* l, std::int64_t from_us, std::int64_t end_us) {
+  std::int64_t last_us = 0;
+  for (std::int64_t t = from_us + 10'000; t <= end_us; t += 10'000) {
+    const std::uint64_t before = l->station.counters().expired;
+    l->RunUntil(t);
+    if (l->station.counters().expired != before) last_us = t;
+  }
+  return last_us;
+}
+
 // Apply time of each command seq (0 = on arrival).
 std::map<std::uint64_t, std::int64_t> ApplyTimes(const ClosedLoop& l) {
   std::map<std::uint64_t, std::int64_t> out;
@@ -116,13 +128,7 @@ TEST(Evidence, PlantClockStepIsAbsorbedAndCommandsAreBackOnTimeWithinASecond) {
     if (r.accepted()) longest_interval = std::max(longest_interval, a.server.unit().last_interval_s());
   };
   a.station.StepClock(3'000'000);
-  // The last command to expire at the plant, in 10 ms steps.
-  std::int64_t last_expiry_us = 0;
-  for (std::int64_t t = 20'010'000; t <= 60'000'000; t += 10'000) {
-    const std::uint64_t before = a.station.counters().expired;
-    a.RunUntil(t);
-    if (a.station.counters().expired != before) last_expiry_us = t;
-  }
+  const std::int64_t last_expiry_us = RunToLastExpiry(&a, 20'000'000, 60'000'000);
   std::printf("clock step +3 s at 20 s: %llu commands expired, the last at %.2f s\n",
               static_cast<unsigned long long>(a.station.counters().expired),
               static_cast<double>(last_expiry_us) * 1e-6);
@@ -151,12 +157,7 @@ TEST(Evidence, CommandsNotAppliedAreNoticedAndTheDelayIsRelearnedFromProbes) {
   a.downlink_us += 1'000'000;
   // Detection: stale_after (0.4 s) after the first overdue apply time, seen one uplink later;
   // the first on-arrival command then reaches the plant 1.43 s after it is sent.
-  std::int64_t last_expiry_us = 0;
-  for (std::int64_t t = 20'010'000; t <= 60'000'000; t += 10'000) {
-    const std::uint64_t before = a.station.counters().expired;
-    a.RunUntil(t);
-    if (a.station.counters().expired != before) last_expiry_us = t;
-  }
+  const std::int64_t last_expiry_us = RunToLastExpiry(&a, 20'000'000, 60'000'000);
   std::printf("downlink +1 s at 20 s: %llu commands expired, the last at %.2f s\n",
               static_cast<unsigned long long>(a.station.counters().expired),
               static_cast<double>(last_expiry_us) * 1e-6);

@@ -237,6 +237,16 @@ namespace {
 
 // The e2e bound is derived from the simulator, so the daemon must run the simulator's design:
 // config/server.json's cil1 controller and server settings equal what config/cil.json derives.
+// The fields a server plant config and a simulator scenario must agree on for the observer.
+void ExpectSameModelAndObserver(const control::ControllerConfig& srv,
+                                const control::ControllerConfig& sim) {
+  EXPECT_EQ(srv.model.B(1, 0), sim.model.B(1, 0));
+  EXPECT_EQ(srv.eso.kind, sim.eso.kind);
+  EXPECT_EQ(srv.eso.discretization, sim.eso.discretization);
+  EXPECT_EQ(srv.eso.mapping.kind, sim.eso.mapping.kind);
+  EXPECT_EQ(srv.eso.eigenvalues_rad_s, sim.eso.eigenvalues_rad_s);
+}
+
 TEST(Sim, ServerConfigRunsTheSimulatedDesign) {
   const Scenario s = Load("cil.json");
   const control::ControllerConfig sim = EmcConfig(s);
@@ -245,11 +255,7 @@ TEST(Sim, ServerConfigRunsTheSimulatedDesign) {
   ASSERT_EQ(plant.at("id"), "cil1");
   const control::ControllerConfig srv =
       proto::ParseControllerConfig(plant.at("controller"), "server.plants[0].controller");
-  EXPECT_EQ(srv.model.B(1, 0), sim.model.B(1, 0));
-  EXPECT_EQ(srv.eso.kind, sim.eso.kind);
-  EXPECT_EQ(srv.eso.discretization, sim.eso.discretization);
-  EXPECT_EQ(srv.eso.mapping.kind, sim.eso.mapping.kind);
-  EXPECT_EQ(srv.eso.eigenvalues_rad_s, sim.eso.eigenvalues_rad_s);
+  ExpectSameModelAndObserver(srv, sim);
   EXPECT_EQ(srv.eso.gain_interval_max_s, sim.eso.gain_interval_max_s);
   EXPECT_EQ(srv.estimate_for_command, sim.estimate_for_command);
   EXPECT_EQ(srv.law.eigenvalues_rad_s, sim.law.eigenvalues_rad_s);
@@ -279,11 +285,7 @@ TEST(Sim, ServerRotaryConfigRunsTheSimulatedDesign) {
   const nlohmann::json server = proto::ReadJsonFile(kConfigDir + "/server-rotary.json");
   const control::ControllerConfig srv = proto::ParseControllerConfig(
       server.at("plants").at(0).at("controller"), "server.plants[0].controller");
-  EXPECT_EQ(srv.model.B(1, 0), sim.model.B(1, 0));
-  EXPECT_EQ(srv.eso.kind, sim.eso.kind);
-  EXPECT_EQ(srv.eso.discretization, sim.eso.discretization);
-  EXPECT_EQ(srv.eso.mapping.kind, sim.eso.mapping.kind);
-  EXPECT_EQ(srv.eso.eigenvalues_rad_s, sim.eso.eigenvalues_rad_s);
+  ExpectSameModelAndObserver(srv, sim);
   EXPECT_EQ(srv.law.discretization, sim.law.discretization);
   EXPECT_EQ(srv.law.mapping.kind, sim.law.mapping.kind);
   EXPECT_EQ(srv.law.eigenvalues_rad_s, sim.law.eigenvalues_rad_s);
