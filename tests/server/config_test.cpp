@@ -98,6 +98,8 @@ TEST(ServerConfig, Defaults) {
   EXPECT_EQ(c.plants[0].command.valid_us, 1000000);
   EXPECT_EQ(c.plants[0].command.apply_margin_us, 0);
   EXPECT_EQ(c.plants[0].command.horizon_steps, 0);
+  EXPECT_EQ(c.plants[0].command.stale_after_us, 400000);  // issue 10: 0.4 s
+  EXPECT_EQ(c.plants[0].timing.clock_step_us, 250000);
   // The controller's model of the plant fallback: zeros unless configured.
   ASSERT_EQ(c.plants[0].controller.safe_command.size(), 1);
   EXPECT_EQ(c.plants[0].controller.safe_command(0), 0.0);
@@ -166,6 +168,18 @@ const ErrorCase kErrors[] = {
      "plants[0].timing.counter_bits: must be in [1, 32] (got 40)"},
     {"tick_s_in_stamp_mode", [](json& j) { j["plants"][0]["timing"]["tick_s"] = 1e-4; },
      "plants[0].timing.tick_s: only used with \"mode\": \"counter\""},
+    {"clock_step_negative", [](json& j) { j["plants"][0]["timing"]["clock_step_us"] = -1; },
+     "plants[0].timing.clock_step_us: must be in [0, 3600000000] (got -1)"},
+    {"clock_step_in_counter_mode",
+     [](json& j) {
+       j["plants"][0]["timing"] = {{"mode", "counter"}, {"clock_step_us", 250000}};
+     },
+     "plants[0].timing.clock_step_us: only used with \"mode\": \"stamp\""},
+    {"clock_step_not_integer", [](json& j) { j["plants"][0]["timing"]["clock_step_us"] = "big"; },
+     "plants[0].timing.clock_step_us"},
+    {"stale_after_too_long",
+     [](json& j) { j["plants"][0]["command"]["stale_after_us"] = 3600000001LL; },
+     "plants[0].command.stale_after_us: must be in [0, 3600000000] (got 3600000001)"},
     {"execution_mode", [](json& j) { j["plants"][0]["execution"]["mode"] = "sometimes"; },
      "plants[0].execution.mode: must be one of"},
     {"periodic_without_period", [](json& j) { j["plants"][0]["execution"]["mode"] = "periodic"; },
