@@ -170,11 +170,13 @@ ServerConfig Parse(const json& j) {
     }
     if (tls_uri && !br.tls) br.tls = TlsConfig{};  // system trust store, verification on
     br.keepalive_s = static_cast<int>(b.Integer("keepalive_s", br.keepalive_s, 1, 65535));
+    // Fractions of a second: the longest backoff bounds how long after the broker's return
+    // the loop is back (mqtt::ClientOptions).
     br.reconnect_min_s =
-        static_cast<int>(b.Integer("reconnect_min_s", br.reconnect_min_s, 1, 3600));
-    br.reconnect_max_s = static_cast<int>(
-        b.Integer("reconnect_max_s", std::max(br.reconnect_max_s, br.reconnect_min_s),
-                  br.reconnect_min_s, 3600));
+        b.Number("reconnect_min_s", br.reconnect_min_s, mqtt::kMinReconnectS, 3600.0);
+    br.reconnect_max_s =
+        b.Number("reconnect_max_s", std::max(br.reconnect_max_s, br.reconnect_min_s),
+                 br.reconnect_min_s, 3600.0);
     b.RejectUnknown();
   }
   c.workers = static_cast<int>(f.Integer("workers", c.workers, 1, 64));

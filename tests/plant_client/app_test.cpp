@@ -220,6 +220,10 @@ TEST(PlantAppConfig, ErrorsNameTheFieldAndTheValue) {
        "broker.keepalive_s: must be in [1, 65535] (got 0)"},
       {[](json& j) { j["broker"]["tls"] = json::object(); }, "broker.tls: needs an ssl://"},
       {[](json& j) { j["broker"]["extra"] = 1; }, "broker.extra: unknown field"},
+      {[](json& j) { j["broker"]["offline_buffer"] = -1; },
+       "broker.offline_buffer: must be in [0, 100000] (got -1)"},
+      {[](json& j) { j["broker"]["reconnect_min_s"] = 0.001; },
+       "broker.reconnect_min_s: must be in [0.01, 3600] (got 0.001)"},
       {[](json& j) { j.erase("plant"); }, "plant: required object is missing"},
       {[](json& j) { j["plant"]["kind"] = "tank"; },
        "plant.kind: must be one of \"mass\", \"rotary\" (got \"tank\")"},
@@ -686,16 +690,62 @@ TEST(PlantAppUplink, LossAndDuplicationHappenBeforePublishingAndAreTraced) {
   }
 }
 
-TEST(PlantAppTransport, NotConnectedDropsAreCountedAndThePlantRuns) {
-  Harness h(ParsePlantAppConfig(BaseJson()));
+// A whole run (13 samples) without a broker, `offline_buffer` measurements kept.
+Summary RunNeverConnected(std::size_t offline_buffer) {
+  json j = BaseJson();
+  j["broker"]["offline_buffer"] = offline_buffer;
+  Harness h(ParsePlantAppConfig(j));
   h.transport.set_connect_on_start(false);
   h.Start();
-  const Summary s = h.Join();
+  return h.Join();
+}
+
+TEST(PlantAppTransport, NotConnectedDropsAreCountedAndThePlantRuns) {
+  const Summary s = RunNeverConnected(0);  // nothing kept
   EXPECT_EQ(s.samples, 13u);
   EXPECT_EQ(s.published, 0u);
   EXPECT_EQ(s.uplink.dropped.at("not_connected"), 13u);
   EXPECT_EQ(s.uplink.dropped_total, 13u);
   EXPECT_EQ(s.connects, 0u);
+}
+
+// 13 samples (0.5 s at 40 ms), the broker unreachable for the first ~0.2 s: the samples of the
+// outage are kept and published once the connection is back (0.1 s later: no command comes),
+// before any newer one, so the server gets every seq once and in stamp order.
+TEST(PlantAppTransport, MeasurementsKeptWhileDisconnectedGoOutInStampOrderOnReconnect) {
+  json j = BaseJson();
+  j["broker"]["offline_flush_wait_s"] = 0.1;  // no server here to send a command
+  Harness h(ParsePlantAppConfig(j));
+  h.transport.set_connect_on_start(false);
+  h.Start();
+  std::this_thread::sleep_for(milliseconds(200));
+  h.transport.SetConnected(true);
+  const Summary s = h.Join();
+  EXPECT_EQ(s.samples, 13u);
+  EXPECT_EQ(s.published, 13u);
+  EXPECT_EQ(s.uplink.dropped_total, 0u);
+  EXPECT_GE(s.uplink.offline_buffered, 3u);
+  EXPECT_EQ(s.uplink.offline_sent, s.uplink.offline_buffered);
+  EXPECT_EQ(s.uplink.offline_at_end, 0u);
+  const auto m = Measurements(h.transport);
+  ASSERT_EQ(m.size(), 13u);
+  for (std::size_t i = 0; i < m.size(); ++i) {
+    EXPECT_EQ(m[i].first.seq, i + 1) << "published out of order";
+    if (i > 0) {
+      EXPECT_GT(m[i].first.t_us.value_or(0), m[i - 1].first.t_us.value_or(0));
+    }
+  }
+}
+
+// Never connected, 4 kept: the 9 oldest are dropped as not_connected, the 4 newest are still
+// kept when the run ends.
+TEST(PlantAppTransport, TheOfflineBufferIsBoundedAndDropsTheOldest) {
+  const Summary s = RunNeverConnected(4);
+  EXPECT_EQ(s.samples, 13u);
+  EXPECT_EQ(s.published, 0u);
+  EXPECT_EQ(s.uplink.offline_buffered, 13u);
+  EXPECT_EQ(s.uplink.dropped.at("not_connected"), 9u);
+  EXPECT_EQ(s.uplink.offline_at_end, 4u);
 }
 
 TEST(PlantAppTransport, OnlineStatusSubscriptionsAndOfflineOnStop) {

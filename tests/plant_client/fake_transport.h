@@ -74,6 +74,14 @@ class FakeTransport final : public mqtt::Transport {
 
   // ---- test side ----
   void set_connect_on_start(bool on) { connect_on_start_ = on; }
+  /// The connection comes up or goes down, as the transport's thread would report it.
+  void SetConnected(bool up) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      connected_ = up;
+    }
+    if (on_connection_) on_connection_(up, up ? "fake connect" : "fake loss");
+  }
   /// Called after each publish with the number of messages published so far.
   void set_publish_hook(std::function<void(std::size_t)> hook) {
     std::lock_guard<std::mutex> lock(mu_);

@@ -331,10 +331,22 @@ TEST(PlantAppIntegration, BrokerGoneFallbackThenReconnectAndOnlineAgain) {
         seconds(10));
     ASSERT_TRUE(online.has_value()) << "the plant did not come back online\n"
                                     << plant.process().ReadLog();
-    const auto m =
-        script.WaitFor([](const mqtt::Message& x) { return AsMeas(x).has_value(); }, seconds(5));
-    ASSERT_TRUE(m.has_value()) << "no measurements after the reconnect";
-    EXPECT_FALSE(AsMeas(*m)->applied.has_value()) << "on the safe command: no echo";
+    // The measurements of the outage were kept and come first, in seq order, some still
+    // echoing seq 1 (in force for 0.8 s); then the plant is on its safe command: no echo.
+    const auto m = script.WaitFor(
+        [](const mqtt::Message& x) {
+          auto y = AsMeas(x);
+          return y && !y->applied.has_value();
+        },
+        seconds(5));
+    ASSERT_TRUE(m.has_value()) << "no measurement on the safe command after the reconnect";
+    const std::vector<proto::Meas> after = script.Measurements();
+    ASSERT_GE(after.size(), 2u);
+    for (std::size_t i = 1; i < after.size(); ++i) {
+      EXPECT_EQ(after[i].seq, after[i - 1].seq + 1) << "a gap or a reordering at " << i;
+    }
+    EXPECT_TRUE(after.front().applied.has_value() && after.front().applied->seq == 1)
+        << "the first kept measurement was taken while seq 1 was in force";
   }
   plant.process().Signal(SIGTERM);
   const auto code = plant.process().Wait(milliseconds(5000));
@@ -347,7 +359,10 @@ TEST(PlantAppIntegration, BrokerGoneFallbackThenReconnectAndOnlineAgain) {
   EXPECT_TRUE(s["fallback"]["at_end"].get<bool>());
   EXPECT_GE(s["transport"]["connects"].get<int>(), 2);
   EXPECT_GE(s["transport"]["connection_losses"].get<int>(), 1);
-  EXPECT_GT(s["uplink"]["dropped"]["not_connected"].get<int>(), 0);
+  // 1.5 s of outage at 25 Hz, kept (up to 256) and all sent after the reconnect.
+  EXPECT_GE(s["uplink"]["offline_buffered"].get<int>(), 30);
+  EXPECT_EQ(s["uplink"]["offline_sent"], s["uplink"]["offline_buffered"]);
+  EXPECT_EQ(s["uplink"]["dropped_total"], 0);
   EXPECT_EQ(s["applied_after_validity"], 0);
   const std::string log = plant.process().ReadLog();
   EXPECT_NE(log.find("fallback: command seq 1 ran out of validity"), std::string::npos) << log;

@@ -10,6 +10,7 @@
 #include <sys/socket.h>
 #include <sys/stat.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <memory>
@@ -88,6 +89,46 @@ TEST(PahoTransport, SetsTcpNoDelayOnConnectAndReconnect) {
   ASSERT_GE(t->counters().connects, 2u) << "no reconnect";
   EXPECT_TRUE(AllNoDelay(broker.port(), 1)) << "TCP_NODELAY not set after the reconnect";
   EXPECT_EQ(t->counters().nodelay_failures, 0u);
+  t->Stop(std::nullopt, seconds(2));
+}
+
+// The broker killed and back 1.5 s later: the transport retries on its own sub-second backoff
+// (Paho's automatic reconnect counts whole seconds and doubles: its retries at 1 s and 3 s
+// after the loss would reconnect 1.5 s after the broker's return), and reports the outage to
+// the connection handler once, not once per attempt.
+TEST(PahoTransport, ReconnectsWithinItsLongestBackoffOfTheBrokersReturn) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  ClientOptions o;
+  o.uri = broker.uri();
+  o.client_id = "reconnect-fast";
+  o.reconnect_min_s = 0.05;
+  o.reconnect_max_s = 0.2;
+  auto t = MakePahoTransport(o);
+  std::atomic<int> downs{0};
+  t->SetConnectionHandler([&](bool up, const std::string&) {
+    if (!up) ++downs;
+  });
+  t->Start();
+  ASSERT_TRUE(t->WaitConnected(seconds(10)));
+  broker.Kill();
+  std::this_thread::sleep_for(milliseconds(1500));
+  EXPECT_FALSE(t->connected());
+  broker.Start();
+  const auto back = std::chrono::steady_clock::now();
+  while (t->counters().connects < 2 && std::chrono::steady_clock::now() - back < seconds(10)) {
+    std::this_thread::sleep_for(milliseconds(5));
+  }
+  const double after_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - back).count();
+  ASSERT_GE(t->counters().connects, 2u) << "no reconnect";
+  // 0.2 s of backoff plus the connect itself; 1 s leaves room for a loaded machine and is
+  // still below what whole-second retries give (1.5 s).
+  EXPECT_LT(after_s, 1.0);
+  // 1.5 s of outage at <= 0.2 s per attempt: several failed attempts, reported once (plus the
+  // loss itself).
+  EXPECT_GE(t->counters().connect_failures, 4u);
+  EXPECT_LE(downs.load(), 2);
   t->Stop(std::nullopt, seconds(2));
 }
 

@@ -141,6 +141,8 @@ const ErrorCase kErrors[] = {
        j["broker"]["reconnect_max_s"] = 2;
      },
      "broker.reconnect_max_s: must be in [4, 3600] (got 2)"},
+    {"reconnect_min_zero", [](json& j) { j["broker"]["reconnect_min_s"] = 0; },
+     "broker.reconnect_min_s: must be in [0.01, 3600] (got 0)"},
     {"keepalive_float", [](json& j) { j["broker"]["keepalive_s"] = 1.5; },
      "broker.keepalive_s: must be an integer (got 1.5)"},
     {"no_plants", [](json& j) { j["plants"] = json::array(); },
@@ -295,7 +297,7 @@ TEST(ServerConfig, ClientOptionsValidation) {
   EXPECT_NO_THROW(o.Validate());
   o.reconnect_min_s = 0;
   EXPECT_THROW(o.Validate(), std::invalid_argument);
-  o.reconnect_min_s = 1;
+  o.reconnect_min_s = 0.1;
   o.uri = "ssl://h:8883";
   EXPECT_THROW(o.Validate(), std::invalid_argument);  // TLS uri needs tls options
   o.tls = mqtt::TlsOptions{};

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <deque>
 #include <fstream>
 #include <iomanip>
 #include <limits>
@@ -188,6 +189,12 @@ struct PlantApp::Impl {
   void RejectCommand(const std::string& reason, const std::string& detail);
   void HandleDown(const DownItem& d);
   void HandleUp(const UpItem& u);
+  enum class UpResult { kSent, kKeep, kDropped };
+  // Publishes u: sent; to be kept (not connected, offline buffer on); or dropped (counted,
+  // logged).
+  UpResult PublishUp(const UpItem& u, bool from_buffer);
+  // Publishes the kept measurements in order while the transport takes them.
+  void FlushOffline();
   void HandleMassSample(std::int64_t t);
   void AdvancePlantTo(std::int64_t t);
   void ApplyBuffer(std::int64_t t);
@@ -232,6 +239,13 @@ struct PlantApp::Impl {
   std::int64_t last_t = 0;  // latest plant time handled
   std::deque<Inbound> local_in;
   MinQueue<UpItem> up_q;
+  std::deque<UpItem> offline;  // not published for want of a connection, oldest first
+  bool link_up = false;        // connected, as the inbound events tell
+  // The kept measurements go out once the server is known to listen again (a command arrived
+  // since the connect) or offline_flush_wait_s after the connect: published before the server
+  // has resubscribed, the broker would drop them.
+  bool server_heard = false;
+  Clock::time_point flush_at{};
   MinQueue<DownItem> down_q;
   std::uint64_t order = 0;
   std::int64_t next_sample_us = 0;
@@ -614,16 +628,55 @@ void PlantApp::Impl::HarvestLink(plant::Link& link, LinkSummary& s, std::ofstrea
 void PlantApp::Impl::HandleUp(const UpItem& u) {
   NoteLateness(u.t_us, "measurement publish");
   ++sum.uplink.delivered;
+  // Kept ones first, so that the server gets the samples in stamp order.
+  if (!offline.empty() && (server_heard || Clock::now() >= flush_at)) FlushOffline();
+  if (offline.empty() && PublishUp(u, false) != UpResult::kKeep) return;
+  if (offline.size() >= config.broker.offline_buffer) {
+    const UpItem& oldest = offline.front();
+    if (tracing) {
+      trace_pub << oldest.seq << ',' << oldest.copy << ',' << oldest.t_us << ','
+                << oldest.stamp_us << ",not_connected\n";
+    }
+    ++sum.uplink.dropped["not_connected"];
+    ++sum.uplink.dropped_total;
+    offline.pop_front();
+  }
+  if (offline.empty()) {
+    spdlog::info("keeping measurements while disconnected (up to {}), from seq {}",
+                 config.broker.offline_buffer, u.seq);
+  }
+  ++sum.uplink.offline_buffered;
+  offline.push_back(u);
+}
+
+void PlantApp::Impl::FlushOffline() {
+  std::size_t sent = 0;
+  while (!offline.empty() && transport.connected()) {
+    const UpResult r = PublishUp(offline.front(), true);
+    if (r == UpResult::kKeep) break;
+    if (r == UpResult::kSent) ++sent;
+    offline.pop_front();
+  }
+  if (sent > 0) {
+    spdlog::info("published {} measurement(s) kept while disconnected{}", sent,
+                 offline.empty() ? std::string() : fmt::format("; {} still kept", offline.size()));
+  }
+}
+
+PlantApp::Impl::UpResult PlantApp::Impl::PublishUp(const UpItem& u, bool from_buffer) {
   const mqtt::PublishResult r = transport.Publish(meas_topic, u.payload, 0, false);
+  const bool keep = r == mqtt::PublishResult::kNotConnected && config.broker.offline_buffer > 0;
+  if (keep) return UpResult::kKeep;
   if (tracing) {
     trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ','
               << mqtt::to_string(r) << '\n';
   }
   if (r == mqtt::PublishResult::kOk) {
     ++sum.published;
+    if (from_buffer) ++sum.uplink.offline_sent;
     if (u.copy == 1) ++sum.published_duplicates;
     if (published_stamps.size() < kMaxIntervals) published_stamps.push_back(u.stamp_us);
-    return;
+    return UpResult::kSent;
   }
   ++sum.uplink.dropped[mqtt::to_string(r)];
   ++sum.uplink.dropped_total;
@@ -632,20 +685,32 @@ void PlantApp::Impl::HandleUp(const UpItem& u) {
     spdlog::warn("measurement seq {} not published: {}{}", u.seq, mqtt::to_string(r),
                  Suffix(suppressed));
   }
+  return UpResult::kDropped;
 }
 
 void PlantApp::Impl::HandleInbound(const Inbound& in, std::int64_t t) {
   switch (in.kind) {
     case Inbound::Kind::kConnected:
       ++sum.connects;
+      link_up = true;
+      server_heard = false;
+      flush_at = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                    std::chrono::duration<double>(config.broker.offline_flush_wait_s));
       spdlog::info("connected to {} ({}); status online", config.broker.uri, in.cause);
+      if (config.broker.offline_flush_wait_s <= 0.0) FlushOffline();
       return;
     case Inbound::Kind::kLost:
-      ++sum.connection_losses;
-      spdlog::warn(
-          "broker connection lost or refused: {}; measurements are dropped "
-          "(not_connected) until the transport reconnects",
-          in.cause);
+      // A lost connection, or a failed attempt (the transport reports the first of an outage,
+      // then changes of cause and every 10 s).
+      if (link_up) ++sum.connection_losses;
+      link_up = false;
+      spdlog::warn("broker connection lost or refused: {}; {}", in.cause,
+                   config.broker.offline_buffer > 0
+                       ? fmt::format("measurements are kept (up to {}) until the transport "
+                                     "reconnects",
+                                     config.broker.offline_buffer)
+                       : std::string("measurements are dropped (not_connected) until the "
+                                     "transport reconnects"));
       return;
     case Inbound::Kind::kMessage:
       break;
@@ -674,6 +739,10 @@ void PlantApp::Impl::RejectCommand(const std::string& reason, const std::string&
 
 void PlantApp::Impl::HandleCommand(const mqtt::Message& msg, std::int64_t t) {
   ++sum.commands.received;
+  if (!server_heard && !msg.retained) {
+    server_heard = true;  // its subscriptions are in place again (one connection, in order)
+    if (!offline.empty()) FlushOffline();
+  }
   if (msg.retained) {
     RejectCommand("retained", "a retained command is stale by construction");
     return;
@@ -827,7 +896,7 @@ Summary PlantApp::Impl::Run() {
   if (!transport.WaitConnected(wait)) {
     spdlog::warn(
         "no broker connection after {} s: starting anyway (the transport keeps "
-        "retrying; measurements are dropped until it connects)",
+        "retrying; measurements are kept up to broker.offline_buffer until it connects)",
         config.broker.connect_wait_s);
   }
 
@@ -893,6 +962,13 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
   if (!had_command) sum.fallback.waiting_s = sum.duration_s;
   sum.fallback.at_end = station->applied().fallback;
   sum.uplink.pending_at_end = up_q.size();
+  sum.uplink.offline_at_end = offline.size();
+  for (const UpItem& u : offline) {
+    if (tracing) {
+      trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ",kept\n";
+    }
+  }
+  offline.clear();
   while (!up_q.empty()) {
     const UpItem& u = up_q.top();
     if (tracing) {

@@ -73,11 +73,18 @@ BrokerConfig ParseBroker(JsonFields b, const std::string& plant_id) {
   br.keepalive_s = static_cast<int>(b.Integer("keepalive_s", br.keepalive_s, 1, 65535));
   br.connect_timeout_s =
       static_cast<int>(b.Integer("connect_timeout_s", br.connect_timeout_s, 1, 3600));
-  br.reconnect_min_s = static_cast<int>(b.Integer("reconnect_min_s", br.reconnect_min_s, 1, 3600));
-  br.reconnect_max_s = static_cast<int>(b.Integer("reconnect_max_s",
-                                                  std::max(br.reconnect_max_s, br.reconnect_min_s),
-                                                  br.reconnect_min_s, 3600));
+  // Fractions of a second: the longest backoff bounds how long after the broker's return
+  // the loop is back (mqtt::ClientOptions).
+  br.reconnect_min_s =
+      b.Number("reconnect_min_s", br.reconnect_min_s, mqtt::kMinReconnectS, 3600.0);
+  br.reconnect_max_s =
+      b.Number("reconnect_max_s", std::max(br.reconnect_max_s, br.reconnect_min_s),
+               br.reconnect_min_s, 3600.0);
   br.connect_wait_s = b.Number("connect_wait_s", br.connect_wait_s, 0.0, 3600.0);
+  br.offline_buffer = static_cast<std::size_t>(
+      b.Integer("offline_buffer", static_cast<std::int64_t>(br.offline_buffer), 0, 100000));
+  br.offline_flush_wait_s =
+      b.Number("offline_flush_wait_s", br.offline_flush_wait_s, 0.0, 60.0);
   b.RejectUnknown();
   return br;
 }

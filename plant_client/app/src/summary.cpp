@@ -73,7 +73,8 @@ json LinkSummary::ToJson() const {
   return json{
       {"submitted", submitted},          {"delivered", delivered}, {"duplicated", duplicated},
       {"reordered", reordered},          {"dropped", dropped},     {"dropped_total", dropped_total},
-      {"pending_at_end", pending_at_end}};
+      {"pending_at_end", pending_at_end}, {"offline_buffered", offline_buffered},
+      {"offline_sent", offline_sent},     {"offline_at_end", offline_at_end}};
 }
 
 json Summary::ToJson() const {
@@ -147,7 +148,12 @@ void Summary::WriteText(std::ostream& os) const {
      << "), ended by " << stopped_by << "\n";
   os << "  samples " << samples << ", published " << published << " (" << published_duplicates
      << " duplicates), uplink dropped " << uplink.dropped_total << " (" << Counts(uplink.dropped)
-     << "), pending at end " << uplink.pending_at_end << "\n";
+     << "), pending at end " << uplink.pending_at_end;
+  if (uplink.offline_buffered > 0) {
+    os << ", kept while disconnected " << uplink.offline_buffered << " (sent later "
+       << uplink.offline_sent << ", still kept at end " << uplink.offline_at_end << ")";
+  }
+  os << "\n";
   os << "  commands received " << commands.received << ", rejected " << commands.rejected_total
      << " (" << Counts(commands.rejected) << "), downlink dropped " << downlink.dropped_total
      << " (" << Counts(downlink.dropped) << ")\n";

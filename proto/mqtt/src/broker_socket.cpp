@@ -26,9 +26,12 @@
 #include <dirent.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
+#include <poll.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <cstdlib>
 #include <cstring>
 #include <map>
@@ -160,6 +163,48 @@ int SetNoDelayOnNewConnection(const void* owner, const BrokerEndpoint& broker) {
 void ReleaseConnection(const void* owner) {
   std::lock_guard<std::mutex> lock(g_mu);
   g_claims.erase(owner);
+}
+
+bool ProbeBroker(const BrokerEndpoint& broker, std::chrono::milliseconds timeout,
+                 std::string* error) {
+  if (!broker.has_address) return true;  // nothing to probe without resolving
+  sockaddr_storage addr{};
+  socklen_t len = 0;
+  if (broker.family == AF_INET) {
+    auto* in = reinterpret_cast<sockaddr_in*>(&addr);
+    in->sin_family = AF_INET;
+    in->sin_port = htons(broker.port);
+    std::memcpy(&in->sin_addr, broker.address, 4);
+    len = sizeof(sockaddr_in);
+  } else {
+    auto* in6 = reinterpret_cast<sockaddr_in6*>(&addr);
+    in6->sin6_family = AF_INET6;
+    in6->sin6_port = htons(broker.port);
+    std::memcpy(&in6->sin6_addr, broker.address, 16);
+    len = sizeof(sockaddr_in6);
+  }
+  const int fd = ::socket(broker.family, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+  if (fd < 0) {
+    *error = std::string("socket(): ") + std::strerror(errno);
+    return false;
+  }
+  int err = 0;
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), len) != 0) {
+    err = errno;
+    if (err == EINPROGRESS) {
+      pollfd p{fd, POLLOUT, 0};
+      const int n = ::poll(&p, 1, static_cast<int>(timeout.count()));
+      if (n == 1) {
+        socklen_t elen = sizeof err;
+        if (::getsockopt(fd, SOL_SOCKET, SO_ERROR, &err, &elen) != 0) err = errno;
+      } else {
+        err = n == 0 ? ETIMEDOUT : errno;
+      }
+    }
+  }
+  ::close(fd);
+  if (err != 0) *error = std::strerror(err);
+  return err == 0;
 }
 
 }  // namespace aemc::mqtt::detail

@@ -1,6 +1,7 @@
 // Finding the socket of a Paho connection to set TCP_NODELAY on it (Paho has no accessor).
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <string>
 
@@ -23,6 +24,12 @@ bool ParseBrokerEndpoint(const std::string& uri, BrokerEndpoint* out);
 /// returns how many sockets it set it on (0: none found or setsockopt failed). See the .cpp for
 /// how the socket is found and why. `owner` only identifies the connection (its claim).
 int SetNoDelayOnNewConnection(const void* owner, const BrokerEndpoint& broker);
+
+/// True if the broker's address (has_address) accepts a TCP connection within `timeout`; the
+/// connection is closed at once. Else false with the reason in *error (e.g. "connection
+/// refused").
+bool ProbeBroker(const BrokerEndpoint& broker, std::chrono::milliseconds timeout,
+                 std::string* error);
 
 /// Forgets the socket `owner` claimed (its connection is gone).
 void ReleaseConnection(const void* owner);

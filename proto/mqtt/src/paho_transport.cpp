@@ -10,6 +10,8 @@
 #include <atomic>
 #include <condition_variable>
 #include <mutex>
+#include <random>
+#include <shared_mutex>
 #include <stdexcept>
 #include <thread>
 #include <utility>
@@ -82,12 +84,13 @@ void ClientOptions::Validate() const {
   if (connect_timeout_s < 1 || connect_timeout_s > 3600) {
     fail("connect_timeout_s: allowed 1..3600 (got " + std::to_string(connect_timeout_s) + ")");
   }
-  if (reconnect_min_s < 1 || reconnect_min_s > 3600) {
-    fail("reconnect_min_s: allowed 1..3600 (got " + std::to_string(reconnect_min_s) + ")");
+  if (!(reconnect_min_s >= kMinReconnectS && reconnect_min_s <= 3600)) {
+    fail(
+        fmt::format("reconnect_min_s: allowed {}..3600 (got {})", kMinReconnectS, reconnect_min_s));
   }
-  if (reconnect_max_s < reconnect_min_s || reconnect_max_s > 3600) {
-    fail("reconnect_max_s: allowed reconnect_min_s (" + std::to_string(reconnect_min_s) +
-         ")..3600 (got " + std::to_string(reconnect_max_s) + ")");
+  if (!(reconnect_max_s >= reconnect_min_s && reconnect_max_s <= 3600)) {
+    fail(fmt::format("reconnect_max_s: allowed reconnect_min_s ({})..3600 (got {})",
+                     reconnect_min_s, reconnect_max_s));
   }
   if (will && (will->topic.empty() || will->qos < 0 || will->qos > 2)) {
     fail("will: needs a topic and a QoS of 0..2");
@@ -197,11 +200,10 @@ std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptio
       case 0x86:  // bad user name or password
       case 0x87:  // not authorized
       case 0x8C:  // bad authentication method
-        s += o.username.empty()
-                 ? ": it requires credentials and none were given (broker.username, "
-                   "broker.password_file)"
-                 : ": it does not accept the credentials of user \"" + o.username +
-                       "\" (check broker.username and broker.password_file)";
+        s += o.username.empty() ? ": it requires credentials and none were given (broker.username, "
+                                  "broker.password_file)"
+                                : ": it does not accept the credentials of user \"" + o.username +
+                                      "\" (check broker.username and broker.password_file)";
         break;
       case 0x85:
         s += ": client id \"" + o.client_id + "\" not accepted";
@@ -228,16 +230,12 @@ class PahoTransport final : public Transport {
       : options_((options.Validate(), options)),
         publish_listener_(this),
         subscribe_listener_(this),
-        client_(options_.uri, options_.client_id, CreateOptions(options_)),
+        client_(MakeClient()),
         refusals_(options_.client_id) {
-    nodelay_ = options_.tcp_nodelay && detail::ParseBrokerEndpoint(options_.uri, &endpoint_);
+    const bool endpoint = detail::ParseBrokerEndpoint(options_.uri, &endpoint_);
+    nodelay_ = options_.tcp_nodelay && endpoint;
+    probe_ = endpoint && endpoint_.has_address;
     BuildConnectOptions();
-    client_.set_connected_handler([this](const std::string& cause) { OnConnected(cause); });
-    client_.set_connection_lost_handler([this](const std::string& cause) { OnLost(cause); });
-    client_.set_disconnected_handler([this](const ::mqtt::properties&, ::mqtt::ReasonCode rc) {
-      OnLost("disconnected by the broker, reason code " + std::to_string(static_cast<int>(rc)));
-    });
-    client_.set_message_callback([this](::mqtt::const_message_ptr m) { OnMessage(m); });
   }
 
   ~PahoTransport() override {
@@ -269,6 +267,8 @@ class PahoTransport final : public Transport {
     std::lock_guard<std::mutex> lock(mu_);
     if (started_ || stopping_) return;
     started_ = true;
+    need_connect_ = true;
+    reconnect_at_ = std::chrono::steady_clock::now();
     connector_ = std::thread([this] { ConnectLoop(); });
   }
 
@@ -292,8 +292,10 @@ class PahoTransport final : public Transport {
       return PublishResult::kBackpressure;
     }
     try {
-      client_.publish(ToPaho(message), reinterpret_cast<void*>(static_cast<std::uintptr_t>(gen)),
-                      publish_listener_);
+      std::shared_lock<std::shared_mutex> lock(client_mu_);
+      if (!client_) throw ::mqtt::exception(MQTTASYNC_DISCONNECTED);  // being renewed
+      client_->publish(ToPaho(message), reinterpret_cast<void*>(static_cast<std::uintptr_t>(gen)),
+                       publish_listener_);
     } catch (const ::mqtt::exception& e) {
       ReleaseSlot(gen);
       const int rc = e.get_return_code();
@@ -330,19 +332,19 @@ class PahoTransport final : public Transport {
     };
     try {
       if (connected_.load() && final_message) {
-        client_.publish(ToPaho(*final_message))->wait_for(left());
+        client_->publish(ToPaho(*final_message))->wait_for(left());
       }
       while ((inflight_.load() & kCountMask) != 0 && std::chrono::steady_clock::now() < deadline) {
         std::this_thread::sleep_for(std::chrono::milliseconds(2));
       }
-      if (client_.is_connected()) client_.disconnect()->wait_for(left());
+      if (client_->is_connected()) client_->disconnect()->wait_for(left());
     } catch (const ::mqtt::exception&) {
       // Shutting down anyway: the broker fires the will if the disconnect did not get through.
     }
     connected_ = false;
     detail::ReleaseConnection(this);
     try {
-      client_.disable_callbacks();
+      client_->disable_callbacks();
     } catch (const ::mqtt::exception&) {
     }
   }
@@ -412,8 +414,7 @@ class PahoTransport final : public Transport {
                  .clean_start(true)
                  .keep_alive_interval(std::chrono::seconds(options_.keepalive_s))
                  .connect_timeout(std::chrono::seconds(options_.connect_timeout_s))
-                 .automatic_reconnect(std::chrono::seconds(options_.reconnect_min_s),
-                                      std::chrono::seconds(options_.reconnect_max_s));
+                 .automatic_reconnect(false);  // ConnectLoop() reconnects
     if (!options_.username.empty()) {
       b.user_name(options_.username);
       if (!options_.password.empty()) b.password(options_.password);
@@ -438,37 +439,166 @@ class PahoTransport final : public Transport {
     connect_options_ = b.finalize();
   }
 
-  // The initial connect: Paho's automatic reconnect only takes over once a connection has
-  // been made, so failures before that are retried here with the same backoff.
-  void ConnectLoop() {
-    int backoff_s = options_.reconnect_min_s;
-    while (!stopping_.load()) {
+  std::unique_ptr<::mqtt::async_client> MakeClient() {
+    auto c = std::make_unique<::mqtt::async_client>(options_.uri, options_.client_id,
+                                                    CreateOptions(options_));
+    c->set_connected_handler([this](const std::string& cause) { OnConnected(cause); });
+    c->set_connection_lost_handler([this](const std::string& cause) { OnLost(cause); });
+    c->set_disconnected_handler([this](const ::mqtt::properties&, ::mqtt::ReasonCode rc) {
+      OnLost("disconnected by the broker, reason code " + std::to_string(static_cast<int>(rc)));
+    });
+    c->set_message_callback([this](::mqtt::const_message_ptr m) { OnMessage(m); });
+    return c;
+  }
+
+  // A fresh Paho client for the next attempt. Paho C (1.3.11) reads every socket on one
+  // process-wide receive thread that polls with a 1 s timeout once it has seen any socket event,
+  // and a socket opened during a poll is only looked at in the next one: a reconnect waited up
+  // to 1 s for its CONNACK after the broker was back (eclipse-paho/paho.mqtt.c #1458). Destroying
+  // the last client stops those threads, and the next connect starts them with a 10 ms first
+  // poll. The old client goes outside the lock: its threads may be in a callback of ours.
+  void RenewClient() {
+    std::unique_ptr<::mqtt::async_client> old;
+    {
+      std::unique_lock<std::shared_mutex> lock(client_mu_);
       try {
-        auto tok = client_.connect(connect_options_);
-        // Bounded by the connect timeout; polled so Stop() does not wait for it.
-        while (!tok->wait_for(std::chrono::milliseconds(100))) {
-          if (stopping_.load()) return;
-        }
-        return;  // connected: OnConnected() has subscribed and published the status
-      } catch (const ::mqtt::exception& e) {
+        client_->disable_callbacks();
+      } catch (const ::mqtt::exception&) {
+      }
+      old = std::move(client_);
+    }
+    old.reset();  // first: a new client created before would keep Paho's threads running
+    auto fresh = MakeClient();
+    std::unique_lock<std::shared_mutex> lock(client_mu_);
+    client_ = std::move(fresh);
+    client_used_ = false;
+  }
+
+  // Every connect, the first and each after a loss: Paho's automatic reconnect counts whole
+  // seconds and doubles to its maximum, which left a control loop seconds without commands
+  // after the broker was back. An attempt is made at once at Start(), reconnect_min_s after a
+  // loss, and after a failed attempt a backoff later that doubles from reconnect_min_s to
+  // reconnect_max_s (jittered down by up to a fifth); a connection resets the backoff. The
+  // first failure of an outage is reported at once, later ones when the cause changes or
+  // every 10 s (Report()).
+  void ConnectLoop() {
+    std::minstd_rand jitter(static_cast<unsigned>(std::hash<std::string>{}(options_.client_id)));
+    double backoff_s = options_.reconnect_min_s;
+    std::string reported;
+    auto next_report = std::chrono::steady_clock::time_point::min();
+    std::uint64_t failures = 0;
+    for (;;) {
+      {
+        std::unique_lock<std::mutex> lock(mu_);
+        cv_.wait(lock, [this] { return stopping_.load() || need_connect_; });
+        if (stopping_.load()) return;
+      }
+      // While the broker is down or the backoff runs, not when it is back.
+      if (client_used_) RenewClient();
+      std::uint64_t epoch = 0;
+      {
+        std::unique_lock<std::mutex> lock(mu_);
+        cv_.wait_until(lock, reconnect_at_, [this] { return stopping_.load(); });
+        if (stopping_.load()) return;
+        epoch = loss_epoch_;
+      }
+      bool ok = false;
+      std::string probe_error;
+      if (probe_ && !detail::ProbeBroker(endpoint_, std::chrono::milliseconds(250), &probe_error)) {
+        // Down: no Paho attempt (it would make a socket event on its threads, see RenewClient).
         ++c_connect_failures_;
-        std::string why;
+        ++failures;
+        const std::string why = "broker " + options_.uri + " not reachable: " + probe_error;
         {
           std::lock_guard<std::mutex> lock(error_mu_);
-          why = DescribeConnectFailure(e, options_);
           last_error_ = why;
         }
-        if (on_connection_ && !stopping_.load()) on_connection_(false, why);
+        Report(why, failures, &reported, &next_report);
+      } else {
+        ok = AttemptConnect(&failures, &reported, &next_report);
+        if (stopping_.load()) return;
       }
-      std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait_for(lock, std::chrono::seconds(backoff_s), [this] { return stopping_.load(); });
+      std::lock_guard<std::mutex> lock(mu_);
+      if (ok) {
+        // Unless the new connection is already gone again (its OnLost follows its OnConnected
+        // on Paho's thread, and moved the epoch on).
+        if (loss_epoch_ == epoch) need_connect_ = false;
+        backoff_s = options_.reconnect_min_s;
+        reported.clear();
+        failures = 0;
+        continue;
+      }
+      const double wait_s =
+          backoff_s * (1.0 - 0.2 * std::uniform_real_distribution<double>(0.0, 1.0)(jitter));
+      reconnect_at_ = std::chrono::steady_clock::now() + Duration(wait_s);
       backoff_s = std::min(2 * backoff_s, options_.reconnect_max_s);
     }
   }
 
+  // One Paho connect on the current client; true when connected (OnConnected() has then
+  // subscribed and published the status). Returns early (false) on Stop().
+  bool AttemptConnect(std::uint64_t* failures, std::string* reported,
+                      std::chrono::steady_clock::time_point* next_report) {
+    try {
+      client_used_ = true;
+      ::mqtt::token_ptr tok;
+      {
+        std::shared_lock<std::shared_mutex> lock(client_mu_);
+        tok = client_->connect(connect_options_);
+      }
+      // Bounded by the connect timeout; polled so Stop() does not wait for it.
+      while (!tok->wait_for(std::chrono::milliseconds(50))) {
+        if (stopping_.load()) return false;
+      }
+      return true;
+    } catch (const ::mqtt::exception& e) {
+      ++c_connect_failures_;
+      ++*failures;
+      std::string why;
+      {
+        std::lock_guard<std::mutex> lock(error_mu_);
+        why = DescribeConnectFailure(e, options_);
+        last_error_ = why;
+      }
+      Report(why, *failures, reported, next_report);
+      return false;
+    }
+  }
+
+  // A failed attempt to the connection handler: the first of an outage, then only when the
+  // cause changes or every 10 s.
+  void Report(const std::string& why, std::uint64_t failures, std::string* reported,
+              std::chrono::steady_clock::time_point* next_report) {
+    const auto now = std::chrono::steady_clock::now();
+    if (!on_connection_ || stopping_.load() || (why == *reported && now < *next_report)) return;
+    on_connection_(false,
+                   failures > 1 ? why + fmt::format(" ({} attempts so far)", failures) : why);
+    *reported = why;
+    *next_report = now + std::chrono::seconds(10);
+  }
+
+  static std::chrono::steady_clock::duration Duration(double s) {
+    return std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(s));
+  }
+
+  // Paho's thread (OnLost): the connector thread connects again reconnect_min_s later.
+  void ScheduleReconnect() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_.load()) return;
+      reconnect_at_ = std::chrono::steady_clock::now() + Duration(options_.reconnect_min_s);
+      need_connect_ = true;
+      ++loss_epoch_;
+    }
+    cv_.notify_all();
+  }
+
   void SubscribeOne(const std::string& filter, int qos) {
     try {
-      client_.subscribe(filter, qos, nullptr, subscribe_listener_);
+      std::shared_lock<std::shared_mutex> lock(client_mu_);
+      // None while it is renewed: not connected then, and OnConnected() subscribes.
+      if (client_) client_->subscribe(filter, qos, nullptr, subscribe_listener_);
     } catch (const ::mqtt::exception&) {
       ++c_subscribe_failures_;
     }
@@ -506,6 +636,7 @@ class PahoTransport final : public Transport {
     }
     detail::ReleaseConnection(this);
     ++c_losses_;
+    ScheduleReconnect();
     if (on_connection_ && !stopping_.load()) on_connection_(false, cause);
   }
 
@@ -547,7 +678,12 @@ class PahoTransport final : public Transport {
   // The listeners outlive the client: pending tokens refer to them.
   PublishListener publish_listener_;
   SubscribeListener subscribe_listener_;
-  ::mqtt::async_client client_;
+  // Replaced (by the connector thread only) before a connect attempt that follows a loss or a
+  // failed attempt, see ConnectLoop(); every other use holds client_mu_ shared.
+  mutable std::shared_mutex client_mu_;
+  std::unique_ptr<::mqtt::async_client> client_;
+  bool client_used_ = false;  // connector thread: client_ has made a connect attempt
+  bool probe_ = false;        // the broker's address is numeric: ConnectLoop() probes its port
   RefusalLog refusals_;
   bool nodelay_ = false;
   detail::BrokerEndpoint endpoint_;
@@ -560,6 +696,9 @@ class PahoTransport final : public Transport {
   std::vector<std::pair<std::string, int>> subscriptions_;
   std::optional<Message> online_;
   bool started_ = false;
+  bool need_connect_ = false;                           // the connector thread has to (re)connect
+  std::uint64_t loss_epoch_ = 0;                        // connection losses seen
+  std::chrono::steady_clock::time_point reconnect_at_;  // not before
   std::atomic<bool> connected_{false};
   std::atomic<bool> stopping_{false};
   std::thread connector_;

@@ -51,8 +51,8 @@ struct BrokerConfig {
   std::string password_file;  ///< file holding the password (trailing newline ignored)
   std::optional<TlsConfig> tls;
   int keepalive_s = 10;
-  int reconnect_min_s = 1;
-  int reconnect_max_s = 16;
+  double reconnect_min_s = 0.1;   ///< [s], see mqtt::ClientOptions
+  double reconnect_max_s = 0.25;
 };
 
 struct ServerConfig {

@@ -40,10 +40,18 @@ struct BrokerConfig {
   std::optional<TlsConfig> tls;
   int keepalive_s = 10;
   int connect_timeout_s = 5;
-  int reconnect_min_s = 1;
-  int reconnect_max_s = 8;
+  double reconnect_min_s = 0.1;   ///< [s], see mqtt::ClientOptions
+  double reconnect_max_s = 0.25;
   /// How long start-up waits for the first connection before the clock starts anyway [s].
   double connect_wait_s = 5.0;
+  /// Measurements kept while the broker is unreachable and published, in stamp order, once
+  /// it is back (the server replays or propagates through them instead of starting over);
+  /// beyond it the oldest are dropped (not_connected). 0 = none kept. Commands are never kept:
+  /// a stale command is worse than none.
+  std::size_t offline_buffer = 256;
+  /// After a reconnect the kept measurements wait for the first command (the server is
+  /// subscribed again), at most this long [s]; 0 = published at once.
+  double offline_flush_wait_s = 0.5;
 };
 
 /// Periodic sampling of the mass: sample k + 1 follows sample k after period_us + U[0, jitter_us).

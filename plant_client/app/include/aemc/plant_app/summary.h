@@ -53,6 +53,12 @@ struct LinkSummary {
   std::uint64_t dropped_total = 0;
   /// Deliveries still scheduled when the run ended (never published / never submitted).
   std::uint64_t pending_at_end = 0;
+  /// Uplink: deliveries the transport could not take (not connected) that were kept in the
+  /// offline buffer, how many of them were published later, and how many were still in it at
+  /// the end; delivered = published + dropped by the transport + offline_at_end.
+  std::uint64_t offline_buffered = 0;
+  std::uint64_t offline_sent = 0;
+  std::uint64_t offline_at_end = 0;
   nlohmann::json ToJson() const;
 };
 

@@ -19,6 +19,9 @@ struct TlsOptions {
   bool verify = true;     ///< verify the broker's certificate and host name
 };
 
+/// Shortest reconnect delay accepted [s].
+inline constexpr double kMinReconnectS = 0.01;
+
 struct ClientOptions {
   /// tcp://host:port, mqtt://, ssl://, mqtts://, ws:// or wss://.
   std::string uri = "tcp://127.0.0.1:1883";
@@ -29,9 +32,14 @@ struct ClientOptions {
   std::optional<TlsOptions> tls;
   int keepalive_s = 10;
   int connect_timeout_s = 5;
-  /// Reconnect backoff, doubling from min to max [s]. Paho counts whole seconds.
-  int reconnect_min_s = 1;
-  int reconnect_max_s = 16;
+  /// Reconnect backoff [s]: the first retry after a loss or a failed attempt comes
+  /// reconnect_min_s later, each next one twice as late up to reconnect_max_s (each shortened
+  /// by up to a fifth at random, so a fleet does not retry in step). reconnect_max_s bounds how
+  /// long after the broker's return the connection is back: a control loop wants it short (a
+  /// retry to a broker that is down costs one refused TCP connect). The transport retries
+  /// itself, not through Paho's automatic reconnect (whole seconds only).
+  double reconnect_min_s = 0.1;
+  double reconnect_max_s = 0.25;
   /// Last will, normally the retained "offline" status.
   std::optional<Message> will;
   /// Publishes handed over and not yet completed; beyond it Publish() drops (kBackpressure).

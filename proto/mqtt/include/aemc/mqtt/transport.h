@@ -42,7 +42,7 @@ struct TransportCounters {
   std::uint64_t received = 0;           ///< messages passed to the message handler
   std::uint64_t connects = 0;           ///< successful connects, first one included
   std::uint64_t connection_losses = 0;
-  std::uint64_t connect_failures = 0;    ///< failed attempts of the initial connect
+  std::uint64_t connect_failures = 0;    ///< failed connect attempts (first and reconnects)
   std::uint64_t subscribe_failures = 0;  ///< refused (re)subscriptions
   std::uint64_t nodelay_failures = 0;    ///< connects whose socket did not get TCP_NODELAY
 };
@@ -54,8 +54,10 @@ class Transport {
   /// Called on the transport's own thread for every message on a subscribed filter. It must
   /// return quickly and never block (copy or move the message into a queue and return).
   using MessageHandler = std::function<void(Message&& message)>;
-  /// Called on the transport's own thread on every connect (true) and connection loss
-  /// (false) with the library's cause text; same rules as MessageHandler.
+  /// Called on the transport's own thread on every connect (true), connection loss (false)
+  /// and failed connect attempt (false; the first of an outage at once, then only when the
+  /// cause changes or every 10 s, with the number of attempts) with the cause in words; same
+  /// rules as MessageHandler.
   using ConnectionHandler = std::function<void(bool connected, const std::string& cause)>;
 
   virtual ~Transport() = default;
@@ -71,7 +73,7 @@ class Transport {
   virtual void SetOnlineMessage(const Message& message) = 0;
 
   /// Starts connecting and returns at once; retries with backoff until connected or Stop(),
-  /// then the library reconnects automatically after every loss.
+  /// and reconnects the same way after every loss.
   virtual void Start() = 0;
   /// Waits up to `timeout` for a connection; true if connected.
   virtual bool WaitConnected(std::chrono::milliseconds timeout) = 0;
