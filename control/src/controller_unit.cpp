@@ -511,6 +511,10 @@ void ControllerUnit::ConfirmApplied(std::uint64_t seq, std::int64_t t_us,
   }
 }
 
+void ControllerUnit::CommandNotSent(std::uint64_t seq) {
+  dirty_from_us_ = std::min(dirty_from_us_, commands_.MarkLost(seq));
+}
+
 void ControllerUnit::Restart() {
   history_.Clear();
   commands_.Clear();

@@ -57,6 +57,13 @@ void DelayEstimator::OnSent(std::uint64_t seq, std::int64_t server_send_us,
   }
 }
 
+void DelayEstimator::OnNotSent(std::uint64_t seq) {
+  Sent& s = sent_[seq % kSentSlots];
+  if (!s.valid || s.seq != seq) return;
+  if (s.apply_at_us == 0 && learned_) sent_since_exact_ = window_;
+  s.valid = false;
+}
+
 EchoVerdict DelayEstimator::Check(std::uint64_t seq, std::int64_t applied_us,
                                   std::int64_t sample_us) const {
   if (seq < first_valid_seq_) return EchoVerdict::kAcrossClockStep;

@@ -232,6 +232,18 @@ std::int64_t CommandHistory::ConfirmNone(std::int64_t sample_t_us) {
   return changed;
 }
 
+std::int64_t CommandHistory::MarkLost(std::uint64_t seq) {
+  for (std::size_t i = 0; i < size_; ++i) {
+    Slot& r = begin()[i];
+    if (r.seq != seq) continue;
+    if (r.state == CommandEntry::State::kLost) return INT64_MAX;
+    r.state = CommandEntry::State::kLost;
+    UpdateBest(i, i);
+    return r.effect_us;
+  }
+  return INT64_MAX;
+}
+
 const CommandHistory::Slot* CommandHistory::FirstAfter(std::int64_t t_us) const {
   return std::upper_bound(begin(), end(), t_us,
                           [](std::int64_t t, const Slot& r) { return t < r.effect_us; });

@@ -254,6 +254,12 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
   return r;
 }
 
+void ServerLoop::OnCommandNotSent(std::uint64_t seq) {
+  unit_.CommandNotSent(seq);
+  delay_.OnNotSent(seq);
+  ++counters_.not_sent;
+}
+
 std::int64_t ServerLoop::PlantNow(std::int64_t now_us) const {
   return unit_.last_stamp_us() + std::max<std::int64_t>(0, now_us - newest_recv_us_);
 }

@@ -101,7 +101,7 @@ std::int64_t Engine::next_deadline_us() const {
 }
 
 void Engine::OnPublished(const Publication& p, bool ok) {
-  if (p.plant < sessions_.size()) sessions_[p.plant]->OnPublished(p.kind, ok);
+  if (p.plant < sessions_.size()) sessions_[p.plant]->OnPublished(p, ok);
 }
 
 void Engine::LogCounters() const {

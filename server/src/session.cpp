@@ -214,6 +214,7 @@ void PlantSession::Publish(const loop::Command& c, Outbox* out) {
   Publication& p = out->Add();
   p.kind = Publication::Kind::kCommand;
   p.plant = index_;
+  p.seq = c.seq;
   p.message.topic.assign(cmd_topic_);
   proto::encode(wire_cmd_, &p.message.payload);
   p.message.qos = 0;
@@ -242,9 +243,13 @@ std::int64_t PlantSession::next_deadline_us() const {
   return t;
 }
 
-void PlantSession::OnPublished(Publication::Kind kind, bool ok) {
+void PlantSession::OnPublished(const Publication& p, bool ok) {
+  const Publication::Kind kind = p.kind;
   if (!ok) {
     counters_.Add(Counter::kPublishFailed);
+    // The plant never gets it: the model of its buffer and the delay learner must not wait
+    // for it (they would take its absence for a lost or overdue command).
+    if (kind == Publication::Kind::kCommand) loop_.OnCommandNotSent(p.seq);
   } else if (kind == Publication::Kind::kCommand) {
     counters_.Add(Counter::kCommandsSent);
   }

@@ -169,6 +169,31 @@ TEST(Evidence, CommandsNotAppliedAreNoticedAndTheDelayIsRelearnedFromProbes) {
   EXPECT_NEAR(a.plant.position(), 5.0, 0.02);
 }
 
+// A second of commands that could not be sent (the broker was down): the plant keeps the last
+// one it got until its validity ends, then its safe command, and echoes that. Told which
+// commands never left, the server neither waits for them (no commands_not_applied, the learned
+// delay kept) nor models the plant as applying them. A twin that loses the same commands
+// without knowing it takes their absence for overdue commands and drops its delay.
+TEST(Evidence, CommandsThatCouldNotBeSentAreNotTakenForOverdueOnes) {
+  ClosedLoop a(MassLoopConfig());
+  ClosedLoop b(MassLoopConfig());
+  for (ClosedLoop* l : {&a, &b}) {
+    l->server.SetTarget(PositionTarget(5.0), 0);
+    l->RunUntil(20'000'000);
+  }
+  const std::int64_t learned = a.server.delay().offset_down_us();
+  ASSERT_EQ(learned, a.downlink_us - 3'000'000);  // plant clock - server clock + downlink
+  a.not_sent_next_commands = 25;  // 1 s at 25 Hz
+  b.drop_next_commands = 25;
+  a.RunUntil(40'000'000);
+  b.RunUntil(40'000'000);
+  EXPECT_EQ(a.server.counters().not_sent, 25u);
+  EXPECT_EQ(a.server.delay().counters().commands_not_applied, 0u);
+  EXPECT_EQ(a.server.delay().offset_down_us(), learned);
+  EXPECT_GE(b.server.delay().counters().commands_not_applied, 1u);  // what the report avoids
+  EXPECT_NEAR(a.plant.position(), 5.0, 0.02);
+}
+
 // 64 stale packets, reordered: repeats of measurements seen 1-5 s ago (inside the seq window),
 // of older ones (below it) and of the first seqs of the session. They must change nothing:
 // the loop stays bit-identical to a twin that never saw them. Before the fix 5 too-old ones

@@ -99,7 +99,11 @@ struct ClosedLoop {
         if (r.command) {
           ++commands;
           sent.push_back(c);
-          if (drop_next_commands > 0) {
+          if (not_sent_next_commands > 0) {
+            // The host could not send it (a broker outage) and says so.
+            --not_sent_next_commands;
+            server.OnCommandNotSent(c.seq);
+          } else if (drop_next_commands > 0) {
             --drop_next_commands;
           } else {
             down.emplace_back(t + downlink_us, c);
@@ -123,7 +127,8 @@ struct ClosedLoop {
   std::int64_t downlink_us = 430000;
   std::int64_t next_sample_us = 1000000;
   std::int64_t now_us = 0;
-  int drop_next_commands = 0;
+  int drop_next_commands = 0;      // lost on the way, unknown to the server
+  int not_sent_next_commands = 0;  // never sent, and the server is told
   std::function<void(Measurement*)> tamper;         // changes a sample before it is sent
   std::function<void(const MeasResult&)> on_result;  // sees every server verdict
   std::vector<Command> sent;                          // every command the server produced

@@ -863,6 +863,8 @@ TEST(ServerSession, PublishFailuresAreCounted) {
   e.OnPublished(out[0], false);
   EXPECT_EQ(e.session(0).counters().Get(Counter::kPublishFailed), 1u);
   EXPECT_EQ(e.session(0).counters().Get(Counter::kCommandsSent), 0u);
+  // ... and the loop forgets the command: the plant never gets it.
+  EXPECT_EQ(e.session(0).loop().counters().not_sent, 1u);
 }
 
 }  // namespace

@@ -160,6 +160,11 @@ class ControllerUnit {
   /// Feed() first replays the observer from that time.
   void ConfirmApplied(std::uint64_t seq, std::int64_t t_us, std::int64_t sample_t_us);
 
+  /// Command `seq` (from CommandAt or RecordCommand) was never sent: the observer and the
+  /// predictions stop assuming the plant applies it (replayed from its time at the next Feed
+  /// if it mattered for measurements already in).
+  void CommandNotSent(std::uint64_t seq);
+
   /// Forgets the history and the commands (the plant restarted): the next Feed() initialises.
   /// Counted as a resync.
   void Restart();

@@ -63,6 +63,9 @@ class DelayEstimator {
   /// `meas_stamp_us` (plant clock), asking for `apply_at_us` (0 = on arrival).
   void OnSent(std::uint64_t seq, std::int64_t server_send_us, std::int64_t meas_stamp_us,
               std::int64_t apply_at_us);
+  /// Command `seq` never left (its publish failed): forgotten, so that neither its echo nor its
+  /// absence is evidence; a probe that did not leave is due again.
+  void OnNotSent(std::uint64_t seq);
   /// The plausibility gate for an echo of `seq` at applied_us carried by the sample stamped
   /// sample_us. Changes nothing; Count() records a refusal.
   EchoVerdict Check(std::uint64_t seq, std::int64_t applied_us, std::int64_t sample_us) const;

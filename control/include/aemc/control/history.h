@@ -110,6 +110,9 @@ class CommandHistory {
   /// force at the sample are marked lost. Returns the earliest plant time whose input changed
   /// (INT64_MAX if none).
   std::int64_t ConfirmNone(std::int64_t sample_t_us);
+  /// Command `seq` never left (its publish failed): marked lost, as if an echo had shown it.
+  /// Returns the earliest plant time whose input changed (INT64_MAX if none or unknown).
+  std::int64_t MarkLost(std::uint64_t seq);
   /// Drops the records that can no longer matter for plant times >= t_us (the oldest time a
   /// replay can reach): those before the command in force at t_us, once that command is
   /// confirmed (an unconfirmed one may still turn out lost, and an older one be in force).

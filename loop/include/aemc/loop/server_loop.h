@@ -111,6 +111,7 @@ struct LoopCounters {
   std::uint64_t resyncs = 0;           ///< plant restarts detected
   std::uint64_t clock_steps = 0;       ///< forward plant clock steps absorbed
   std::uint64_t commands = 0;          ///< commands produced
+  std::uint64_t not_sent = 0;          ///< of which the host could not send (OnCommandNotSent)
   std::uint64_t targets_applied = 0;
 };
 
@@ -128,6 +129,9 @@ class ServerLoop {
   /// Periodic mode: writes the command due at now_us, if one is (true). A plant silent for
   /// longer than the longest accepted interval gets none (its validity and fallback take over).
   bool Tick(std::int64_t now_us, Command* cmd);
+  /// Command `seq` (written by OnMeasurement or Tick) could not be sent: the loop's model of
+  /// the plant buffer and the delay learner forget it.
+  void OnCommandNotSent(std::uint64_t seq);
   /// When Tick() has a command due next (INT64_MAX: never, on-measurement mode).
   std::int64_t next_command_us() const { return period_us_ > 0 ? next_command_us_ : INT64_MAX; }
   /// Starts the periodic schedule at now_us (the first command one period later).

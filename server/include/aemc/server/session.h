@@ -25,6 +25,7 @@ struct Publication {
   enum class Kind : std::uint8_t { kCommand, kState };
   Kind kind = Kind::kCommand;
   std::size_t plant = 0;  ///< index of the session in its Engine
+  std::uint64_t seq = 0;  ///< kCommand: the command's seq
   mqtt::Message message;
 };
 
@@ -78,7 +79,7 @@ class PlantSession {
   /// When Tick() has work next (INT64_MAX: never).
   std::int64_t next_deadline_us() const;
   /// What the transport did with a publication of this session.
-  void OnPublished(Publication::Kind kind, bool ok);
+  void OnPublished(const Publication& p, bool ok);
 
   /// The state message at now_us (what Tick publishes).
   proto::State MakeState(std::int64_t now_us) const;
