@@ -33,19 +33,53 @@ def wait_port(port, timeout_s=10.0):
 
 
 class Broker:
-    """A mosquitto on a free 127.0.0.1 port, no persistence, anonymous (loopback only)."""
+    """A mosquitto on a free 127.0.0.1 port, no persistence, anonymous (loopback only).
 
-    def __init__(self, workdir, port=None):
+    With users ({name: password}) it refuses anonymous clients and checks a password file
+    (made with mosquitto_passwd -b); with acl (the text of a mosquitto ACL file) it also
+    enforces that. The port stays the same across kill() and start(), so clients reconnect
+    to the same URI; stall() and resume() SIGSTOP and SIGCONT it (a broker that hangs)."""
+
+    def __init__(self, workdir, port=None, users=None, acl=None):
         self.port = port or free_port()
         self.workdir = workdir
+        self.users = users
+        self.acl = acl
         self.proc = None
+
+    def _write_auth(self):
+        lines = []
+        if self.users:
+            # mosquitto drops privileges and must read these: the directory 0755, files 0644.
+            auth = os.path.join(self.workdir, "broker-auth")
+            os.makedirs(auth, exist_ok=True)
+            os.chmod(auth, 0o755)
+            pw = os.path.join(auth, "passwd")
+            if os.path.exists(pw):
+                os.remove(pw)
+            exe = shutil.which("mosquitto_passwd") or "/usr/bin/mosquitto_passwd"
+            for i, (user, password) in enumerate(sorted(self.users.items())):
+                flags = ["-b"] if i else ["-c", "-b"]
+                subprocess.run([exe] + flags + [pw, user, password], check=True,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            os.chmod(pw, 0o644)
+            lines += ["allow_anonymous false", f"password_file {pw}"]
+            if self.acl is not None:
+                acl = os.path.join(auth, "acl")
+                with open(acl, "w") as f:
+                    f.write(self.acl)
+                os.chmod(acl, 0o644)
+                lines.append(f"acl_file {acl}")
+        else:
+            lines.append("allow_anonymous true")
+        return "\n".join(lines) + "\n"
 
     def start(self):
         conf = os.path.join(self.workdir, "mosquitto.conf")
         with open(conf, "w") as f:
             # As config/mosquitto.conf: no Nagle delay on the broker's sockets.
-            f.write(f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n"
-                    "set_tcp_nodelay true\n")
+            f.write(f"listener {self.port} 127.0.0.1\n" + self._write_auth() +
+                    "persistence false\nset_tcp_nodelay true\n")
         exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
         self.log = open(os.path.join(self.workdir, "mosquitto.log"), "a")
         self.proc = subprocess.Popen([exe, "-c", conf], stdout=self.log, stderr=subprocess.STDOUT)
@@ -53,8 +87,22 @@ class Broker:
             raise RuntimeError(f"mosquitto did not start on port {self.port}")
         return self
 
+    def kill(self):
+        """kill -9: no orderly disconnect, the clients find out from their sockets."""
+        if self.proc and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+        self.proc = None
+
+    def stall(self):
+        self.proc.send_signal(signal.SIGSTOP)
+
+    def resume(self):
+        self.proc.send_signal(signal.SIGCONT)
+
     def stop(self):
         if self.proc and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGCONT)  # a stalled broker cannot act on SIGTERM
             self.proc.terminate()
             try:
                 self.proc.wait(5)
@@ -71,19 +119,26 @@ class Observer:
     """Subscribes to everything under the prefix; keeps the last state and status payloads and
     a time series of the plant's state (estimate, T_i) for plots."""
 
-    def __init__(self, port, prefix="aemc/v1", host="127.0.0.1"):
+    def __init__(self, port, prefix="aemc/v1", host="127.0.0.1", username=None, password=None,
+                 client_id=None, on_message=None):
         self.prefix = prefix
         self.lock = threading.Lock()
         self.last = {}
         self.states = []
-        self.client = mqtt.Client(client_id=f"aemc-observer-{os.getpid()}",
+        self.hook = on_message  # called as hook(topic, payload bytes, monotonic time)
+        self.client = mqtt.Client(client_id=client_id or f"aemc-observer-{os.getpid()}",
                                   protocol=mqtt.MQTTv5)
+        if username:
+            self.client.username_pw_set(username, password)
+        self.client.reconnect_delay_set(min_delay=1, max_delay=1)
         self.client.on_message = self._on_message
         self.client.on_connect = lambda c, u, f, rc, p=None: c.subscribe(prefix + "/#", qos=1)
         self.client.connect(host, port)
         self.client.loop_start()
 
     def _on_message(self, client, userdata, msg):
+        if self.hook:
+            self.hook(msg.topic, msg.payload, time.monotonic())
         try:
             payload = json.loads(msg.payload.decode()) if msg.payload else None
         except ValueError:
@@ -117,10 +172,20 @@ def start(cmd, log_path, env=None):
                             start_new_session=True)
 
 
+def stall(proc):
+    """SIGSTOP: the process hangs (its sockets stay open, nothing is read or written)."""
+    proc.send_signal(signal.SIGSTOP)
+
+
+def resume(proc):
+    proc.send_signal(signal.SIGCONT)
+
+
 def terminate(proc, timeout_s=10):
     """SIGTERM and wait; returns the exit code (None if it had to be killed)."""
     if proc.poll() is not None:
         return proc.returncode
+    proc.send_signal(signal.SIGCONT)  # harmless unless stalled; a stopped process ignores TERM
     proc.send_signal(signal.SIGTERM)
     try:
         return proc.wait(timeout_s)
