@@ -315,6 +315,53 @@ TEST(PlantAppConfig, OverridesReplaceTheFileValuesAndAreChecked) {
   }
 }
 
+TEST(PlantAppConfig, ClockStepsParseSortAndNameTheFlagAndValueWhenBad) {
+  const ClockStep a = ParseClockStep("5:3");
+  EXPECT_EQ(a.at_us, 5'000'000);
+  EXPECT_EQ(a.delta_us, 3'000'000);
+  const ClockStep b = ParseClockStep("12.5:-10");
+  EXPECT_EQ(b.at_us, 12'500'000);
+  EXPECT_EQ(b.delta_us, -10'000'000);
+  EXPECT_EQ(ParseClockStep("0:3600").delta_us, 3'600'000'000);
+
+  for (const char* bad : {"", "5", "5:", ":3", "x:3", "5:y", "5:3s", "-1:3", "5:0", "5:nan",
+                          "5:inf", "5:2e6", "5:1e-7"}) {
+    try {
+      ParseClockStep(bad);
+      ADD_FAILURE() << "accepted \"" << bad << "\"";
+    } catch (const std::invalid_argument& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find("--clock-step"), std::string::npos) << what;
+      EXPECT_NE(what.find(std::string("\"") + bad + "\""), std::string::npos) << what;
+    }
+  }
+
+  PlantAppConfig c = ParsePlantAppConfig(BaseJson());
+  Overrides o;
+  o.clock_steps = {"9:-3", "4:3"};
+  ApplyOverrides(o, &c);
+  ASSERT_EQ(c.clock_steps.size(), 2u);
+  EXPECT_EQ(c.clock_steps[0].at_us, 4'000'000);  // in time order
+  EXPECT_EQ(c.clock_steps[1].delta_us, -3'000'000);
+
+  PlantAppConfig r = LoadPlantAppConfig(Source("config/plant-rotary.json"));
+  try {
+    ApplyOverrides(o, &r);
+    ADD_FAILURE() << "--clock-step accepted for the rotary plant";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("--clock-step: only for the mass plant"),
+              std::string::npos)
+        << e.what();
+  }
+
+  std::ostringstream out, err;
+  const std::string cil = Source("config/plant-cil.json");
+  EXPECT_EQ(PlantMain({"aemc-plant", "--config", cil, "--clock-step", "5:zero"}, out, err),
+            kExitUsage);
+  EXPECT_NE(err.str().find("--clock-step"), std::string::npos) << err.str();
+  EXPECT_NE(err.str().find("5:zero"), std::string::npos) << err.str();
+}
+
 TEST(PlantAppConfig, ClientOptionsCarryTheOfflineWillAndTheStatusIsRetained) {
   const PlantAppConfig c = ParsePlantAppConfig(BaseJson());
   const mqtt::ClientOptions o = MakeClientOptions(c);

@@ -235,6 +235,7 @@ struct PlantApp::Impl {
   MinQueue<DownItem> down_q;
   std::uint64_t order = 0;
   std::int64_t next_sample_us = 0;
+  std::size_t next_clock_step = 0;  // into config.clock_steps
   double u_in_force = 0.0;
   plant::AppliedCommand prev_applied;
   std::map<std::uint64_t, std::int64_t> expiry_by_seq;  // accepted commands: ref + valid_us
@@ -515,6 +516,16 @@ void PlantApp::Impl::CheckChange(std::int64_t t) {
 
 void PlantApp::Impl::HandleMassSample(std::int64_t t) {
   NoteLateness(t, "sample");
+  // Fault injection (--clock-step): the plant clock steps just before the sample at or after T.
+  for (; next_clock_step < config.clock_steps.size() &&
+         config.clock_steps[next_clock_step].at_us <= t;
+       ++next_clock_step) {
+    const std::int64_t d = config.clock_steps[next_clock_step].delta_us;
+    station->StepClock(d);
+    off += d;
+    spdlog::warn("clock step (--clock-step): plant clock {:+.6f} s at plant time {:.6f} s",
+                 static_cast<double>(d) * 1e-6, static_cast<double>(t) * 1e-6);
+  }
   ApplyBuffer(t);
   const double y = mass->sample(t);
   const plant::MassState st = mass->true_state();

@@ -43,6 +43,7 @@ int PlantMain(const std::vector<std::string>& args, std::ostream& out, std::ostr
   double duration = -1, pace = -1, up_delay = -1, down_delay = -1, loss = -1, burst = -1,
          burst_length = 4.0, jitter = -1;
   std::uint64_t seed = 0;
+  std::vector<std::string> clock_steps;
   app.set_version_flag("--version", std::string("aemc-plant ") + Version());
   app.add_option("--config", config_file,
                  "plant configuration (JSON): config/plant-cil.json, config/plant-rotary.json")
@@ -68,6 +69,11 @@ int PlantMain(const std::vector<std::string>& args, std::ostream& out, std::ostr
       ->check(CLI::Range(1.0, 1000.0));
   app.add_option("--jitter", jitter, "uniform jitter [0, J] s on both links")
       ->check(CLI::Range(0.0, 10.0));
+  app.add_option("--clock-step", clock_steps,
+                 "fault injection, repeatable: T_S:DELTA_S steps the plant clock by DELTA_S "
+                 "seconds at plant time T_S (stamps and apply times use the new clock; mass "
+                 "plant only)")
+      ->take_all();
   app.add_option("--trace-csv", trace_csv,
                  "write the sample trace here, and the link and publish traces next to it "
                  "(<file>.uplink.csv, <file>.downlink.csv, <file>.publish.csv)");
@@ -109,6 +115,7 @@ int PlantMain(const std::vector<std::string>& args, std::ostream& out, std::ostr
   if (burst >= 0) o.burst_loss = burst;
   o.burst_length = burst_length;
   if (jitter >= 0) o.jitter_s = jitter;
+  o.clock_steps = clock_steps;
   try {
     ApplyOverrides(o, &config);
   } catch (const std::invalid_argument& e) {

@@ -245,6 +245,39 @@ PlantAppConfig LoadPlantAppConfig(const std::string& file) {
   }
 }
 
+ClockStep ParseClockStep(const std::string& text) {
+  auto fail = [&](const char* what) {
+    throw std::invalid_argument(std::string("--clock-step: ") + what + " (got " + Quote(text) +
+                                ")");
+  };
+  const std::size_t colon = text.find(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 == text.size()) {
+    fail("must be T_S:DELTA_S, plant seconds and the step in seconds");
+  }
+  auto number = [&](const std::string& part) {
+    std::size_t used = 0;
+    double v = 0.0;
+    try {
+      v = std::stod(part, &used);
+    } catch (const std::exception&) {
+      fail("T_S and DELTA_S must be numbers");
+    }
+    if (used != part.size() || !std::isfinite(v)) fail("T_S and DELTA_S must be finite numbers");
+    return v;
+  };
+  const double at_s = number(text.substr(0, colon));
+  const double delta_s = number(text.substr(colon + 1));
+  if (!(at_s >= 0.0) || !(at_s <= 1e7)) fail("T_S must be in [0, 1e7] s");
+  if (delta_s == 0.0 || !(std::abs(delta_s) <= 1e6)) {
+    fail("DELTA_S must be non-zero and within +-1e6 s");
+  }
+  ClockStep s;
+  s.at_us = static_cast<std::int64_t>(std::llround(at_s * 1e6));
+  s.delta_us = static_cast<std::int64_t>(std::llround(delta_s * 1e6));
+  if (s.delta_us == 0) fail("DELTA_S must be at least 1 us");
+  return s;
+}
+
 void ApplyOverrides(const Overrides& o, PlantAppConfig* c) {
   auto wrap = [](const char* option, const auto& fn) {
     try {
@@ -293,6 +326,15 @@ void ApplyOverrides(const Overrides& o, PlantAppConfig* c) {
   if (o.jitter_s) {
     plant::SetUniformJitter(&c->uplink, *o.jitter_s);
     plant::SetUniformJitter(&c->downlink, *o.jitter_s);
+  }
+  if (!o.clock_steps.empty()) {
+    if (c->kind != PlantKind::kMass) {
+      throw std::invalid_argument("--clock-step: only for the mass plant (plant.kind \"mass\")");
+    }
+    c->clock_steps.clear();
+    for (const std::string& text : o.clock_steps) c->clock_steps.push_back(ParseClockStep(text));
+    std::stable_sort(c->clock_steps.begin(), c->clock_steps.end(),
+                     [](const ClockStep& a, const ClockStep& b) { return a.at_us < b.at_us; });
   }
   wrap("--uplink-delay/--loss/--burst-loss/--jitter (uplink)",
        [&] { c->uplink.validate("uplink"); });

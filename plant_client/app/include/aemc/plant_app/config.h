@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/plant/command_buffer.h"
@@ -60,6 +61,13 @@ struct PacingConfig {
   std::int64_t overrun_tolerance_us = 2000;
 };
 
+/// Fault injection (--clock-step): at plant time at_us the plant clock steps by delta_us (an
+/// NTP step on the plant's host); stamps, apply times and echoes use the new clock from then on.
+struct ClockStep {
+  std::int64_t at_us = 0;
+  std::int64_t delta_us = 0;
+};
+
 struct PlantAppConfig {
   std::string plant_id = "cil1";
   std::string topic_prefix = "aemc/v1";
@@ -87,6 +95,8 @@ struct PlantAppConfig {
   double counters_log_period_s = 10.0;
   /// Refresh period of the console status line [s].
   double status_period_s = 0.25;
+  /// Clock steps to inject, in time order (command line only; mass plant only).
+  std::vector<ClockStep> clock_steps;
 
   /// Re-checks the cross-field rules after overrides. @throws std::invalid_argument naming the
   /// field (or the option).
@@ -114,7 +124,12 @@ struct Overrides {
   std::optional<double> burst_loss;  ///< Gilbert-Elliott mean loss on both links
   double burst_length = 4.0;         ///< mean burst length [packets] for burst_loss
   std::optional<double> jitter_s;    ///< uniform [0, J] on both links
+  std::vector<std::string> clock_steps;  ///< --clock-step T_S:DELTA_S, each parsed by ParseClockStep
 };
+
+/// Parses "T_S:DELTA_S" (plant seconds, T_S >= 0; DELTA_S non-zero, |DELTA_S| <= 1e6 s).
+/// @throws std::invalid_argument "--clock-step: ... (got \"<text>\")".
+ClockStep ParseClockStep(const std::string& text);
 
 /// Applies the overrides and re-validates. @throws std::invalid_argument naming the option.
 void ApplyOverrides(const Overrides& o, PlantAppConfig* c);
