@@ -1,11 +1,11 @@
 # Test suites, one folder per library; each registers its tests with a ctest label
-# (unit, integration, e2e) through aemc_add_test().
+# (unit, integration, e2e, chaos) through aemc_add_test().
 # Shared test helpers (a real mosquitto on a free loopback port, MQTT test clients).
 if(NOT TARGET aemc_test_support AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/support/CMakeLists.txt)
   add_subdirectory(support)
 endif()
-foreach(part control proto plant plant_client loop server sim e2e docker)
-  if(NOT part IN_LIST AEMC_PARTS AND NOT part MATCHES "^(e2e|docker)$")
+foreach(part control proto plant plant_client loop server sim e2e chaos docker)
+  if(NOT part IN_LIST AEMC_PARTS AND NOT part MATCHES "^(e2e|chaos|docker)$")
     continue()
   endif()
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
