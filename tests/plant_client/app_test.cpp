@@ -495,6 +495,28 @@ TEST(PlantAppPacing, OverrunIsCountedAndTheScheduleKept) {
   }
 }
 
+TEST(PlantAppClock, ClockStepsMoveTheStampsFromTheSampleAtTheirTime) {
+  PlantAppConfig c = ParsePlantAppConfig(BaseJson());  // 40 ms samples, 0.5 s
+  Overrides o;
+  o.clock_steps = {"0.4:-10", "0.2:3"};
+  ApplyOverrides(o, &c);
+  Harness h(c);
+  h.Start();
+  const Summary s = h.Join();
+  const auto meas = Measurements(h.transport);
+  ASSERT_EQ(meas.size(), 13u);  // 0..480 ms
+  for (std::size_t i = 0; i < meas.size(); ++i) {
+    const std::int64_t t = static_cast<std::int64_t>(i) * 40000;
+    const std::int64_t step = t < 200000 ? 0 : t < 400000 ? 3'000'000 : -7'000'000;
+    EXPECT_EQ(*meas[i].first.t_us, kOffset + t + step) << "sample " << i;
+  }
+  const auto samples = h.samples();
+  ASSERT_EQ(samples.size(), 13u);
+  EXPECT_EQ(samples[5].clock_us, kOffset + 200000 + 3'000'000);
+  EXPECT_EQ(samples[12].clock_us, kOffset + 480000 - 7'000'000);
+  EXPECT_EQ(s.applied_after_validity, 0u);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Commands
 
