@@ -83,7 +83,7 @@ DAEMON_RESTART_EXCURSION_FACTOR = 5.0
 # command validity. Excursion within CLOCK_EXCURSION_FACTOR x the steady max or
 # CLOCK_EXCURSION_FLOOR_M, whichever is larger: forward steps measured 0.5x, the fault-free
 # cases 0.6-0.9x and the stalls up to 2.2x, so 3x is the suite's "unaffected" bound. Backward
-# steps measured 3.6-3.8x today (the server refuses the echoes until the new clock passes the
+# steps measured 3.6-4.0x today (the server refuses the echoes until the new clock passes the
 # old apply time, |step| seconds); their factor is separate so that it can be relaxed.
 CLOCK_RECOVERY_MAX_S = 1.0
 CLOCK_EXCURSION_FACTOR = 3.0
