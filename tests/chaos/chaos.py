@@ -463,7 +463,11 @@ def case_daemon_restart(run, check, fig):
     run.server.wait()
     kill_mono = time.monotonic()
     fault = run.now()
-    time.sleep(DAEMON_DOWN_S)
+    time.sleep(0.2)
+    status = loop.retained_status(run.broker.port, f"{PREFIX}/server/{SERVER_ID}/status", 1.5)
+    check(status is not None and status.get("state") == "offline",
+          f"killed server: its last will left 'offline' retained (got {status})")
+    time.sleep(max(0.0, kill_mono + DAEMON_DOWN_S - time.monotonic()))
     run.server = loop.start(run.server_cmd(), run.server_log)
     restart = run.now()
     run.finish(check)
@@ -472,7 +476,7 @@ def case_daemon_restart(run, check, fig):
     limit = fault + DELAY_S + VALID_S + 2 * DELAY_S + 0.1
     fig["fallback_after_kill_s"] = None if first_fb is None else first_fb - fault
     check(first_fb is not None and first_fb <= limit,
-          f"plant fell back {fig['fallback_after_kill_s']} s after the kill (<= downlink delay "
+          f"plant fell back {fmt(fig['fallback_after_kill_s'])} s after the kill (<= downlink delay "
           f"+ validity + the command's lead + 0.1 s = {limit - fault:.2f} s)")
     common(run, check, fig, fault, restart, DAEMON_RESTART_EXCURSION_FACTOR,
            UNAFFECTED_EXCURSION_FLOOR_M, DAEMON_RESTART_RECOVERY_MAX_S)
