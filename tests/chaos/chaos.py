@@ -99,7 +99,7 @@ BAD_N = 20  # of each kind
 UNAFFECTED_EXCURSION_FACTOR = 3.0
 UNAFFECTED_EXCURSION_FLOOR_M = 0.15
 # stall excursion bound: the plant coasts on the safe command (u = 0) from the end of the last
-# command's validity to the fault's end; measured 0.9x (daemon, 2 s) and 0.8-2.2x (broker,
+# command's validity to the fault's end; measured 0.9-1.2x (daemon, 2 s) and 0.8-2.2x (broker,
 # 3 s); 3x as for the other cases.
 STALL_EXCURSION_FACTOR = 3.0
 STALL_EXCURSION_FLOOR_M = 0.15
