@@ -69,6 +69,14 @@ const ControllerConfig& Validated(const ControllerConfig& c) {
       (c.safe_command.size() != c.model.nu || !c.safe_command.allFinite())) {
     fail("safe_command: must have " + std::to_string(c.model.nu) + " finite entries");
   }
+  if (c.end_of_horizon != EndOfHorizon::kHold && c.end_of_horizon != EndOfHorizon::kRamp &&
+      c.end_of_horizon != EndOfHorizon::kSafe) {
+    fail("end_of_horizon = " + std::to_string(static_cast<int>(c.end_of_horizon)) +
+         ": must be hold, ramp or safe");
+  }
+  if (c.end_ramp_us < 0 || c.end_ramp_us > 3600LL * 1000000) {
+    fail("end_ramp_us = " + std::to_string(c.end_ramp_us) + ": allowed 0..3600000000");
+  }
   if (c.eso.kind == EsoKind::kDynamic && c.channel_rows.size() != 1) {
     fail("eso.kind = dynamic supports exactly one sensor channel");
   }
@@ -90,6 +98,7 @@ ControllerUnit::ControllerUnit(const ControllerConfig& config)
   eq14_limit_s_ = M_PI / smax;
   if (config_.safe_command.size() == 0) config_.safe_command = VecU::Zero(config_.model.nu);
   commands_.set_safe(config_.safe_command);
+  commands_.set_end_of_horizon(config_.end_of_horizon, config_.end_ramp_us);
 }
 
 void ControllerUnit::Initialize(const MeasurementIn& m) {

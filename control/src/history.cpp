@@ -49,7 +49,7 @@ bool Before(std::int64_t ta, std::uint64_t sa, std::int64_t tb, std::uint64_t sb
 }  // namespace
 
 CommandHistory::CommandHistory(std::size_t capacity, int nu)
-    : capacity_(capacity), nu_(nu), safe_(VecU::Zero(nu)) {
+    : capacity_(capacity), nu_(nu), safe_(VecU::Zero(nu)), ramp_value_(VecU::Zero(nu)) {
   if (capacity < 2 || capacity > 1u << 20) {
     throw std::invalid_argument("command history: capacity = " + std::to_string(capacity) +
                                 ": allowed 2..1048576");
@@ -85,7 +85,7 @@ void CommandHistory::Erase(std::size_t i) {
 
 std::int64_t CommandHistory::IndexAt(const Slot& r, std::int64_t t_us) {
   if (r.horizon_len == 0 || r.horizon_dt_us <= 0 || t_us < r.ref_us) return 0;
-  return std::min<std::int64_t>((t_us - r.ref_us) / r.horizon_dt_us, r.horizon_len);
+  return std::min<std::int64_t>((t_us - r.ref_us) / r.horizon_dt_us, r.last_index);
 }
 
 void CommandHistory::UpdateBest(std::size_t i, std::size_t changed_until) {
@@ -148,6 +148,15 @@ void CommandHistory::Record(const CommandEntry& e) {
     free_.pop_back();
     r.horizon_len = static_cast<std::int16_t>(H);
     r.horizon_dt_us = e.horizon_dt_us;
+    // Steps of the end-of-horizon rule (as plant::CommandBuffer counts them): none to hold;
+    // the safe command at once; a ramp until m dt >= ramp_us.
+    std::int64_t steps = 0;
+    if (end_rule_ == EndOfHorizon::kSafe || (end_rule_ == EndOfHorizon::kRamp && ramp_us_ <= r.horizon_dt_us)) {
+      steps = 1;
+    } else if (end_rule_ == EndOfHorizon::kRamp) {
+      steps = (ramp_us_ + r.horizon_dt_us - 1) / r.horizon_dt_us;
+    }
+    r.last_index = H + steps;
     double* dst = pool_.data() + static_cast<std::size_t>(r.pool) *
                                      static_cast<std::size_t>(nu_) * kMaxHorizon;
     for (Eigen::Index k = 0; k < H; ++k) {
@@ -253,13 +262,24 @@ const double* CommandHistory::ValueAt(const Slot* r, std::int64_t t_us,
   if (r == nullptr || (r->valid_us > 0 && t_us >= r->ref_us + r->valid_us)) return safe_.data();
   if (r->valid_us > 0) *next = std::min(*next, r->ref_us + r->valid_us);
   const std::int64_t k = IndexAt(*r, t_us);
-  if (k < r->horizon_len) {
-    *next = std::min(*next, r->ref_us + (k + 1) * r->horizon_dt_us);  // next horizon boundary
+  if (k < r->last_index) {
+    *next = std::min(*next, r->ref_us + (k + 1) * r->horizon_dt_us);  // next step boundary
   }
   if (k == 0) return r->u.data();
-  return pool_.data() +
-         static_cast<std::size_t>(r->pool) * static_cast<std::size_t>(nu_) * kMaxHorizon +
-         static_cast<std::size_t>((k - 1) * nu_);
+  const std::int64_t entry = std::min<std::int64_t>(k, r->horizon_len);
+  const double* last = pool_.data() +
+                       static_cast<std::size_t>(r->pool) * static_cast<std::size_t>(nu_) * kMaxHorizon +
+                       static_cast<std::size_t>((entry - 1) * nu_);
+  if (k == entry) return last;
+  // Step m = k - H of the rule: the line from the last entry to the safe command, ramp_us long,
+  // at the end of the step (the plant's formula, operation for operation); kSafe: safe.
+  const double m = static_cast<double>(k - entry);
+  const double frac = end_rule_ == EndOfHorizon::kRamp && ramp_us_ > 0
+                          ? m * static_cast<double>(r->horizon_dt_us) / static_cast<double>(ramp_us_)
+                          : 1.0;
+  if (frac >= 1.0) return safe_.data();
+  for (int j = 0; j < nu_; ++j) ramp_value_(j) = last[j] + (safe_(j) - last[j]) * frac;
+  return ramp_value_.data();
 }
 
 void CommandHistory::PruneBefore(std::int64_t t_us) {

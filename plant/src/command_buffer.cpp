@@ -15,7 +15,23 @@ constexpr std::int64_t kNever = std::numeric_limits<std::int64_t>::max();
 bool all_finite(const std::vector<double>& v) {
   return std::all_of(v.begin(), v.end(), [](double x) { return std::isfinite(x); });
 }
+
+// In the order of EndOfHorizon.
+constexpr const char* kRuleNames[] = {"hold", "ramp", "safe"};
+constexpr std::size_t kRules = sizeof kRuleNames / sizeof kRuleNames[0];
 }  // namespace
+
+const char* to_string(EndOfHorizon rule) {
+  const auto i = static_cast<std::size_t>(rule);
+  return i < kRules ? kRuleNames[i] : "invalid";
+}
+
+std::optional<EndOfHorizon> parse_end_of_horizon(const std::string& text) {
+  for (std::size_t i = 0; i < kRules; ++i) {
+    if (text == kRuleNames[i]) return static_cast<EndOfHorizon>(i);
+  }
+  return std::nullopt;
+}
 
 const char* to_string(SubmitResult r) {
   switch (r) {
@@ -42,6 +58,11 @@ void CommandBufferConfig::validate(const std::string& field) const {
   for (std::size_t i = 0; i < safe_u.size(); ++i) {
     detail::require_finite(field + ".safe_u[" + std::to_string(i) + "]", safe_u[i]);
   }
+  if (static_cast<std::size_t>(end_of_horizon) >= kRules) {
+    detail::fail(field + ".end_of_horizon", std::to_string(static_cast<int>(end_of_horizon)),
+                 "must be hold, ramp or safe");
+  }
+  detail::require_range(field + ".ramp_us", ramp_us, 0, 3600LL * 1000000);
 }
 
 namespace {
@@ -85,6 +106,13 @@ bool CommandBuffer::valid(const CommandView& cmd) const {
          std::all_of(cmd.horizon, h_end, [](double x) { return std::isfinite(x); });
 }
 
+std::size_t CommandBuffer::end_steps(std::int64_t dt_us, std::size_t horizon_len) const {
+  if (horizon_len == 0 || config_.end_of_horizon == EndOfHorizon::kHold) return 0;
+  if (config_.end_of_horizon == EndOfHorizon::kSafe || config_.ramp_us <= dt_us) return 1;
+  // The first step m with m dt >= ramp_us applies the safe command.
+  return static_cast<std::size_t>((config_.ramp_us + dt_us - 1) / dt_us);
+}
+
 std::int64_t CommandBuffer::entry_time(const Slot& s, std::size_t index) const {
   return detail::saturating_add(s.ref_us,
                                 detail::saturating_mul(static_cast<std::int64_t>(index), s.dt_us));
@@ -93,15 +121,32 @@ std::int64_t CommandBuffer::entry_time(const Slot& s, std::size_t index) const {
 std::size_t CommandBuffer::index_at(const Slot& s, std::int64_t t_us) const {
   if (s.horizon_len == 0 || t_us < s.ref_us) return 0;
   std::int64_t since = 0;
-  if (__builtin_sub_overflow(t_us, s.ref_us, &since)) return s.horizon_len;
+  if (__builtin_sub_overflow(t_us, s.ref_us, &since)) return s.last_index;
   const std::int64_t q = since / s.dt_us;
-  return q >= static_cast<std::int64_t>(s.horizon_len) ? s.horizon_len
-                                                       : static_cast<std::size_t>(q);
+  return q >= static_cast<std::int64_t>(s.last_index) ? s.last_index
+                                                      : static_cast<std::size_t>(q);
 }
 
 void CommandBuffer::set_current(const Slot& s, std::size_t index) {
-  const auto first = s.values.begin() + static_cast<std::ptrdiff_t>(index * config_.nu);
-  std::copy(first, first + static_cast<std::ptrdiff_t>(config_.nu), current_.begin());
+  const std::size_t nu = config_.nu;
+  const std::size_t entry = std::min(index, s.horizon_len);
+  applied_.horizon_index = entry;
+  applied_.end_step = index - entry;
+  const auto first = s.values.begin() + static_cast<std::ptrdiff_t>(entry * nu);
+  if (index == entry) {
+    std::copy(first, first + static_cast<std::ptrdiff_t>(nu), current_.begin());
+    return;
+  }
+  // Ramp step m = index - H: the line from the last entry (at the end of its step) to the safe
+  // command (ramp_us later), taken at the end of step m; kSafe and the last step: safe.
+  const double m = static_cast<double>(index - entry);
+  const double frac = config_.end_of_horizon == EndOfHorizon::kRamp && config_.ramp_us > 0
+                          ? m * static_cast<double>(s.dt_us) / static_cast<double>(config_.ramp_us)
+                          : 1.0;
+  for (std::size_t j = 0; j < nu; ++j) {
+    const double last = first[static_cast<std::ptrdiff_t>(j)];
+    current_[j] = frac < 1.0 ? last + (config_.safe_u[j] - last) * frac : config_.safe_u[j];
+  }
 }
 
 std::int64_t CommandBuffer::next_change_us() const {
@@ -112,9 +157,8 @@ std::int64_t CommandBuffer::next_change_us() const {
   if (active_ < slots_.size() && !applied_.fallback) {
     const Slot& a = slots_[active_];
     next = std::min(next, a.expiry_us);
-    if (applied_.horizon_index < a.horizon_len) {
-      next = std::min(next, entry_time(a, applied_.horizon_index + 1));
-    }
+    const std::size_t index = applied_.horizon_index + applied_.end_step;
+    if (index < a.last_index) next = std::min(next, entry_time(a, index + 1));
   }
   return next;
 }
@@ -124,6 +168,12 @@ std::size_t CommandBuffer::pending() const {
       std::count_if(slots_.begin(), slots_.end(), [](const Slot& s) { return s.pending; }));
 }
 
+void CommandBuffer::count_step(const Slot& s, std::size_t index) {
+  if (index >= 1 && index <= s.horizon_len) ++counters_.horizon_steps_used;
+  // The rule takes over once per command, also when a late command starts in it.
+  if (index > s.horizon_len && applied_.end_step == 0) ++counters_.horizon_ends;
+}
+
 void CommandBuffer::activate(std::size_t slot, std::int64_t t_us) {
   active_ = slot;
   const Slot& s = slots_[slot];
@@ -131,10 +181,10 @@ void CommandBuffer::activate(std::size_t slot, std::int64_t t_us) {
   applied_.has_command = true;
   applied_.seq = s.seq;
   applied_.t_us = t_us;
-  applied_.horizon_index = k;
   applied_.fallback = false;
   applied_.since_us = t_us;
-  if (k >= 1) ++counters_.horizon_steps_used;
+  applied_.end_step = 0;  // a new command: its rule has not taken over yet
+  count_step(s, k);
   if (s.late) ++counters_.late_applied;
   set_current(s, k);
 }
@@ -169,12 +219,11 @@ void CommandBuffer::process(std::int64_t t_us) {
         applied_.since_us = next;
         ++counters_.fallbacks;
         std::copy(config_.safe_u.begin(), config_.safe_u.end(), current_.begin());
-      } else if (applied_.horizon_index < a.horizon_len &&
-                 next >= entry_time(a, applied_.horizon_index + 1)) {
-        ++applied_.horizon_index;
+      } else if (const std::size_t index = applied_.horizon_index + applied_.end_step;
+                 index < a.last_index && next >= entry_time(a, index + 1)) {
         applied_.since_us = next;
-        ++counters_.horizon_steps_used;
-        set_current(a, applied_.horizon_index);
+        count_step(a, index + 1);
+        set_current(a, index + 1);
       }
     }
   }
@@ -252,6 +301,7 @@ SubmitResult CommandBuffer::accept(std::uint64_t seq, std::int64_t apply_at_us, 
   s.expiry_us = expiry;
   s.dt_us = dt_us;
   s.horizon_len = horizon_len;
+  s.last_index = horizon_len + end_steps(dt_us, horizon_len);
   s.late = apply_at_us != 0 && arrival > apply_at_us;
   s.pending = true;
   const auto nu = static_cast<std::ptrdiff_t>(config_.nu);

@@ -395,6 +395,12 @@ TEST(Setup, InvalidConfigThrowsNamingTheField) {
   b = c;
   b.reference.a_max = 0.0;
   EXPECT_NE(msg(b).find("a_max = 0"), std::string::npos);
+  b = c;
+  b.end_ramp_us = -1;
+  EXPECT_NE(msg(b).find("end_ramp_us = -1: allowed 0..3600000000"), std::string::npos);
+  b = c;
+  b.end_of_horizon = static_cast<EndOfHorizon>(7);
+  EXPECT_NE(msg(b).find("end_of_horizon = 7: must be hold, ramp or safe"), std::string::npos);
   EXPECT_EQ(msg(c), "");
 }
 
@@ -449,6 +455,74 @@ TEST(CommandHistory, HorizonHoldAndExpiry) {
   EXPECT_EQ(h.At(3500)(0), 6.0);
   EXPECT_EQ(h.At(4000)(0), 9.0);
   EXPECT_EQ(h.At(50'000)(0), 9.0);  // valid_us = 0: never expires
+}
+
+// The end-of-horizon rules on the command above: apply 1000, dt 2000, horizon {6, 7}: the last
+// entry 7 from 5000, the horizon's end r + (H + 1) dt = 1000 + 3 * 2000 = 7000; safe -1,
+// expiry 1000 + 20000 = 21000. The same numbers as plant::CommandBuffer's tests of the rules.
+CommandHistory WithRule(EndOfHorizon rule, std::int64_t ramp_us) {
+  CommandHistory h(16, 1);
+  h.set_safe(VecU::Constant(1, -1.0));
+  h.set_end_of_horizon(rule, ramp_us);
+  CommandEntry e = Cmd(1, 1000, 5.0, 20'000);
+  e.horizon.resize(1, 2);
+  e.horizon << 6.0, 7.0;
+  e.horizon_dt_us = 2000;
+  h.Record(e);
+  return h;
+}
+
+TEST(CommandHistory, EndOfHorizonHoldSafeAndRamp) {
+  const CommandHistory hold = WithRule(EndOfHorizon::kHold, 8000);
+  EXPECT_EQ(hold.At(7000)(0), 7.0);
+  EXPECT_EQ(hold.At(20'999)(0), 7.0);
+  EXPECT_EQ(hold.NextChange(5000), 21'000);
+
+  const CommandHistory safe = WithRule(EndOfHorizon::kSafe, 8000);
+  EXPECT_EQ(safe.At(6999)(0), 7.0);
+  EXPECT_EQ(safe.NextChange(5000), 7000);
+  EXPECT_EQ(safe.At(7000)(0), -1.0);
+  EXPECT_EQ(safe.NextChange(7000), 21'000);  // the expiry (the value does not change there)
+
+  // Ramp 8000 us in 2000 us steps: fraction m * 2000 / 8000 at step m: 7 - 8 * 0.25 = 5,
+  // 7 - 8 * 0.5 = 3 (the mean of 7 and -1), 1, then -1 from step 4 (7000 + 3 * 2000 = 13000).
+  const CommandHistory ramp = WithRule(EndOfHorizon::kRamp, 8000);
+  EXPECT_EQ(ramp.At(7000)(0), 5.0);
+  EXPECT_EQ(ramp.NextChange(7000), 9000);
+  EXPECT_EQ(ramp.At(9000)(0), 3.0);
+  EXPECT_EQ(ramp.At(11'000)(0), 1.0);
+  EXPECT_EQ(ramp.At(12'999)(0), 1.0);
+  EXPECT_EQ(ramp.At(13'000)(0), -1.0);
+  EXPECT_EQ(ramp.NextChange(13'000), 21'000);
+  // The pieces walked forward are the same.
+  std::vector<std::pair<std::int64_t, double>> pieces;
+  ramp.ForEachPiece(5000, 15'000, [&](std::int64_t t0, std::int64_t, const double* u) {
+    pieces.emplace_back(t0, u[0]);
+  });
+  const std::vector<std::pair<std::int64_t, double>> want = {
+      {5000, 7.0}, {7000, 5.0}, {9000, 3.0}, {11'000, 1.0}, {13'000, -1.0}};
+  EXPECT_EQ(pieces, want);
+}
+
+TEST(CommandHistory, EndOfHorizonCutByTheValidityAndNotForCommandsWithoutHorizon) {
+  CommandHistory h(16, 1);
+  h.set_safe(VecU::Constant(1, -1.0));
+  h.set_end_of_horizon(EndOfHorizon::kRamp, 8000);
+  CommandEntry e = Cmd(1, 1000, 5.0, 9000);  // expiry 10000, in ramp step 2 [9000, 11000)
+  e.horizon.resize(1, 2);
+  e.horizon << 6.0, 7.0;
+  e.horizon_dt_us = 2000;
+  h.Record(e);
+  EXPECT_EQ(h.At(9000)(0), 3.0);
+  EXPECT_EQ(h.NextChange(9000), 10'000);
+  EXPECT_EQ(h.At(10'000)(0), -1.0);
+  // Without a horizon: u for the whole validity (1000 + 9000 = 10000 - 1 here).
+  CommandHistory g(16, 1);
+  g.set_safe(VecU::Constant(1, -1.0));
+  g.set_end_of_horizon(EndOfHorizon::kSafe, 0);
+  g.Record(Cmd(1, 1000, 5.0, 9000));
+  EXPECT_EQ(g.At(9999)(0), 5.0);
+  EXPECT_EQ(g.At(10'000)(0), -1.0);
 }
 
 TEST(CommandHistory, EchoMarksMissingCommandsLostAndRevivesLateOnes) {

@@ -74,19 +74,33 @@ control::CommandEntry ModelEntry(const Sent& s) {
   return e;
 }
 
+// The end-of-horizon rule, one value per side (the plant's and the server's enums).
+struct Rule {
+  plant::EndOfHorizon plant;
+  control::EndOfHorizon model;
+};
+constexpr Rule kRules[] = {{plant::EndOfHorizon::kHold, control::EndOfHorizon::kHold},
+                           {plant::EndOfHorizon::kRamp, control::EndOfHorizon::kRamp},
+                           {plant::EndOfHorizon::kSafe, control::EndOfHorizon::kSafe}};
+
 // Runs one stream; returns "" or a description of the first disagreement.
-std::string RunStream(std::uint64_t seed, int n) {
+std::string RunStream(std::uint64_t seed, int n, const Rule& rule) {
   std::mt19937_64 rng(seed);
   const std::vector<Sent> stream = RandomStream(rng, n);
+  // Ramp times from none to five 10 ms steps, mostly not a multiple of the horizon step.
+  const std::int64_t ramp_us = 1000 * std::uniform_int_distribution<int>(0, 50)(rng);
   StationConfig sc;
   sc.buffer.nu = 1;
   sc.buffer.max_horizon = 8;
   sc.buffer.max_pending = 64;
   sc.buffer.safe_u = {kSafe};
+  sc.buffer.end_of_horizon = rule.plant;
+  sc.buffer.ramp_us = ramp_us;
   sc.clock_offset_us = kOffset;
   PlantStation station(sc, nullptr);
   control::CommandHistory model(256, 1);
   model.set_safe(control::VecU::Constant(1, kSafe));
+  model.set_end_of_horizon(rule.model, ramp_us);
 
   const std::int64_t uplink = 3 * kGrid;  // an echo reaches the model this much later
   const std::int64_t end = stream.back().send_us + 40 * kGrid;
@@ -135,7 +149,8 @@ std::string RunStream(std::uint64_t seed, int n) {
       const double got = model.At(tp)(0);
       if (got != want) {
         std::ostringstream os;
-        os << "seed " << seed << ": at plant time " << tp << " (host " << truth_t[i]
+        os << "seed " << seed << ", rule " << plant::to_string(rule.plant) << ", ramp "
+           << ramp_us << " us: at plant time " << tp << " (host " << truth_t[i]
            << ", checked at host " << t << ") the buffer applies " << want
            << " but the model says " << got << "\n";
         for (const Sent& s : stream) {
@@ -152,12 +167,15 @@ std::string RunStream(std::uint64_t seed, int n) {
 }
 
 TEST(BufferModel, EqualsThePlantBufferAtEveryInstantOnRandomStreams) {
-  int failures = 0;
-  for (std::uint64_t seed = 1; seed <= 1000; ++seed) {
-    const std::string why = RunStream(seed, 40);
-    if (!why.empty()) {
-      ADD_FAILURE() << why;
-      if (++failures >= 3) break;
+  // 1000 streams under each end-of-horizon rule (the same seeds: the same streams).
+  for (const Rule& rule : kRules) {
+    int failures = 0;
+    for (std::uint64_t seed = 1; seed <= 1000; ++seed) {
+      const std::string why = RunStream(seed, 40, rule);
+      if (!why.empty()) {
+        ADD_FAILURE() << why;
+        if (++failures >= 3) break;
+      }
     }
   }
 }

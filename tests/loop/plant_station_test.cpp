@@ -118,9 +118,15 @@ TEST(LoopPlantStation, LateCommandTakesEffectAtArrivalAndIsCounted) {
   EXPECT_EQ(st.NextEventUs(), 102'000);
 }
 
+StationConfig HoldConfig() {
+  StationConfig c = Config();
+  c.buffer.end_of_horizon = plant::EndOfHorizon::kHold;
+  return c;
+}
+
 TEST(LoopPlantStation, HorizonStepsEachAtItsInstantThenHoldThenSafe) {
   RecordingModel model;
-  PlantStation st(Config(), &model);
+  PlantStation st(HoldConfig(), &model);
   st.Advance(0);
   st.OnCommand(Cmd(1, kOffset + 10'000, 1.0, 50'000, {2.0, 3.0}, 1'000), 0);
   EXPECT_EQ(st.NextEventUs(), 10'000);
@@ -238,8 +244,32 @@ TEST(LoopPlantStation, TimeNeverGoesBackwards) {
   EXPECT_EQ(model.inputs.back().t_us, 10'000);
 }
 
+// The ramp's steps reach the model each at its own instant too. Horizon end 10000 + 3 * 1000 =
+// 13000; ramp 2000 us in 1000 us steps: 3 + (kSafe - 3) * 1000 / 2000 = (3 + kSafe) / 2 on
+// [13000, 14000), then the safe command (the buffer's own values: no new change at expiry).
+TEST(LoopPlantStation, RampStepsEachAtItsInstant) {
+  RecordingModel model;
+  StationConfig c = Config();
+  c.buffer.end_of_horizon = plant::EndOfHorizon::kRamp;
+  c.buffer.ramp_us = 2'000;
+  PlantStation st(c, &model);
+  st.Advance(0);
+  st.OnCommand(Cmd(1, kOffset + 10'000, 1.0, 50'000, {2.0, 3.0}, 1'000), 0);
+  st.Advance(100'000);
+  const std::vector<RecordingModel::Input> want = {
+      {0, kSafe}, {10'000, 1.0}, {11'000, 2.0}, {12'000, 3.0}, {13'000, (3.0 + kSafe) / 2},
+      {14'000, kSafe}};
+  ASSERT_EQ(model.inputs.size(), want.size());
+  for (std::size_t i = 0; i < want.size(); ++i) {
+    EXPECT_EQ(model.inputs[i].t_us, want[i].t_us) << i;
+    EXPECT_EQ(model.inputs[i].u, want[i].u) << i;
+  }
+  EXPECT_EQ(st.counters().horizon_ends, 1u);
+  EXPECT_EQ(st.counters().fallbacks, 1u);  // at 60000, without a change of the input
+}
+
 TEST(LoopPlantStation, NextEventUsFollowsPendingThenHorizonThenExpiry) {
-  PlantStation st(Config(), nullptr);
+  PlantStation st(HoldConfig(), nullptr);
   st.OnCommand(Cmd(1, kOffset + 20'000, 1.0, 10'000, {2.0}, 4'000), 0);
   st.OnCommand(Cmd(2, kOffset + 40'000, 1.0, 10'000), 0);
   EXPECT_EQ(st.NextEventUs(), 20'000);

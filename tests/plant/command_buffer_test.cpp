@@ -34,10 +34,15 @@ Command cmd(std::uint64_t seq, std::int64_t apply_at_us, double u, std::int64_t 
   return c;
 }
 
-CommandBuffer make(double safe = 0.0) {
+// Most tests here are about the horizon itself and use kHold, the rule that keeps the last
+// entry; the end-of-horizon rules have their own tests below.
+CommandBuffer make(double safe = 0.0, EndOfHorizon rule = EndOfHorizon::kHold,
+                   std::int64_t ramp_us = 0) {
   CommandBufferConfig c;
   c.nu = 1;
   c.safe_u = Vec{safe};
+  c.end_of_horizon = rule;
+  c.ramp_us = ramp_us;
   return CommandBuffer(c);
 }
 
@@ -117,6 +122,160 @@ TEST(PlantCommandBuffer, HorizonEntriesTakeOverThenHoldThenFallBack) {
   EXPECT_EQ(b.counters().horizon_steps_used, 3U);
   EXPECT_EQ(b.counters().fallbacks, 1U);
   EXPECT_EQ(b.next_change_us(), kNever);
+}
+
+// The end-of-horizon rules, all on one command: apply 1000, dt 100, horizon {2, 3, 4}: u on
+// [1000, 1100), 2, 3, then the last entry 4 on [1300, 1400); the horizon ends at
+// r + (H + 1) dt = 1000 + 4 * 100 = 1400.
+Command planned(std::int64_t valid_us) { return cmd(1, 1000, 1.0, valid_us, {2.0, 3.0, 4.0}, 100); }
+
+TEST(PlantCommandBuffer, DefaultRuleRampsOver200Ms) {
+  const CommandBufferConfig c;
+  EXPECT_EQ(c.end_of_horizon, EndOfHorizon::kRamp);
+  EXPECT_EQ(c.ramp_us, 200000);
+  EXPECT_STREQ(to_string(c.end_of_horizon), "ramp");
+}
+
+TEST(PlantCommandBuffer, HoldKeepsTheLastEntryUntilTheValidityEnds) {
+  CommandBuffer b = make(-2.0, EndOfHorizon::kHold);
+  ASSERT_EQ(b.submit(planned(2000), 0), SubmitResult::kAccepted);
+  EXPECT_EQ(b.at(1400)[0], 4.0);  // past the horizon's end, the last entry
+  EXPECT_EQ(b.at(2999)[0], 4.0);  // until r + valid = 3000
+  EXPECT_EQ(b.applied().end_step, 0U);
+  EXPECT_EQ(b.counters().horizon_ends, 0U);  // hold never leaves the horizon
+  EXPECT_EQ(b.at(3000)[0], -2.0);
+  EXPECT_TRUE(b.applied().fallback);
+}
+
+TEST(PlantCommandBuffer, SafeAppliesTheSafeCommandRightAfterTheLastEntrysStep) {
+  CommandBuffer b = make(-2.0, EndOfHorizon::kSafe);
+  ASSERT_EQ(b.submit(planned(2000), 0), SubmitResult::kAccepted);
+  EXPECT_EQ(b.at(1399)[0], 4.0);  // the last entry's step [1300, 1400) is still its own
+  EXPECT_EQ(b.next_change_us(), 1400);
+  EXPECT_EQ(b.at(1400)[0], -2.0);  // the horizon's end: the safe command
+  // Still the command in force (echoed), not a fallback: it is what the command asked for.
+  EXPECT_FALSE(b.applied().fallback);
+  EXPECT_EQ(b.applied().seq, 1U);
+  EXPECT_EQ(b.applied().horizon_index, 3U);
+  EXPECT_EQ(b.applied().end_step, 1U);
+  EXPECT_EQ(b.applied().since_us, 1400);
+  EXPECT_EQ(b.counters().horizon_ends, 1U);
+  EXPECT_EQ(b.next_change_us(), 3000);  // only the expiry is left
+  EXPECT_EQ(b.at(3000)[0], -2.0);
+  EXPECT_TRUE(b.applied().fallback);
+  EXPECT_EQ(b.counters().fallbacks, 1U);
+}
+
+TEST(PlantCommandBuffer, RampStepsLinearlyToTheSafeCommand) {
+  // Ramp 400 us from the last entry 4 at the horizon's end 1400 to the safe command -2 at
+  // 1800; each 100 us step applies the line at its own end: 4 + (-2 - 4) m 100 / 400, i.e.
+  // 2.5, 1, -0.5 on steps m = 1, 2, 3 and the safe command from m = 4 (1700).
+  CommandBuffer b = make(-2.0, EndOfHorizon::kRamp, 400);
+  ASSERT_EQ(b.submit(planned(2000), 0), SubmitResult::kAccepted);
+  EXPECT_EQ(b.at(1399)[0], 4.0);
+  EXPECT_EQ(b.at(1400)[0], 2.5);
+  EXPECT_EQ(b.applied().end_step, 1U);
+  EXPECT_FALSE(b.applied().fallback);
+  EXPECT_EQ(b.next_change_us(), 1500);
+  // The ramp's midpoint (the line at 1600) is the mean of the last entry and the safe
+  // command: (4 + -2) / 2 = 1.
+  EXPECT_EQ(b.at(1599)[0], 1.0);
+  EXPECT_EQ(b.at(1600)[0], -0.5);
+  EXPECT_EQ(b.at(1700)[0], -2.0);
+  EXPECT_EQ(b.applied().end_step, 4U);
+  EXPECT_EQ(b.applied().since_us, 1700);
+  EXPECT_EQ(b.next_change_us(), 3000);  // ramp done; the expiry at r + valid is left
+  EXPECT_FALSE(b.applied().fallback);
+  EXPECT_EQ(b.counters().horizon_ends, 1U);
+  EXPECT_EQ(b.counters().horizon_steps_used, 3U);  // the ramp steps are not horizon entries
+}
+
+TEST(PlantCommandBuffer, RampTimeNotAMultipleOfTheStepEndsOnTheSafeCommand) {
+  // 250 us in 100 us steps: ceil(250 / 100) = 3 steps, fractions 0.4, 0.8, then the safe
+  // command exactly: 4 - 4 * 0.4 = 2.4, 4 - 4 * 0.8 = 0.8, 0.
+  CommandBuffer b = make(0.0, EndOfHorizon::kRamp, 250);
+  ASSERT_EQ(b.submit(planned(2000), 0), SubmitResult::kAccepted);
+  EXPECT_DOUBLE_EQ(b.at(1400)[0], 2.4);
+  EXPECT_DOUBLE_EQ(b.at(1500)[0], 0.8);
+  EXPECT_EQ(b.at(1600)[0], 0.0);
+  EXPECT_EQ(b.next_change_us(), 3000);
+}
+
+TEST(PlantCommandBuffer, RampNoLongerThanOneStepIsTheSafeRule) {
+  // 100 us (= dt) and 0: the first step's fraction is already 1.
+  for (std::int64_t ramp : {std::int64_t{100}, std::int64_t{0}}) {
+    CommandBuffer b = make(-2.0, EndOfHorizon::kRamp, ramp);
+    ASSERT_EQ(b.submit(planned(2000), 0), SubmitResult::kAccepted);
+    EXPECT_EQ(b.at(1399)[0], 4.0) << ramp;
+    EXPECT_EQ(b.at(1400)[0], -2.0) << ramp;
+    EXPECT_EQ(b.next_change_us(), 3000) << ramp;
+  }
+}
+
+TEST(PlantCommandBuffer, ValidityEndCutsTheRampShort) {
+  // valid 550: expiry 1550, inside the ramp's second step [1500, 1600).
+  CommandBuffer b = make(-2.0, EndOfHorizon::kRamp, 400);
+  ASSERT_EQ(b.submit(planned(550), 0), SubmitResult::kAccepted);
+  EXPECT_EQ(b.at(1500)[0], 1.0);  // step 2 of the ramp test above
+  EXPECT_EQ(b.next_change_us(), 1550);
+  EXPECT_EQ(b.at(1550)[0], -2.0);
+  EXPECT_TRUE(b.applied().fallback);
+  EXPECT_EQ(b.counters().fallbacks, 1U);
+  EXPECT_EQ(b.next_change_us(), kNever);
+}
+
+TEST(PlantCommandBuffer, LateCommandStartsAtTheRampStepDueNow) {
+  // Arrives at 1550 for apply_at 1000: index (1550 - 1000) / 100 = 5 = H + 2, ramp step 2.
+  CommandBuffer b = make(-2.0, EndOfHorizon::kRamp, 400);
+  ASSERT_EQ(b.submit(planned(2000), 1550), SubmitResult::kAccepted);
+  EXPECT_EQ(b.current()[0], 1.0);
+  EXPECT_EQ(b.applied().end_step, 2U);
+  EXPECT_EQ(b.counters().horizon_ends, 1U);
+  EXPECT_EQ(b.next_change_us(), 1600);
+  EXPECT_EQ(b.at(1600)[0], -0.5);
+  EXPECT_EQ(b.counters().horizon_ends, 1U);  // once per command
+}
+
+TEST(PlantCommandBuffer, NewerCommandEndsTheRamp) {
+  CommandBuffer b = make(-2.0, EndOfHorizon::kRamp, 400);
+  ASSERT_EQ(b.submit(planned(2000), 0), SubmitResult::kAccepted);
+  EXPECT_EQ(b.at(1450)[0], 2.5);
+  ASSERT_EQ(b.submit(cmd(2, 0, 7.0, 1000), 1450), SubmitResult::kAccepted);
+  EXPECT_EQ(b.current()[0], 7.0);
+  EXPECT_EQ(b.applied().end_step, 0U);
+  EXPECT_EQ(b.applied().horizon_index, 0U);
+}
+
+TEST(PlantCommandBuffer, WithoutAHorizonTheCommandIsHeldForItsValidityUnderEveryRule) {
+  // No horizon, no step length: the command has no end before its validity.
+  for (EndOfHorizon rule : {EndOfHorizon::kHold, EndOfHorizon::kRamp, EndOfHorizon::kSafe}) {
+    CommandBuffer b = make(-2.0, rule, 400);
+    ASSERT_EQ(b.submit(cmd(1, 1000, 5.0, 1000), 0), SubmitResult::kAccepted);
+    EXPECT_EQ(b.at(1999)[0], 5.0) << to_string(rule);
+    EXPECT_EQ(b.at(2000)[0], -2.0) << to_string(rule);
+    EXPECT_TRUE(b.applied().fallback) << to_string(rule);
+  }
+}
+
+TEST(PlantCommandBuffer, VectorInputsRampElementWise) {
+  CommandBufferConfig cfg;
+  cfg.nu = 2;
+  cfg.safe_u = Vec{0.0, 10.0};
+  cfg.end_of_horizon = EndOfHorizon::kRamp;
+  cfg.ramp_us = 200;
+  CommandBuffer b(cfg);
+  Command c;
+  c.seq = 1;
+  c.apply_at_us = 1000;
+  c.u = Vec{1.0, 1.0};
+  c.horizon_u = Rows{Vec{4.0, 2.0}};
+  c.horizon_dt_us = 100;
+  c.valid_us = 1000;
+  ASSERT_EQ(b.submit(c, 0), SubmitResult::kAccepted);
+  // Horizon end 1000 + 2 * 100 = 1200; step 1, fraction 100 / 200 = 0.5: the means
+  // (4 + 0) / 2 = 2 and (2 + 10) / 2 = 6; step 2: the safe command.
+  EXPECT_EQ(b.at(1200), (Vec{2.0, 6.0}));
+  EXPECT_EQ(b.at(1300), (Vec{0.0, 10.0}));
 }
 
 TEST(PlantCommandBuffer, HorizonStepsAreCountedEvenWhenAtIsCalledRarely) {
@@ -365,6 +524,12 @@ TEST(PlantCommandBuffer, BadConfigNamesTheField) {
   c = CommandBufferConfig{};
   c.max_pending = 0;
   EXPECT_NE(error_of(c).find("command_buffer.max_pending = 0"), std::string::npos);
+  c = CommandBufferConfig{};
+  c.ramp_us = -1;
+  EXPECT_EQ(error_of(c), "command_buffer.ramp_us = -1 is outside the allowed range [0, 3600000000]");
+  c = CommandBufferConfig{};
+  c.end_of_horizon = static_cast<EndOfHorizon>(7);
+  EXPECT_EQ(error_of(c), "command_buffer.end_of_horizon = 7 must be hold, ramp or safe");
   EXPECT_EQ(error_of(CommandBufferConfig{}), "");
 }
 

@@ -48,6 +48,11 @@ struct ControllerConfig {
   /// What the plant applies when a command's validity runs out (zeros if empty); must match
   /// the plant's configured safe command so the observer sees what the plant does.
   VecU safe_command;
+  /// What the plant applies after a command's horizon ran out, and its ramp time [us] in
+  /// [0, 3600 s]: must match the plant's command_buffer.end_of_horizon and ramp_us (the
+  /// defaults do: a 200 ms ramp to the safe command).
+  EndOfHorizon end_of_horizon = EndOfHorizon::kRamp;
+  std::int64_t end_ramp_us = 200000;
 };
 
 /// Counters; every rejection leaves the state untouched and increments exactly one counter.

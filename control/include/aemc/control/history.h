@@ -48,12 +48,22 @@ inline constexpr int kMaxHorizon = 32;
 using HorizonMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor,
                                  kMaxInputs, kMaxHorizon>;
 
+/// What the plant applies once a command's horizon ran out (the server's copy of
+/// plant::EndOfHorizon, docs/protocol.md "After the horizon"): from r + (H + 1) dt, H >= 1,
+/// until the validity ends. Commands without a horizon are held for their validity.
+enum class EndOfHorizon : std::uint8_t {
+  kHold,  ///< the last horizon entry
+  kRamp,  ///< step m (from r + (H + m) dt): last + (safe - last) min(1, m dt / ramp_us)
+  kSafe,  ///< the safe command
+};
+
 /// A command as the plant's command buffer uses it. The plant times everything from the
 /// reference time r (the command's apply_at, or its arrival when sent with apply_at = 0,
 /// "on arrival") and applies it from the effect time max(arrival, r):
 /// - in force from effect_us while no command with a higher seq has taken effect;
 /// - value u, then horizon entry i from r + (i + 1) dt (a late command starts at the entry due
-///   at its effect time), the last value held until r + valid, then the safe command;
+///   at its effect time), then the end-of-horizon rule (EndOfHorizon) until r + valid, then
+///   the safe command;
 /// - a command whose effect time is at or after r + valid is never in force (the plant
 ///   rejects it as expired on arrival).
 /// Planned (unconfirmed) commands are assumed to arrive in time: effect_us = ref_us.
@@ -90,6 +100,12 @@ class CommandHistory {
   std::size_t size() const { return size_; }
   std::size_t capacity() const { return capacity_; }
   void set_safe(const VecU& u) { safe_ = u; }
+  /// The plant's end-of-horizon rule and ramp time [us] (>= 0); applies to the commands
+  /// recorded after the call (set it before the first). The default is kHold.
+  void set_end_of_horizon(EndOfHorizon rule, std::int64_t ramp_us) {
+    end_rule_ = rule;
+    ramp_us_ = ramp_us;
+  }
 
   /// Adds a command (effect_us as planned, normally ref_us); when full, the oldest record is
   /// dropped. Older planned commands due at or after its effect time are kept: shadowed by the
@@ -143,6 +159,7 @@ class CommandHistory {
     std::int64_t effect_us = 0;
     std::int64_t horizon_dt_us = 0;
     std::int64_t valid_us = 0;
+    std::int64_t last_index = 0;  // horizon_len + steps of the end-of-horizon rule
     VecU u;
     std::uint64_t best_seq = 0;  // in force among this and all earlier records (if has_best)
     std::int64_t best_effect_us = 0;
@@ -168,11 +185,15 @@ class CommandHistory {
   // did not change themselves, so it stops at the first unchanged mark past it.
   void UpdateBest(std::size_t i, std::size_t changed_until);
   void Erase(std::size_t i);
-  // Value index in force at t (0: u, k >= 1: horizon entry k - 1), counted from ref.
+  // Value index in force at t (0: u, 1..H: horizon entry k - 1, beyond: step k - H of the
+  // end-of-horizon rule), counted from ref.
   static std::int64_t IndexAt(const Slot& r, std::int64_t t_us);
   std::size_t capacity_;
   int nu_;
   VecU safe_;
+  EndOfHorizon end_rule_ = EndOfHorizon::kHold;
+  std::int64_t ramp_us_ = 0;
+  mutable VecU ramp_value_;   // ValueAt's result on a ramp step (valid until its next call)
   std::vector<Slot> buf_;     // 2 capacity; the records are [head_, head_ + size_)
   std::size_t head_ = 0, size_ = 0;
   std::vector<double> pool_;     // capacity * nu * kMaxHorizon

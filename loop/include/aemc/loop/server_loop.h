@@ -59,7 +59,8 @@ struct CommandConfig {
 };
 
 struct LoopConfig {
-  /// safe_command must equal the plant's command_buffer.safe_u.
+  /// safe_command, end_of_horizon and end_ramp_us must equal the plant's
+  /// command_buffer.safe_u, end_of_horizon and ramp_us.
   control::ControllerConfig controller;
   TimingConfig timing;
   ExecutionConfig execution;

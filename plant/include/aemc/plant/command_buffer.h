@@ -3,10 +3,26 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 namespace aemc::plant {
+
+/// What the plant applies once a command's horizon has run out (after the step of its last
+/// horizon entry) while the command is still valid and no newer one has taken effect. Only
+/// commands with a horizon (H >= 1) have an end; a command without one is held for its
+/// validity. See docs/protocol.md, "After the horizon".
+enum class EndOfHorizon {
+  kHold,  ///< keep the last horizon entry until the validity ends
+  kRamp,  ///< step linearly from the last horizon entry to the safe command over ramp_us
+  kSafe,  ///< the safe command at once
+};
+
+/// "hold", "ramp", "safe".
+const char* to_string(EndOfHorizon rule);
+/// The rule named by to_string(), nullopt for any other text.
+std::optional<EndOfHorizon> parse_end_of_horizon(const std::string& text);
 
 struct CommandBufferConfig {
   /// Number of inputs (size of u).
@@ -18,9 +34,19 @@ struct CommandBufferConfig {
   std::size_t max_pending = 16;
   /// Command applied when nothing valid is in force; empty means zeros(nu).
   std::vector<double> safe_u;
+  /// After the horizon: the default ramps to the safe command over 200 ms, so that a plan that
+  /// ends without a newer command never leaves its last (possibly large) entry applied for
+  /// the whole validity. Must equal the server's command.end_of_horizon (its model of the
+  /// plant).
+  EndOfHorizon end_of_horizon = EndOfHorizon::kRamp;
+  /// Ramp time (kRamp) [us]: the ramp advances in steps of the command's horizon_dt_us, each
+  /// step applying the straight line's value at the end of the step, so the safe command is
+  /// in force by the end of the last horizon entry's step + ramp_us; <= horizon_dt_us is kSafe.
+  std::int64_t ramp_us = 200000;
 
   /// @throws std::invalid_argument naming `field`.<member>: nu in [1, 64], max_horizon in
-  /// [0, 4096], max_pending in [1, 1024], safe_u empty or of size nu and finite.
+  /// [0, 4096], max_pending in [1, 1024], safe_u empty or of size nu and finite, ramp_us in
+  /// [0, 3600 s].
   void validate(const std::string& field = "command_buffer") const;
 };
 
@@ -34,7 +60,8 @@ struct Command {
   /// command has taken effect by then. horizon_dt_us > 0 when the horizon is not empty.
   std::int64_t horizon_dt_us = 0;
   std::vector<std::vector<double>> horizon_u;
-  /// The last value is held until apply_at + valid_us; then the safe command. > 0.
+  /// Validity after the reference time (> 0): from apply_at + valid_us the safe command; before
+  /// it, once the horizon ran out, the configured end-of-horizon rule.
   std::int64_t valid_us = 0;
 };
 
@@ -67,8 +94,13 @@ struct AppliedCommand {
   bool has_command = false;  ///< false until the first command takes effect
   std::uint64_t seq = 0;     ///< seq of the command in force (or of the last one, in fallback)
   std::int64_t t_us = 0;     ///< plant time that command took effect
-  /// 0: the command's u; k >= 1: horizon entry k - 1.
+  /// 0: the command's u; k >= 1: horizon entry k - 1 (the last one, H, once the horizon ran
+  /// out).
   std::size_t horizon_index = 0;
+  /// 0 within the horizon; m >= 1: step m of the end-of-horizon rule (kHold never gets there;
+  /// kSafe has one step; kRamp as many as its ramp takes). The command is still the one in
+  /// force (echoed), not a fallback.
+  std::size_t end_step = 0;
   /// The safe command is applied (always true before the first command).
   bool fallback = true;
   /// Plant time the value now in force (u, horizon entry or safe command) took over.
@@ -90,6 +122,8 @@ struct CommandBufferCounters {
   std::uint64_t fallbacks = 0;
   /// Times a horizon entry became the value in force.
   std::uint64_t horizon_steps_used = 0;
+  /// Times a command's horizon ran out and the end-of-horizon rule (kRamp, kSafe) took over.
+  std::uint64_t horizon_ends = 0;
 };
 
 /// Semantics, for a command accepted at arrival time a with reference time
@@ -98,8 +132,10 @@ struct CommandBufferCounters {
 /// - takes effect at max(a, r) unless a command with a higher seq has already taken effect
 ///   (then it is superseded); a > r (non-zero apply_at) counts as late_applied;
 /// - while in force: u, then horizon entry i from r + (i + 1) dt (a late command starts at the
-///   entry due at its effect time), the last value held until r + valid_us, then the safe
-///   command (fallback counted and flagged) until a newer valid command takes effect.
+///   entry due at its effect time); from r + (H + 1) dt (H >= 1) the end-of-horizon rule:
+///   hold the last entry, ramp step m (from r + (H + m) dt) = last + (safe - last) *
+///   min(1, m dt / ramp_us), or safe; at r + valid_us the safe command (fallback counted and
+///   flagged) until a newer valid command takes effect. Without a horizon, u until r + valid_us.
 /// Ties at one instant: a command taking effect wins over the expiry of the previous one.
 ///
 /// Time is monotone: submit() and at() with a time before the latest one seen act at the
@@ -142,6 +178,7 @@ class CommandBuffer {
     std::int64_t expiry_us = 0;  // ref + valid
     std::int64_t dt_us = 0;
     std::size_t horizon_len = 0;
+    std::size_t last_index = 0;  // horizon_len + steps of the end-of-horizon rule
     bool late = false;
     bool pending = false;
     std::vector<double> values;  // (1 + max_horizon) * nu: u, then the horizon entries
@@ -157,8 +194,14 @@ class CommandBuffer {
   void advance(std::int64_t t_us);
   void process(std::int64_t t_us);
   void activate(std::size_t slot, std::int64_t t_us);
+  // Sets the value in force to value index `index` (0: u, 1..H: horizon, beyond: end rule)
+  // and the applied command's index fields.
   void set_current(const Slot& s, std::size_t index);
   std::int64_t entry_time(const Slot& s, std::size_t index) const;
+  // Steps of the end-of-horizon rule for a command with this horizon (0: none, kHold).
+  std::size_t end_steps(std::int64_t dt_us, std::size_t horizon_len) const;
+  // Counts the value index `index` of `s` becoming the value in force (before set_current).
+  void count_step(const Slot& s, std::size_t index);
   std::size_t index_at(const Slot& s, std::int64_t t_us) const;
 
   CommandBufferConfig config_;
