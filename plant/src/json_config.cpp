@@ -314,6 +314,14 @@ CommandBufferConfig command_buffer_config_from_json(const json& j, const std::st
   r.size("max_horizon", c.max_horizon);
   r.size("max_pending", c.max_pending);
   r.numbers("safe_u", c.safe_u);
+  if (const auto text = r.string("end_of_horizon")) {
+    const auto rule = parse_end_of_horizon(*text);
+    if (!rule) {
+      detail::fail(r.path("end_of_horizon"), "\"" + *text + "\"", "is not one of: hold, ramp, safe");
+    }
+    c.end_of_horizon = *rule;
+  }
+  r.int64("ramp_us", c.ramp_us);
   r.finish();
   c.validate(field);
   return c;

@@ -60,7 +60,8 @@ ExecutionConfig ParseExecution(JsonFields e) {
   return c;
 }
 
-// The command fields; "safe_u" goes to the controller (its model of the plant's fallback).
+// The command fields; "safe_u", "end_of_horizon" and "ramp_us" go to the controller (its
+// model of the plant's command buffer).
 CommandConfig ParseCommand(JsonFields c, control::ControllerConfig* controller) {
   CommandConfig out;
   out.valid_us = c.Integer("valid_us", out.valid_us, 1, 3600LL * 1000000);
@@ -84,6 +85,11 @@ CommandConfig ParseCommand(JsonFields c, control::ControllerConfig* controller) 
       controller->safe_command(i) = e.get<double>();
     }
   }
+  const std::string rule = c.String("end_of_horizon", "ramp", {"hold", "ramp", "safe"});
+  controller->end_of_horizon = rule == "hold"   ? control::EndOfHorizon::kHold
+                               : rule == "safe" ? control::EndOfHorizon::kSafe
+                                                : control::EndOfHorizon::kRamp;
+  controller->end_ramp_us = c.Integer("ramp_us", controller->end_ramp_us, 0, 3600LL * 1000000);
   c.RejectUnknown();
   return out;
 }

@@ -156,6 +156,19 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
   c.reference = control::ReferenceLimits{d.v_max, d.a_max};
   c.interval.max_interval_s = d.max_interval_s;
   if (!s.command_buffer.safe_u.empty()) c.safe_command = control::VecU::Constant(1, s.command_buffer.safe_u[0]);
+  // The server's model of the buffer follows the simulated plant's end-of-horizon rule.
+  switch (s.command_buffer.end_of_horizon) {
+    case plant::EndOfHorizon::kHold:
+      c.end_of_horizon = control::EndOfHorizon::kHold;
+      break;
+    case plant::EndOfHorizon::kRamp:
+      c.end_of_horizon = control::EndOfHorizon::kRamp;
+      break;
+    case plant::EndOfHorizon::kSafe:
+      c.end_of_horizon = control::EndOfHorizon::kSafe;
+      break;
+  }
+  c.end_ramp_us = s.command_buffer.ramp_us;
   return c;
 }
 

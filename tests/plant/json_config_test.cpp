@@ -169,5 +169,28 @@ TEST(PlantJsonConfig, CommandBufferReadsAndRejects) {
             "command_buffer.safe_u = (size 1) must be empty or have size nu = 2");
 }
 
+TEST(PlantJsonConfig, CommandBufferEndOfHorizon) {
+  const CommandBufferConfig def = command_buffer_config_from_json(json::parse("{}"));
+  EXPECT_EQ(def.end_of_horizon, EndOfHorizon::kRamp);  // the documented default
+  EXPECT_EQ(def.ramp_us, 200000);
+  for (const char* name : {"hold", "ramp", "safe"}) {
+    const CommandBufferConfig c = command_buffer_config_from_json(
+        json{{"end_of_horizon", name}, {"ramp_us", 40000}});
+    EXPECT_STREQ(to_string(c.end_of_horizon), name);
+    EXPECT_EQ(c.ramp_us, 40000);
+  }
+  auto cb = [](const char* text) {
+    return error_of([&] { command_buffer_config_from_json(json::parse(text)); });
+  };
+  EXPECT_EQ(cb(R"({"end_of_horizon": "stop"})"),
+            "command_buffer.end_of_horizon = \"stop\" is not one of: hold, ramp, safe");
+  EXPECT_EQ(cb(R"({"end_of_horizon": 1})"), "command_buffer.end_of_horizon = 1 must be a string");
+  EXPECT_EQ(cb(R"({"ramp_us": -5})"),
+            "command_buffer.ramp_us = -5 is outside the allowed range [0, 3600000000]");
+  // JSON has no NaN; a fractional or non-numeric time is refused as not an integer.
+  EXPECT_EQ(cb(R"({"ramp_us": 1.5})"), "command_buffer.ramp_us = 1.5 must be an integer");
+  EXPECT_EQ(cb(R"({"ramp_us": "x"})"), "command_buffer.ramp_us = \"x\" must be an integer");
+}
+
 }  // namespace
 }  // namespace aemc::plant

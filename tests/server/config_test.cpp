@@ -5,8 +5,12 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <string>
+#include <utility>
 
+#include "aemc/plant/json_config.h"
 #include "aemc/proto/codec.h"
+#include "aemc/proto/controller_config.h"
 #include "server_test_util.h"
 
 namespace aemc::server {
@@ -35,6 +39,26 @@ TEST(ServerConfig, ExampleFilesParse) {
   EXPECT_EQ(r.plants[0].timing.mode, TimingConfig::Mode::kCounter);
   EXPECT_EQ(r.plants[0].timing.counter_bits, 16);  // Table I: 16-bit timer, 0.1 ms
   EXPECT_DOUBLE_EQ(r.plants[0].timing.tick_s, 1e-4);
+}
+
+// The rule does not travel on the wire (docs/protocol.md, "After the horizon"), so the shipped
+// plant and server configs must agree on the plant's buffer: the safe command and the
+// end-of-horizon rule, as each side parses them (defaults included).
+TEST(ServerConfig, ShippedPlantAndServerConfigsAgreeOnTheBuffer) {
+  const std::pair<const char*, const char*> pairs[] = {{"server.json", "plant-cil.json"},
+                                                       {"server-rotary.json", "plant-rotary.json"}};
+  for (const auto& [server_file, plant_file] : pairs) {
+    const ServerConfig srv = LoadServerConfig(std::string(AEMC_SOURCE_DIR "/config/") + server_file);
+    const plant::CommandBufferConfig buf = plant::command_buffer_config_from_json(
+        proto::ReadJsonFile(std::string(AEMC_SOURCE_DIR "/config/") + plant_file).at("command_buffer"));
+    const control::ControllerConfig& c = srv.plants[0].controller;
+    ASSERT_EQ(buf.safe_u.size(), 1u) << plant_file;
+    EXPECT_EQ(c.safe_command(0), buf.safe_u[0]) << server_file;
+    const char* names[] = {"hold", "ramp", "safe"};  // control::EndOfHorizon in order
+    EXPECT_STREQ(names[static_cast<int>(c.end_of_horizon)], plant::to_string(buf.end_of_horizon))
+        << server_file;
+    EXPECT_EQ(c.end_ramp_us, buf.ramp_us) << server_file;
+  }
 }
 
 // Issue 10 item 4: the design certificate refuses a controller whose frozen-interval closed
@@ -204,6 +228,18 @@ const ErrorCase kErrors[] = {
      "plants[0].command.safe_u: must be an array of 1 finite numbers (got [\"x\"])"},
     {"safe_u_not_an_array", [](json& j) { j["plants"][0]["command"]["safe_u"] = 0.0; },
      "plants[0].command.safe_u: must be an array"},
+    {"end_of_horizon_unknown",
+     [](json& j) { j["plants"][0]["command"]["end_of_horizon"] = "stop"; },
+     "plants[0].command.end_of_horizon: must be one of \"hold\", \"ramp\", \"safe\" (got "
+     "\"stop\")"},
+    {"end_of_horizon_not_a_string",
+     [](json& j) { j["plants"][0]["command"]["end_of_horizon"] = 1; },
+     "plants[0].command.end_of_horizon: must be a string (got 1)"},
+    {"ramp_negative", [](json& j) { j["plants"][0]["command"]["ramp_us"] = -1; },
+     "plants[0].command.ramp_us: must be in [0, 3600000000] (got -1)"},
+    // JSON has no NaN: a fractional time is what a bad number looks like here.
+    {"ramp_fractional", [](json& j) { j["plants"][0]["command"]["ramp_us"] = 0.5; },
+     "plants[0].command.ramp_us: must be an integer (got 0.5)"},
     {"payload_limit", [](json& j) { j["plants"][0]["max_payload_bytes"] = 10; },
      "plants[0].max_payload_bytes: must be in [64, 1048576] (got 10)"},
     {"two_inputs",
@@ -230,6 +266,25 @@ TEST_P(ServerConfigError, NamesTheFieldAndValue) {
 
 INSTANTIATE_TEST_SUITE_P(Fields, ServerConfigError, ::testing::ValuesIn(kErrors),
                          [](const ::testing::TestParamInfo<ErrorCase>& i) { return i.param.name; });
+
+TEST(ServerConfig, EndOfHorizonRuleAndItsDefault) {
+  // The default is the plant's default (plant::CommandBufferConfig): ramp over 200 ms.
+  const ServerConfig def = ParseServerConfig(ConfigJson());
+  EXPECT_EQ(def.plants[0].controller.end_of_horizon, control::EndOfHorizon::kRamp);
+  EXPECT_EQ(def.plants[0].controller.end_ramp_us, 200000);
+  const std::pair<const char*, control::EndOfHorizon> rules[] = {
+      {"hold", control::EndOfHorizon::kHold},
+      {"ramp", control::EndOfHorizon::kRamp},
+      {"safe", control::EndOfHorizon::kSafe}};
+  for (const auto& [name, rule] : rules) {
+    json j = ConfigJson();
+    j["plants"][0]["command"]["end_of_horizon"] = name;
+    j["plants"][0]["command"]["ramp_us"] = 80000;
+    const ServerConfig c = ParseServerConfig(j);
+    EXPECT_EQ(c.plants[0].controller.end_of_horizon, rule) << name;
+    EXPECT_EQ(c.plants[0].controller.end_ramp_us, 80000) << name;
+  }
+}
 
 TEST(ServerConfig, SafeCommandAndTheLongestHorizon) {
   json j = ConfigJson();

@@ -37,7 +37,8 @@ RotaryPlantConfig rotary_plant_config_from_json(const nlohmann::json& j,
 ///  chosen kind are allowed next to "kind".
 LinkConfig link_config_from_json(const nlohmann::json& j, const std::string& field = "link");
 
-/// {"nu", "max_horizon", "max_pending", "safe_u": [...]}.
+/// {"nu", "max_horizon", "max_pending", "safe_u": [...], "end_of_horizon": "hold" | "ramp" |
+///  "safe", "ramp_us"}.
 CommandBufferConfig command_buffer_config_from_json(const nlohmann::json& j,
                                                     const std::string& field = "command_buffer");
 

@@ -20,7 +20,10 @@ namespace aemc::server {
 using TimingConfig = loop::TimingConfig;
 using ExecutionConfig = loop::ExecutionConfig;
 /// "safe_u" in the file is PlantConfig::controller.safe_command: what the plant applies once a
-/// command's validity ran out; it must equal the plant's command_buffer.safe_u.
+/// command's validity ran out; it must equal the plant's command_buffer.safe_u. Likewise
+/// "end_of_horizon" and "ramp_us" are PlantConfig::controller.end_of_horizon and end_ramp_us:
+/// what the plant applies once a command's horizon ran out, equal to the plant's
+/// command_buffer.end_of_horizon and ramp_us.
 using CommandConfig = loop::CommandConfig;
 
 struct PlantConfig {
