@@ -151,7 +151,8 @@ void CommandHistory::Record(const CommandEntry& e) {
     // Steps of the end-of-horizon rule (as plant::CommandBuffer counts them): none to hold;
     // the safe command at once; a ramp until m dt >= ramp_us.
     std::int64_t steps = 0;
-    if (end_rule_ == EndOfHorizon::kSafe || (end_rule_ == EndOfHorizon::kRamp && ramp_us_ <= r.horizon_dt_us)) {
+    if (end_rule_ == EndOfHorizon::kSafe ||
+        (end_rule_ == EndOfHorizon::kRamp && ramp_us_ <= r.horizon_dt_us)) {
       steps = 1;
     } else if (end_rule_ == EndOfHorizon::kRamp) {
       steps = (ramp_us_ + r.horizon_dt_us - 1) / r.horizon_dt_us;
@@ -267,16 +268,18 @@ const double* CommandHistory::ValueAt(const Slot* r, std::int64_t t_us,
   }
   if (k == 0) return r->u.data();
   const std::int64_t entry = std::min<std::int64_t>(k, r->horizon_len);
-  const double* last = pool_.data() +
-                       static_cast<std::size_t>(r->pool) * static_cast<std::size_t>(nu_) * kMaxHorizon +
-                       static_cast<std::size_t>((entry - 1) * nu_);
+  const double* last =
+      pool_.data() +
+      static_cast<std::size_t>(r->pool) * static_cast<std::size_t>(nu_) * kMaxHorizon +
+      static_cast<std::size_t>((entry - 1) * nu_);
   if (k == entry) return last;
   // Step m = k - H of the rule: the line from the last entry to the safe command, ramp_us long,
   // at the end of the step (the plant's formula, operation for operation); kSafe: safe.
   const double m = static_cast<double>(k - entry);
-  const double frac = end_rule_ == EndOfHorizon::kRamp && ramp_us_ > 0
-                          ? m * static_cast<double>(r->horizon_dt_us) / static_cast<double>(ramp_us_)
-                          : 1.0;
+  const double frac =
+      end_rule_ == EndOfHorizon::kRamp && ramp_us_ > 0
+          ? m * static_cast<double>(r->horizon_dt_us) / static_cast<double>(ramp_us_)
+          : 1.0;
   if (frac >= 1.0) return safe_.data();
   for (int j = 0; j < nu_; ++j) ramp_value_(j) = last[j] + (safe_(j) - last[j]) * frac;
   return ramp_value_.data();

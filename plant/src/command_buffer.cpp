@@ -123,8 +123,7 @@ std::size_t CommandBuffer::index_at(const Slot& s, std::int64_t t_us) const {
   std::int64_t since = 0;
   if (__builtin_sub_overflow(t_us, s.ref_us, &since)) return s.last_index;
   const std::int64_t q = since / s.dt_us;
-  return q >= static_cast<std::int64_t>(s.last_index) ? s.last_index
-                                                      : static_cast<std::size_t>(q);
+  return q >= static_cast<std::int64_t>(s.last_index) ? s.last_index : static_cast<std::size_t>(q);
 }
 
 void CommandBuffer::set_current(const Slot& s, std::size_t index) {

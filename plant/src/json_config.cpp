@@ -317,7 +317,8 @@ CommandBufferConfig command_buffer_config_from_json(const json& j, const std::st
   if (const auto text = r.string("end_of_horizon")) {
     const auto rule = parse_end_of_horizon(*text);
     if (!rule) {
-      detail::fail(r.path("end_of_horizon"), "\"" + *text + "\"", "is not one of: hold, ramp, safe");
+      detail::fail(r.path("end_of_horizon"), "\"" + *text + "\"",
+                   "is not one of: hold, ramp, safe");
     }
     c.end_of_horizon = *rule;
   }

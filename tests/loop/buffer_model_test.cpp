@@ -149,10 +149,9 @@ std::string RunStream(std::uint64_t seed, int n, const Rule& rule) {
       const double got = model.At(tp)(0);
       if (got != want) {
         std::ostringstream os;
-        os << "seed " << seed << ", rule " << plant::to_string(rule.plant) << ", ramp "
-           << ramp_us << " us: at plant time " << tp << " (host " << truth_t[i]
-           << ", checked at host " << t << ") the buffer applies " << want
-           << " but the model says " << got << "\n";
+        os << "seed " << seed << ", rule " << plant::to_string(rule.plant) << ", ramp " << ramp_us
+           << " us: at plant time " << tp << " (host " << truth_t[i] << ", checked at host " << t
+           << ") the buffer applies " << want << " but the model says " << got << "\n";
         for (const Sent& s : stream) {
           os << "  seq " << s.cmd.seq << " send " << s.send_us << " arrive "
              << (s.lost ? -1 : s.arrival_us) << " apply_at " << s.cmd.apply_at_us - kOffset

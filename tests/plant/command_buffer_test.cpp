@@ -526,7 +526,8 @@ TEST(PlantCommandBuffer, BadConfigNamesTheField) {
   EXPECT_NE(error_of(c).find("command_buffer.max_pending = 0"), std::string::npos);
   c = CommandBufferConfig{};
   c.ramp_us = -1;
-  EXPECT_EQ(error_of(c), "command_buffer.ramp_us = -1 is outside the allowed range [0, 3600000000]");
+  EXPECT_EQ(error_of(c),
+            "command_buffer.ramp_us = -1 is outside the allowed range [0, 3600000000]");
   c = CommandBufferConfig{};
   c.end_of_horizon = static_cast<EndOfHorizon>(7);
   EXPECT_EQ(error_of(c), "command_buffer.end_of_horizon = 7 must be hold, ramp or safe");

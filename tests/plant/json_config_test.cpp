@@ -174,8 +174,8 @@ TEST(PlantJsonConfig, CommandBufferEndOfHorizon) {
   EXPECT_EQ(def.end_of_horizon, EndOfHorizon::kRamp);  // the documented default
   EXPECT_EQ(def.ramp_us, 200000);
   for (const char* name : {"hold", "ramp", "safe"}) {
-    const CommandBufferConfig c = command_buffer_config_from_json(
-        json{{"end_of_horizon", name}, {"ramp_us", 40000}});
+    const CommandBufferConfig c =
+        command_buffer_config_from_json(json{{"end_of_horizon", name}, {"ramp_us", 40000}});
     EXPECT_STREQ(to_string(c.end_of_horizon), name);
     EXPECT_EQ(c.ramp_us, 40000);
   }

@@ -48,9 +48,10 @@ TEST(ServerConfig, ShippedPlantAndServerConfigsAgreeOnTheBuffer) {
   const std::pair<const char*, const char*> pairs[] = {{"server.json", "plant-cil.json"},
                                                        {"server-rotary.json", "plant-rotary.json"}};
   for (const auto& [server_file, plant_file] : pairs) {
-    const ServerConfig srv = LoadServerConfig(std::string(AEMC_SOURCE_DIR "/config/") + server_file);
+    const std::string dir = AEMC_SOURCE_DIR "/config/";
+    const ServerConfig srv = LoadServerConfig(dir + server_file);
     const plant::CommandBufferConfig buf = plant::command_buffer_config_from_json(
-        proto::ReadJsonFile(std::string(AEMC_SOURCE_DIR "/config/") + plant_file).at("command_buffer"));
+        proto::ReadJsonFile(dir + plant_file).at("command_buffer"));
     const control::ControllerConfig& c = srv.plants[0].controller;
     ASSERT_EQ(buf.safe_u.size(), 1u) << plant_file;
     EXPECT_EQ(c.safe_command(0), buf.safe_u[0]) << server_file;

@@ -101,7 +101,9 @@ struct AppliedCommand {
   /// kSafe has one step; kRamp as many as its ramp takes). The command is still the one in
   /// force (echoed), not a fallback.
   std::size_t end_step = 0;
-  /// The safe command is applied (always true before the first command).
+  /// The safe command is applied because nothing valid is in force (always true before the
+  /// first command). The end-of-horizon rule's safe command is not a fallback: the command is
+  /// still in force and echoed.
   bool fallback = true;
   /// Plant time the value now in force (u, horizon entry or safe command) took over.
   std::int64_t since_us = 0;
