@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <thread>
 
@@ -589,10 +590,14 @@ TEST(PlantAppCommands, AppliedAtApplyTimeEchoedThenStaleExpiredAndFallback) {
   }
 }
 
-TEST(PlantAppCommands, HorizonEntriesTakeOverThenTheSafeCommand) {
+// One command, apply + 200 ms, u = 1, horizon {2, 3} 80 ms apart, valid 400 ms, safe -1,
+// under the plant config's end-of-horizon rule (none: the default); `after` gives the value
+// from the horizon's end (3 * 80 ms = 240 ms) until the expiry, by time since apply_at.
+void ExpectHorizonThenSafe(const json& rule, const std::function<double(std::int64_t)>& after) {
   json j = BaseJson();
   j["duration_s"] = 0.8;
   j["command_buffer"]["safe_u"] = json::array({-1.0});
+  j["command_buffer"].update(rule);
   Harness h(ParsePlantAppConfig(j));
   h.Start();
   const std::int64_t t0 = h.FirstStamp();
@@ -605,16 +610,28 @@ TEST(PlantAppCommands, HorizonEntriesTakeOverThenTheSafeCommand) {
     const double expected = dt < 0        ? -1.0
                             : dt < 80000  ? 1.0
                             : dt < 160000 ? 2.0
-                            : dt < 400000 ? 3.0
+                            : dt < 240000 ? 3.0
+                            : dt < 400000 ? after(dt)
                                           : -1.0;
-    EXPECT_EQ(r.u, expected) << "at " << dt << " us after apply_at";
-    EXPECT_EQ(r.has_applied, dt >= 0 && dt < 400000);
+    EXPECT_EQ(r.u, expected) << "at " << dt << " us after apply_at, rule " << rule.dump();
+    EXPECT_EQ(r.has_applied, dt >= 0 && dt < 400000);  // the rule is not a fallback
     ++checked;
   }
   EXPECT_EQ(checked, 21);
   EXPECT_EQ(s.commands.horizon_steps_used, 2u);
   EXPECT_EQ(s.fallback.count, 1u);
   EXPECT_EQ(s.applied_after_validity, 0u);
+}
+
+TEST(PlantAppCommands, HorizonEntriesTakeOverThenTheSafeCommand) {
+  // The default rule, a 200 ms ramp (docs/protocol.md "After the horizon"): step m applies
+  // 3 + (-1 - 3) * min(1, m 80 / 200), the buffer's formula: 1.4 on [240, 320) ms, -0.2 on
+  // [320, 400) ms; the safe command from step 3 (400 ms) coincides with the expiry.
+  auto ramp = [](double m) { return 3.0 + (-1.0 - 3.0) * (m * 80000.0 / 200000.0); };
+  ExpectHorizonThenSafe(json::object(),
+                        [&](std::int64_t dt) { return dt < 320000 ? ramp(1) : ramp(2); });
+  // The configured rule reaches the buffer: hold keeps the last entry 3 until the expiry.
+  ExpectHorizonThenSafe({{"end_of_horizon", "hold"}}, [](std::int64_t) { return 3.0; });
 }
 
 TEST(PlantAppCommands, DownlinkDelayActsBeforeTheBuffer) {
