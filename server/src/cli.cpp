@@ -35,7 +35,7 @@ int RunMain(int argc, char** argv) {
   CLI::App app{"aemc-server: asynchronous Embedded Model Control of plants over MQTT 5",
                "aemc-server"};
   std::string config_file, broker, client_id, log_level = "info";
-  bool require_broker = false;
+  bool require_broker = false, watch_undeclared = false;
   app.set_version_flag("--version", std::string("aemc-server ") + Version());
   app.add_option("--config", config_file, "Server configuration file (JSON)")->required();
   app.add_option("--broker", broker, "Broker URI, overrides broker.uri (tcp://host:port, ...)");
@@ -44,6 +44,9 @@ int RunMain(int argc, char** argv) {
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
   app.add_flag("--require-broker", require_broker,
                "Exit with code 4 if the broker cannot be reached at start-up (default: retry)");
+  app.add_flag("--watch-undeclared-plants", watch_undeclared,
+               "Also subscribe to every plant's meas/target topics to count messages for "
+               "undeclared plants (unknown_plant); sets watch_undeclared_plants");
   app.footer(
       "Exit codes: 0 stopped by SIGINT/SIGTERM, 2 bad command line, 3 bad configuration, "
       "4 no broker at start-up (--require-broker).");
@@ -71,6 +74,7 @@ int RunMain(int argc, char** argv) {
       if (!mqtt::IsTlsUri(broker) && config.broker.tls) config.broker.tls.reset();
     }
     if (!client_id.empty()) config.broker.client_id = client_id;
+    if (watch_undeclared) config.watch_undeclared_plants = true;
     client = MakeClientOptions(config);
   } catch (const std::invalid_argument& e) {
     spdlog::error("configuration: {}", e.what());

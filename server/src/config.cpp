@@ -181,6 +181,7 @@ ServerConfig Parse(const json& j) {
   c.state_rate_hz = f.Number("state_rate_hz", c.state_rate_hz, 0.0, 1000.0);
   c.counters_log_period_s =
       f.Number("counters_log_period_s", c.counters_log_period_s, 0.0, 86400.0);
+  c.watch_undeclared_plants = f.Boolean("watch_undeclared_plants", c.watch_undeclared_plants);
   if (!f.Has("plants")) f.Fail("plants", "required array of plant declarations is missing");
   const json& plants = f.Raw("plants");
   if (!plants.is_array() || plants.empty()) {

@@ -12,6 +12,23 @@ namespace aemc::server {
 namespace {
 constexpr std::int64_t kUnknownLogIntervalUs = 10000000;
 
+// The {id} of {prefix}/plant/{id}/meas or .../target with a valid id, else empty; a view
+// into `topic` (proto::parse_plant_topic copies the id).
+std::string_view PlantIdOfInput(std::string_view topic, std::string_view prefix) {
+  constexpr std::string_view kPlant = "/plant/";
+  if (topic.size() <= prefix.size() + kPlant.size() || topic.substr(0, prefix.size()) != prefix ||
+      topic.substr(prefix.size(), kPlant.size()) != kPlant) {
+    return {};
+  }
+  const std::string_view rest = topic.substr(prefix.size() + kPlant.size());
+  const auto slash = rest.find('/');
+  if (slash == std::string_view::npos) return {};
+  const std::string_view id = rest.substr(0, slash);
+  const std::string_view kind = rest.substr(slash + 1);
+  if (kind != "meas" && kind != "target") return {};
+  return proto::is_valid_id(id) ? id : std::string_view();
+}
+
 std::vector<std::size_t> All(const ServerConfig& c) {
   std::vector<std::size_t> v(c.plants.size());
   for (std::size_t i = 0; i < v.size(); ++i) v[i] = i;
@@ -51,12 +68,18 @@ PlantSession* Engine::Find(std::string_view id) {
   return sessions_[it->second].get();
 }
 
-void Engine::Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
-                    std::int64_t now_us, bool retained, Outbox* out) {
+const Engine::Route* Engine::FindRoute(std::string_view topic) const {
   const auto route = std::lower_bound(
       routes_.begin(), routes_.end(), topic,
       [](const Route& r, std::string_view t) { return std::string_view(r.topic) < t; });
-  if (route != routes_.end() && route->topic == topic) {
+  return route != routes_.end() && route->topic == topic ? &*route : nullptr;
+}
+
+bool Engine::Serves(std::string_view topic) const { return FindRoute(topic) != nullptr; }
+
+void Engine::Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
+                    std::int64_t now_us, bool retained, Outbox* out) {
+  if (const Route* route = FindRoute(topic)) {
     PlantSession& s = *sessions_[route->session];
     if (route->meas) {
       s.OnMeasurement(payload, retained, recv_us, now_us, out);
@@ -65,22 +88,24 @@ void Engine::Handle(std::string_view topic, std::string_view payload, std::int64
     }
     return;
   }
-  // Not a declared plant's meas or target topic: only its accounting is left, off the hot
-  // path, so parsing may copy the id.
-  const std::optional<proto::PlantTopic> pt = topics_.parse(topic);
-  if (!pt || (pt->kind != proto::TopicKind::kMeas && pt->kind != proto::TopicKind::kTarget)) {
+  CountUnserved(topic, now_us);
+}
+
+void Engine::CountUnserved(std::string_view topic, std::int64_t now_us) {
+  const std::string_view id = PlantIdOfInput(topic, topics_.prefix());
+  if (id.empty()) {
     unknown_topic_.fetch_add(1, std::memory_order_relaxed);
     return;
   }
   unknown_plant_.fetch_add(1, std::memory_order_relaxed);
-  if (now_us >= unknown_log_allowed_us_) {
-    unknown_log_allowed_us_ = now_us + kUnknownLogIntervalUs;
-    spdlog::warn("message for undeclared plant \"{}\" dropped ({} more not logged)", pt->plant_id,
-                 unknown_log_suppressed_);
-    unknown_log_suppressed_ = 0;
-  } else {
-    ++unknown_log_suppressed_;
+  std::int64_t allowed = unknown_log_allowed_us_.load(std::memory_order_relaxed);
+  if (now_us < allowed || !unknown_log_allowed_us_.compare_exchange_strong(
+                              allowed, now_us + kUnknownLogIntervalUs, std::memory_order_relaxed)) {
+    unknown_log_suppressed_.fetch_add(1, std::memory_order_relaxed);
+    return;
   }
+  spdlog::warn("message for undeclared plant \"{}\" dropped ({} more not logged)", id,
+               unknown_log_suppressed_.exchange(0, std::memory_order_relaxed));
 }
 
 void Engine::Tick(std::int64_t now_us, Outbox* out) {

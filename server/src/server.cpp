@@ -113,6 +113,12 @@ class Server::Worker {
   void OnMessage(const mqtt::Message& m) {
     const std::int64_t recv_us = SteadyNowUs();
     if (filter_others_ && !Mine(m.topic)) return;  // its owner gets it on its own connection
+    if (!engine_.Serves(m.topic)) {
+      // Undeclared plants and stray topics (the wildcard watch): counted without the lock, so
+      // a flood of them does not hold up the timer or cost the served plants more than this.
+      engine_.CountUnserved(m.topic, recv_us);
+      return;
+    }
     std::lock_guard<std::mutex> lock(mu_);
     if (server_.stopping_.load(std::memory_order_relaxed)) {
       server_.dropped_stopping_.fetch_add(1, std::memory_order_relaxed);
@@ -231,7 +237,7 @@ void Server::OnConnection(std::size_t worker, bool connected, const std::string&
 bool Server::Start() {
   if (started_.exchange(true)) return true;
   for (std::size_t w = 0; w < workers_.size(); ++w) {
-    workers_[w]->SetUp(w == 0 && (options_.watch_undeclared_plants || workers_.size() == 1));
+    workers_[w]->SetUp(w == 0 && config_.watch_undeclared_plants);
   }
   workers_[0]->transport().SetOnlineMessage(mqtt::Message{
       status_topic_, StatusPayload(config_, proto::Status::State::kOnline, SteadyNowUs()), 1, true,

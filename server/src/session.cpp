@@ -147,6 +147,14 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
            [] { return "retained measurement (stale by construction)"; });
     return;
   }
+  // Before any parse: a flood of oversized payloads costs a comparison and a counter each.
+  if (payload.size() > limits_.max_payload_bytes) {
+    Reject(Counter::kRejectedTooLarge, now_us, [&] {
+      return "payload of " + std::to_string(payload.size()) + " bytes exceeds the limit of " +
+             std::to_string(limits_.max_payload_bytes);
+    });
+    return;
+  }
   proto::DecodeError error;
   if (!proto::decode_meas(payload, limits_, &wire_meas_, &error)) {
     Reject(CounterFor(error.reason), now_us, [&] { return proto::to_string(error); });

@@ -93,6 +93,7 @@ TEST(ServerConfig, Defaults) {
   EXPECT_EQ(c.workers, 1);
   EXPECT_DOUBLE_EQ(c.state_rate_hz, 5.0);
   EXPECT_DOUBLE_EQ(c.counters_log_period_s, 10.0);
+  EXPECT_FALSE(c.watch_undeclared_plants);  // declared plants' topics only
   EXPECT_EQ(c.plants[0].timing.mode, TimingConfig::Mode::kStamp);
   EXPECT_EQ(c.plants[0].execution.mode, ExecutionConfig::Mode::kOnMeasurement);
   EXPECT_EQ(c.plants[0].command.valid_us, 1000000);
@@ -120,6 +121,8 @@ const ErrorCase kErrors[] = {
      "server_id: must be 1 to 64 characters from [A-Za-z0-9_-] (got \"a b\")"},
     {"bad_prefix", [](json& j) { j["topic_prefix"] = "aemc/+/v1"; }, "topic_prefix:"},
     {"workers_zero", [](json& j) { j["workers"] = 0; }, "workers: must be in [1, 64] (got 0)"},
+    {"watch_not_bool", [](json& j) { j["watch_undeclared_plants"] = 1; },
+     "watch_undeclared_plants:"},
     {"state_rate_negative", [](json& j) { j["state_rate_hz"] = -1; },
      "state_rate_hz: must be in [0, 1000] (got -1)"},
     {"bad_uri", [](json& j) { j["broker"]["uri"] = "http://x"; }, "broker.uri: must be tcp://"},

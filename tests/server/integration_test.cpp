@@ -172,6 +172,7 @@ TEST(ServerIntegration, OneConnectionPerWorker) {
   j["plants"].push_back(j["plants"][0]);
   j["plants"][1]["id"] = "p2";
   j["counters_log_period_s"] = 0.2;
+  j["watch_undeclared_plants"] = true;  // the ghost below is delivered and counted
   Daemon d(testing::Config(j));
   WaitOnline(*client);
   ASSERT_EQ(d.server().workers(), 2u);
@@ -270,6 +271,7 @@ TEST(ServerIntegration, BadInputIsRejectedCountedAndTheNextGoodOneServed) {
   nlohmann::json j = DaemonJson(broker);
   j["state_rate_hz"] = 20;
   j["counters_log_period_s"] = 0.2;
+  j["watch_undeclared_plants"] = true;  // the ghost below is delivered and counted
   Daemon d(testing::Config(j));
   WaitOnline(*client);
   std::size_t mark = client->Mark();

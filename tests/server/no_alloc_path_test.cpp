@@ -154,7 +154,23 @@ class ClosedLoop {
                     now_us, now_us, false, &out_);
   }
 
+  /// Any message at server time `at_us`; returns the allocations Handle() made.
+  long DeliverRaw(const std::string& topic, const std::string& payload, std::int64_t at_us) {
+    out_.Clear();
+    Arm();
+    engine_->Handle(topic, payload, at_us, at_us, false, &out_);
+    const long n = Disarm();
+    Take();
+    return n;
+  }
+
+  void WarmUp() {
+    for (int k = 0; k < kWarmUp; ++k) Deliver(sim.Next());
+  }
+
   const PlantSession& session() const { return *engine_->Find(kPlantId); }
+  const Engine& engine() const { return *engine_; }
+  const std::string& topic() const { return topic_; }
   /// The allocations of Handle()'s convenience form, which copies the publications out.
   long DeliverCopying(const LoopSim::Sample& s) {
     Arm();
@@ -302,6 +318,36 @@ TEST_P(NoAllocPath, UnloggedRejectionsAllocateNothing) {
   EXPECT_EQ(allocations, 0);
   EXPECT_EQ(loop.session().counters().Get(Counter::kDuplicates), 21u);
   EXPECT_EQ(loop.session().counters().Get(Counter::kResyncs), 0u);
+}
+
+// Floods (issue 11 item 4): messages for an undeclared plant (an id longer than the inline
+// buffer) and payloads over max_payload_bytes on a served topic cost a look-up, a size check
+// and a counter each: nothing is allocated once their first line is logged.
+TEST_P(NoAllocPath, FloodsOfUndeclaredPlantsAndOversizedPayloadsAllocateNothing) {
+#if !AEMC_COUNT_MALLOC
+  GTEST_SKIP() << "allocations are not counted under AddressSanitizer (or without glibc)";
+#endif
+  CapturedLog log;
+  ClosedLoop loop(GetParam());
+  loop.WarmUp();
+  const std::string ghost = "aemc/v1/plant/" + std::string(kPlantId) + "-undeclared/meas";
+  const std::string ghost_payload = loop.sim.Next().payload;
+  const std::string oversized(8000, 'x');
+  const std::int64_t t = loop.sim.Next().recv_us;
+  loop.DeliverRaw(ghost, ghost_payload, t);  // the first of each is logged
+  loop.DeliverRaw(loop.topic(), oversized, t);
+  long allocations = 0;
+  for (int k = 1; k <= 200; ++k) {
+    allocations += loop.DeliverRaw(ghost, ghost_payload, t + k);
+    allocations += loop.DeliverRaw(loop.topic(), oversized, t + k);
+  }
+  EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(loop.engine().unknown_plant(), 201u);
+  EXPECT_EQ(loop.session().counters().Get(Counter::kRejectedTooLarge), 201u);
+  // The served plant is answered as before.
+  const std::uint64_t processed = loop.session().counters().Get(Counter::kProcessed);
+  loop.Deliver(loop.sim.Next());
+  EXPECT_EQ(loop.session().counters().Get(Counter::kProcessed), processed + 1);
 }
 
 TEST_P(NoAllocPath, PeriodicCommandsAllocateNothingOnceWarm) {

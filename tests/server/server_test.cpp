@@ -41,10 +41,11 @@ TEST(ServerRuntime, SubscribesPublishesStatusAndAnswers) {
   FakeBroker t;
   Server s(Config(), t.Factory());
   ASSERT_TRUE(s.Start());
+  // The declared plant's own topics only (no wildcard unless watch_undeclared_plants).
   const auto subs = t.connection(0).Subscriptions();
   ASSERT_EQ(subs.size(), 2u);
-  EXPECT_EQ(subs[0], std::make_pair(std::string("aemc/v1/plant/+/meas"), 0));
-  EXPECT_EQ(subs[1], std::make_pair(std::string("aemc/v1/plant/+/target"), 1));
+  EXPECT_EQ(subs[0], std::make_pair(std::string("aemc/v1/plant/p1/meas"), 0));
+  EXPECT_EQ(subs[1], std::make_pair(std::string("aemc/v1/plant/p1/target"), 1));
   auto pub = t.Published();
   ASSERT_FALSE(pub.empty());
   EXPECT_EQ(pub[0].topic, "aemc/v1/server/s1/status");
@@ -111,9 +112,15 @@ TEST(ServerRuntime, KeepsEachPlantsOrderAcrossWorkers) {
   EXPECT_EQ(j["plants"]["c"]["late_replayed"], 0);
 }
 
+// Watched: the wildcard delivers undeclared plants' messages, which are counted.
+ServerConfig WatchingConfig(nlohmann::json j = ConfigJson()) {
+  j["watch_undeclared_plants"] = true;
+  return Config(j);
+}
+
 TEST(ServerRuntime, CountsUnknownPlantsAndPublishFailures) {
   FakeBroker t;
-  Server s(Config(), t.Factory());
+  Server s(WatchingConfig(), t.Factory());
   ASSERT_TRUE(s.Start());
   t.Inject("aemc/v1/plant/ghost/meas", MeasPayload(1, 1000000));
   // Delivered by the plant wildcard, but not a valid plant id: an unknown topic. (The fake,
@@ -156,11 +163,11 @@ TEST(ServerRuntime, StopDrainsWhatWasQueued) {
   EXPECT_EQ(s.counters().dropped_stopping, 1u);
 }
 
-// Worker 0 watches every plant's topics (undeclared ones are counted there); the others
-// subscribe to their own plants only, and each plant is answered once, by its worker.
+// Watching, worker 0 subscribes to every plant's topics (undeclared ones are counted there);
+// the others subscribe to their own plants only, and each plant is answered once, by its worker.
 TEST(ServerRuntime, OneConnectionPerWorkerSubscribedToItsPlants) {
   FakeBroker t;
-  Server s(Config(ConfigJson({"a", "b", "c"})), t.Factory());
+  Server s(WatchingConfig(ConfigJson({"a", "b", "c"})), t.Factory());
   ASSERT_TRUE(s.Start());
   ASSERT_EQ(t.size(), 2u);
   ASSERT_EQ(s.workers(), 2u);
@@ -182,12 +189,11 @@ TEST(ServerRuntime, OneConnectionPerWorkerSubscribedToItsPlants) {
   EXPECT_TRUE(t.stopped());
 }
 
-// Without the watch, worker 0 subscribes to its own plants too: nothing is delivered twice.
+// By default (no watch) worker 0 subscribes to its own plants too: nothing is delivered
+// twice, and undeclared plants' messages are not delivered at all.
 TEST(ServerRuntime, WithoutTheWatchEveryWorkerSubscribesToItsOwnPlants) {
   FakeBroker t;
-  ServerOptions o;
-  o.watch_undeclared_plants = false;
-  Server s(Config(ConfigJson({"a", "b"})), t.Factory(), o);
+  Server s(Config(ConfigJson({"a", "b"})), t.Factory());
   ASSERT_TRUE(s.Start());
   const auto subs0 = t.connection(0).Subscriptions();
   ASSERT_EQ(subs0.size(), 2u);

@@ -62,6 +62,10 @@ struct ServerConfig {
   int workers = 1;                      ///< [1, 64]
   double state_rate_hz = 5.0;           ///< [0, 1000], 0 = no state topic
   double counters_log_period_s = 10.0;  ///< [0, 86400], 0 = never
+  /// Worker 0 also subscribes to {prefix}/plant/+/meas and +/target, so messages for plants
+  /// that are not declared are counted (unknown_plant). Off: the broker delivers only the
+  /// declared plants' topics, so floods for other plant ids never reach the daemon.
+  bool watch_undeclared_plants = false;
   std::vector<PlantConfig> plants;      ///< at least one, ids unique
 };
 

@@ -47,6 +47,15 @@ class Engine {
     return std::vector<Publication>(out.begin(), out.end());
   }
 
+  /// True for the meas or target topic of one of this engine's plants. Thread-safe (the routes
+  /// do not change after construction), no allocation.
+  bool Serves(std::string_view topic) const;
+  /// Counts a message on a topic this engine does not serve (unknown_plant, or unknown_topic
+  /// when it is not a plant's meas or target topic at all) and logs one line per 10 s with the
+  /// number not logged. Thread-safe without a lock, and allocates nothing unless it logs: the
+  /// cost of a flood for undeclared plants (Handle() comes here too).
+  void CountUnserved(std::string_view topic, std::int64_t now_us);
+
   /// Timed work due at now_us (periodic commands, states, the counters log).
   void Tick(std::int64_t now_us, Outbox* out);
   /// When Tick() has work next (INT64_MAX: never).
@@ -79,12 +88,13 @@ class Engine {
     bool meas = false;  // else target
   };
   std::vector<Route> routes_;
+  const Route* FindRoute(std::string_view topic) const;
   std::int64_t log_period_us_ = 0;
   std::int64_t next_log_us_ = 0;
   std::atomic<std::uint64_t> unknown_plant_{0};
   std::atomic<std::uint64_t> unknown_topic_{0};
-  std::int64_t unknown_log_allowed_us_ = 0;
-  std::uint64_t unknown_log_suppressed_ = 0;
+  std::atomic<std::int64_t> unknown_log_allowed_us_{0};
+  std::atomic<std::uint64_t> unknown_log_suppressed_{0};
 };
 
 }  // namespace aemc::server

@@ -14,8 +14,10 @@
 // Connections. Worker k's transport has the client id <client_id>-w<k> (the factory's job) and
 // subscribes to the meas and target topics of its plants. Worker 0's is the control
 // connection: it carries the retained online status, the last will and the counters topic, and
-// (ServerOptions::watch_undeclared_plants) subscribes to every plant's topics to count
-// messages for undeclared plants, dropping those another worker receives.
+// only with ServerConfig::watch_undeclared_plants subscribes to every plant's topics to count
+// messages for undeclared plants, dropping those another worker receives. By default the
+// broker never delivers a message for an undeclared plant: a flood of them costs the daemon
+// nothing.
 #pragma once
 
 #include <atomic>
@@ -37,11 +39,6 @@ struct ServerOptions {
   /// Start() fails unless connected within broker_wait (the CLI's --require-broker).
   bool require_broker = false;
   std::chrono::milliseconds broker_wait{5000};
-  /// Worker 0 also subscribes to {prefix}/plant/+/meas and +/target, so messages for plants
-  /// that are not declared are counted (unknown_plant). With several workers the broker then
-  /// delivers the other workers' plant messages to worker 0 as well, where they are dropped
-  /// after a look at the topic: turn it off to save that second delivery.
-  bool watch_undeclared_plants = true;
   /// Budget of Stop() for the offline status, in-flight publishes and the disconnect.
   std::chrono::milliseconds stop_timeout{3000};
 };
