@@ -34,5 +34,5 @@ if(TARGET aemc_mqtt)
   endif()
   aemc_add_test(NAME proto_paho_transport_test LABEL integration TIMEOUT 90
     SOURCES paho_transport_test.cpp
-    LIBS aemc::mqtt aemc::test_support)
+    LIBS aemc::mqtt aemc::test_support spdlog::spdlog)
 endif()

@@ -6,13 +6,17 @@
 #include <dirent.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
+#include <spdlog/sinks/ostream_sink.h>
+#include <spdlog/spdlog.h>
 #include <netinet/tcp.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 
 #include <chrono>
 #include <cstdlib>
+#include <functional>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -49,12 +53,14 @@ std::vector<int> NoDelayOfSocketsTo(int port) {
   return out;
 }
 
-std::unique_ptr<Transport> Connected(const test::MosquittoBroker& b, const std::string& id) {
+std::unique_ptr<Transport> Connected(const test::MosquittoBroker& b, const std::string& id,
+                                     const std::function<void(ClientOptions&)>& tweak = {}) {
   ClientOptions o;
   o.uri = b.uri();
   o.client_id = id;
   o.reconnect_min_s = 1;
   o.reconnect_max_s = 1;
+  if (tweak) tweak(o);
   auto t = MakePahoTransport(o);
   t->Start();
   EXPECT_TRUE(t->WaitConnected(seconds(10)));
@@ -118,6 +124,88 @@ TEST(PahoTransport, ABurstWhileConnectedIsNotRefused) {
   const TransportCounters c = t->counters();
   EXPECT_EQ(c.publish_backpressure, 0u);
   EXPECT_EQ(c.publish_error, 0u);
+  t->Stop(std::nullopt, seconds(3));
+}
+
+// The default logger writes to a string for the test's lifetime.
+class CapturedLog {
+ public:
+  CapturedLog() : previous_(spdlog::default_logger()) {
+    auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(out_);
+    spdlog::set_default_logger(std::make_shared<spdlog::logger>("captured", sink));
+  }
+  ~CapturedLog() { spdlog::set_default_logger(previous_); }
+  std::string text() {
+    spdlog::default_logger()->flush();
+    return out_.str();
+  }
+  static std::size_t Count(const std::string& text, const std::string& what) {
+    std::size_t n = 0;
+    for (auto p = text.find(what); p != std::string::npos; p = text.find(what, p + 1)) ++n;
+    return n;
+  }
+
+ private:
+  std::ostringstream out_;
+  std::shared_ptr<spdlog::logger> previous_;
+};
+
+// Issue 11 item 3: a publish Paho refuses while connected is counted under its reason and
+// logged with Paho's code and meaning, at most once a second with the number left out. Made
+// on purpose: a topic that is not UTF-8 (Paho C: MQTTASYNC_BAD_UTF8_STRING, -5).
+TEST(PahoTransport, ARefusalWhileConnectedIsCountedAndLoggedWithPahosCodeRateLimited) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  auto t = Connected(broker, "refusal");
+  CapturedLog log;
+  const std::string bad_topic = "x/\xff\xfe";
+  const auto start = std::chrono::steady_clock::now();
+  for (int k = 0; k < 5; ++k) {
+    EXPECT_EQ(t->Publish(bad_topic, "1", 0, false), PublishResult::kError);
+  }
+  const bool within_a_second = std::chrono::steady_clock::now() - start < milliseconds(900);
+  EXPECT_EQ(t->Publish("x/fine", "1", 0, false), PublishResult::kOk);  // still connected
+  std::string text = log.text();
+  // One line for the five (unless the machine stalled them over a second apart).
+  if (within_a_second) {
+    EXPECT_EQ(CapturedLog::Count(text, "refusal: publish refused by Paho on x/"), 1u) << text;
+  }
+  EXPECT_NE(text.find("(code -5: Invalid UTF8 string)"), std::string::npos) << text;
+  std::this_thread::sleep_for(milliseconds(1100));
+  EXPECT_EQ(t->Publish(bad_topic, "1", 0, false), PublishResult::kError);
+  text = log.text();
+  if (within_a_second) {
+    EXPECT_EQ(CapturedLog::Count(text, "publish refused by Paho"), 2u) << text;
+    EXPECT_NE(text.find("; 4 more like it in the last second"), std::string::npos) << text;
+  }
+  const TransportCounters c = t->counters();
+  EXPECT_EQ(c.publish_error, 6u);
+  EXPECT_EQ(c.publish_backpressure, 0u);
+  EXPECT_EQ(c.publish_not_connected, 0u);
+  EXPECT_EQ(c.published, 1u);
+  t->Stop(std::nullopt, seconds(3));
+}
+
+// Our own bound (max_inflight) refuses as backpressure, logged with what it means, rate-limited.
+TEST(PahoTransport, BackpressureIsCountedAndLoggedRateLimited) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  auto t = Connected(broker, "tiny", [](ClientOptions& o) { o.max_inflight = 1; });
+  CapturedLog log;
+  int refused = 0;
+  for (int k = 0; k < 500; ++k) {
+    refused += t->Publish("x/qos1", std::string(1000, 'x'), 1, false) ==
+               PublishResult::kBackpressure;
+  }
+  ASSERT_GT(refused, 0);
+  EXPECT_EQ(t->counters().publish_backpressure, static_cast<std::uint64_t>(refused));
+  EXPECT_EQ(t->counters().publish_error, 0u);
+  const std::string text = log.text();
+  // At most one line a second, the first at once.
+  const std::size_t lines = CapturedLog::Count(text, "tiny: publish refused on x/qos1 (code 1: "
+                                                     "max_inflight publishes not yet completed)");
+  EXPECT_GE(lines, 1u) << text;
+  EXPECT_LT(lines, static_cast<std::size_t>(refused)) << text;
   t->Stop(std::nullopt, seconds(3));
 }
 
