@@ -91,7 +91,37 @@ struct Options {
   std::string write_config;
   std::string log_dir;
   std::string client = "lean";  // "lean" (load_mqtt.h) or "paho" (aemc::mqtt, as aemc-plant)
+  bool server_watch_undeclared = false;  // the spawned daemon's --watch-undeclared-plants
+  // Flood during the window from a connection of its own: at most flood_count messages, evenly
+  // at flood_rate_hz (0: spread over the window), none after the window.
+  int flood_count = 0;
+  std::string flood_kind = "unknown";  // unknown, malformed or oversized (see FloodPayload)
+  int flood_bytes = 0;                 // 0: the kind's default size
+  double flood_rate_hz = 0.0;
 };
+
+// The flood's payload: "unknown" a valid measurement (for undeclared plant ids), "malformed" a
+// measurement cut short after a long array (the whole of it is read before the parse fails),
+// "oversized" JSON over the daemon's max_payload_bytes (4096 in the generated config).
+std::string FloodPayload(const std::string& kind, int bytes) {
+  if (kind == "unknown" && bytes <= 0) {
+    proto::Meas m;
+    m.seq = 1;
+    m.t_us = 1000000;
+    m.y = {0.0};
+    return proto::encode(m);
+  }
+  const std::size_t n = static_cast<std::size_t>(
+      bytes > 0 ? bytes : (kind == "malformed" ? 200 : (kind == "oversized" ? 60000 : 64)));
+  if (kind == "malformed") {
+    std::string p = "{\"v\":1,\"seq\":1,\"t_us\":1000000,\"y\":[";
+    while (p.size() + 4 <= n) p += "0.5,";
+    return p;  // no closing bracket or brace
+  }
+  std::string p = "{\"v\":1,\"pad\":\"";
+  if (p.size() + 2 < n) p.append(n - p.size() - 2, 'x');
+  return p + "\"}";
+}
 
 // One message in flight: a measurement or an echo probe, indexed by seq - 1.
 struct Slot {
@@ -324,9 +354,11 @@ int Run(const Options& o) {
       std::cerr << "aemc-load: no executable aemc-server at " << exe << " (use --server)\n";
       return 1;
     }
-    server = test::Subprocess({exe, "--config", cfg_file, "--broker", broker_uri, "--log-level",
-                               o.server_log_level, "--require-broker"},
-                              server_log);
+    std::vector<std::string> argv = {exe,          "--config",         cfg_file,
+                                     "--broker",   broker_uri,         "--log-level",
+                                     o.server_log_level, "--require-broker"};
+    if (o.server_watch_undeclared) argv.push_back("--watch-undeclared-plants");
+    server = test::Subprocess(argv, server_log);
     server_pid = server.pid();
   }
 
@@ -436,6 +468,15 @@ int Run(const Options& o) {
   }
   reflector->Subscribe(echo_prefix + "/relay/+/req", 0);
   reflector->Start();
+  std::unique_ptr<mqtt::Transport> flood;
+  if (o.flood_count > 0) {
+    flood = make_transport("flood");
+    flood->Start();
+    if (!flood->WaitConnected(std::chrono::seconds(10))) {
+      std::cerr << "aemc-load: the flood connection did not connect\n";
+      return 1;
+    }
+  }
   for (auto& t : conns) t->Start();
   for (auto& t : conns) {
     if (!t->WaitConnected(std::chrono::seconds(10))) {
@@ -591,6 +632,32 @@ int Run(const Options& o) {
     }
   });
 
+  // Flood: its own connection and thread, in the window only.
+  std::uint64_t flood_sent = 0, flood_refused = 0;
+  double flood_rate = 0.0;
+  std::thread flooder;
+  if (flood) {
+    flood_rate = o.flood_rate_hz > 0.0 ? o.flood_rate_hz : o.flood_count / o.duration_s;
+    flooder = std::thread([&] {
+      const std::int64_t step_ns = std::max<std::int64_t>(1, std::llround(1e9 / flood_rate));
+      const std::string payload = FloodPayload(o.flood_kind, o.flood_bytes);
+      for (int k = 0; k < o.flood_count && !g_interrupted.load(); ++k) {
+        const auto t = t_w0 + std::chrono::nanoseconds(k * step_ns);
+        if (t >= t_w1) break;
+        std::this_thread::sleep_until(t);
+        const std::string topic =
+            o.flood_kind == "unknown"
+                ? topics.meas("ghost" + std::to_string(k % 1000))
+                : plants[static_cast<std::size_t>(k) % n_plants].meas_topic;
+        if (flood->Publish(topic, payload, 0, false) == mqtt::PublishResult::kOk) {
+          ++flood_sent;
+        } else {
+          ++flood_refused;
+        }
+      }
+    });
+  }
+
   // Measured window: CPU of the daemon, the broker and this process.
   SleepUntil(t_w0);
   CpuWindow cpu_server, cpu_broker, cpu_self;
@@ -612,6 +679,7 @@ int Run(const Options& o) {
   window_sampled = true;
   const double window_s = std::chrono::duration<double>(Clock::now() - w0_actual).count();
   sender.join();
+  if (flooder.joinable()) flooder.join();
 
   // Drain: every measurement answered, or the reply timeout after the last one.
   const auto drain_end =
@@ -642,6 +710,7 @@ int Run(const Options& o) {
   }
   for (auto& t : conns) t->Stop(std::nullopt, std::chrono::milliseconds(1000));
   reflector->Stop(std::nullopt, std::chrono::milliseconds(1000));
+  if (flood) flood->Stop(std::nullopt, std::chrono::milliseconds(1000));
   monitor->Stop(std::nullopt, std::chrono::milliseconds(1000));
   if (broker.pid() > 0) {
     broker.Signal(SIGTERM);
@@ -784,7 +853,16 @@ int Run(const Options& o) {
                 {"startup_gate_s", gate_s},
                 {"startup_probes", probes},
                 {"online_status_seen", online_seen},
-                {"cores", std::thread::hardware_concurrency()}}},
+                {"cores", std::thread::hardware_concurrency()},
+                {"server_watch_undeclared", o.server_watch_undeclared}}},
+              {"flood",
+               {{"kind", o.flood_count > 0 ? json(o.flood_kind) : json(nullptr)},
+                {"count", o.flood_count},
+                {"payload_bytes",
+                 o.flood_count > 0 ? FloodPayload(o.flood_kind, o.flood_bytes).size() : 0},
+                {"rate_hz", flood_rate},
+                {"sent", flood_sent},
+                {"refused", flood_refused}}},
               {"round_trip", SummaryJson(s_rtt)},
               {"meas_to_daemon_send", SummaryJson(s_up)},
               {"daemon_send_to_plant", SummaryJson(s_down)},
@@ -836,6 +914,15 @@ int Run(const Options& o) {
      << (o.no_spawn ? " (external)" : " (spawned)") << "; " << std::thread::hardware_concurrency()
      << " cores\n";
   if (o.broker_nagle) os << "  diagnostics: broker with Nagle (set_tcp_nodelay false)\n";
+  if (o.server_watch_undeclared) os << "  daemon: --watch-undeclared-plants\n";
+  if (flood) {
+    os << "  flood: " << o.flood_kind << ", " << flood_sent << " sent (" << flood_refused
+       << " refused) of " << o.flood_count << " at " << flood_rate << " Hz, "
+       << FloodPayload(o.flood_kind, o.flood_bytes).size() << " bytes each"
+       << (o.flood_kind == "unknown" ? ", for undeclared plants ghost0..999"
+                                      : ", on the served plants' meas topics")
+       << "\n";
+  }
   os << "  latency [us]                          count       p50       p99       max      mean\n";
   os << row("meas -> cmd round trip", s_rtt);
   os << row("  meas -> daemon sends cmd", s_up);
@@ -883,7 +970,8 @@ int Run(const Options& o) {
        << " (transport refused: " << sc["server"].value("publish_error", 0) << " error, "
        << sc["server"].value("publish_not_connected", 0) << " not connected), queue_dropped "
        << sc["server"].value("queue_dropped", 0) << ", publish_backpressure "
-       << sc["server"].value("publish_backpressure", 0) << "\n";
+       << sc["server"].value("publish_backpressure", 0) << ", unknown_plant "
+       << sc["server"].value("unknown_plant", 0) << "\n";
   } else {
     os << "  daemon counters: none received\n";
   }
@@ -970,6 +1058,26 @@ int main(int argc, char** argv) {
   app.add_option("--server-log-level", o.server_log_level, "Spawned daemon's --log-level")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}))
       ->capture_default_str();
+  app.add_flag("--server-watch-undeclared", o.server_watch_undeclared,
+               "Spawned daemon: --watch-undeclared-plants (wildcard subscription, unknown_plant)");
+  app.add_option("--flood", o.flood_count,
+                 "Flood messages published during the window from a connection of their own "
+                 "(bounded: this many at most, none after the window)")
+      ->check(CLI::Range(0, 10000000))
+      ->capture_default_str();
+  app.add_option("--flood-kind", o.flood_kind,
+                 "unknown (valid measurements for undeclared plants ghost0..999), malformed "
+                 "(cut-short measurements) or oversized (over max_payload_bytes) on the served "
+                 "plants' meas topics")
+      ->check(CLI::IsMember({"unknown", "malformed", "oversized"}))
+      ->capture_default_str();
+  app.add_option("--flood-bytes", o.flood_bytes,
+                 "Flood payload size (default: unknown a real measurement, malformed 200, "
+                 "oversized 60000)")
+      ->check(CLI::Range(0, 10000000));
+  app.add_option("--flood-rate", o.flood_rate_hz,
+                 "Flood rate [messages/s] (default: --flood spread over the window)")
+      ->check(CLI::Range(0.0, 10000000.0));
   app.add_option("--json", o.json_file, "Write all figures to this JSON file");
   app.add_option("--write-config", o.write_config,
                  "Only write the daemon config for -n plants (and --broker) to this file and "
