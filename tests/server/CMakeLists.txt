@@ -20,3 +20,10 @@ add_dependencies(server_integration_test aemc-server)
 aemc_add_test(NAME server_no_alloc_test LABEL unit
   SOURCES no_alloc_path_test.cpp
   LIBS aemc::server)
+
+# The shipped hardened broker configuration (config/mosquitto-acl.conf and its ACL) with the
+# daemon: plant users reach only their own topics.
+aemc_add_test(NAME server_broker_acl_test LABEL integration TIMEOUT 90
+  SOURCES broker_acl_test.cpp
+  LIBS aemc::server aemc::test_support)
+target_compile_definitions(server_broker_acl_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
