@@ -17,7 +17,8 @@
 namespace aemc::server {
 
 /// A set of plant sessions (all of a config's plants, or one worker's share). Not
-/// thread-safe, except unknown_plant() and unknown_topic(), and the sessions' counters.
+/// thread-safe, except Serves(), CountUnserved(), unknown_plant() and unknown_topic(), and the
+/// sessions' counters.
 class Engine {
  public:
   /// Sessions for every plant of `config`; `start_us` on the steady clock. Each session's first
