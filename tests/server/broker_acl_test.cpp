@@ -142,7 +142,8 @@ TEST(BrokerAcl, PlantsReachOnlyTheirOwnTopicsTheOperatorSetsTargetsTheServerCont
   std::thread runner([&] { server.Run(); });
 
   const std::string p = "aemc/v1/plant/";
-  User p1(uri, "p1", "p1-pw", {p + "p1/cmd", p + "p2/cmd"});  // the second is not its own
+  // p2/cmd is not p1's own; the daemon's status every plant may read.
+  User p1(uri, "p1", "p1-pw", {p + "p1/cmd", p + "p2/cmd", "aemc/v1/server/s1/status"});
   User p2(uri, "p2", "p2-pw", {p + "p2/cmd"});
   User op(uri, "aemc-operator", "op-pw", {});
   auto counter = [&](const char* plant, const char* name) {
@@ -177,6 +178,8 @@ TEST(BrokerAcl, PlantsReachOnlyTheirOwnTopicsTheOperatorSetsTargetsTheServerCont
   }));
   std::this_thread::sleep_for(milliseconds(200));
   EXPECT_EQ(p1.Count(p + "p2/cmd"), 0u);
+
+  EXPECT_TRUE(WaitUntil([&] { return p1.Count("aemc/v1/server/s1/status") > 0; }));
 
   // The operator's target reaches the daemon.
   op.t().Publish(p + "p1/target", R"({"v":1,"r":0.5})", 1, false);
