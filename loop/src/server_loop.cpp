@@ -24,6 +24,7 @@ const char* to_string(MeasOutcome o) noexcept {
     case MeasOutcome::kTooOldSeq: return "too_old_seq";
     case MeasOutcome::kStampBackwards: return "stamp_backwards";
     case MeasOutcome::kStampAhead: return "stamp_ahead";
+    case MeasOutcome::kStampBehind: return "stamp_behind";
     case MeasOutcome::kController: return "controller";
   }
   return "?";
@@ -95,8 +96,14 @@ std::int64_t ServerLoop::ClockStep(std::uint64_t seq, std::int64_t t_us,
   }
   // No sample arrives sooner after its stamp than the fastest uplink, unless the plant clock
   // jumped ahead: the step is how much sooner (the sample re-stamped at the fastest uplink).
+  // Backward: a newer seq cannot be stamped before the newest stamp unless the clock went back
+  // (a slow uplink only delays arrivals, stamps stay in order); the step is how much later it
+  // arrived after its stamp than the fastest uplink (negative).
   const std::int64_t lag = recv_us - t_us;
-  if (lag >= uplink_min_ - config_.timing.clock_step_us) return 0;
+  const bool ahead = lag < uplink_min_ - config_.timing.clock_step_us;
+  const bool behind = lag > uplink_min_ + config_.timing.clock_step_us &&
+                      t_us <= unit_.last_stamp_us();
+  if (!ahead && !behind) return 0;
   const std::int64_t step = uplink_min_ - lag;
   // Absorbed it must still be the newest sample (a delay that dropped after a gap is not a
   // step of the clock).
@@ -148,7 +155,7 @@ MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
                                config_.timing.clock_step_us / 2;
     if (!confirmed) {
       pending_step_ = PendingStep{m.seq, step};
-      r.outcome = MeasOutcome::kStampAhead;
+      r.outcome = step > 0 ? MeasOutcome::kStampAhead : MeasOutcome::kStampBehind;
       return r;
     }
     shift += step;

@@ -228,6 +228,17 @@ void CommandBuffer::process(std::int64_t t_us) {
   }
 }
 
+void CommandBuffer::shift_clock(std::int64_t delta_us) {
+  for (Slot& s : slots_) {
+    s.ref_us += delta_us;
+    s.effect_us += delta_us;
+    s.expiry_us += delta_us;
+  }
+  applied_.t_us += delta_us;
+  applied_.since_us += delta_us;
+  if (now_us_ != std::numeric_limits<std::int64_t>::min()) now_us_ += delta_us;
+}
+
 void CommandBuffer::advance(std::int64_t t_us) {
   if (t_us < now_us_) t_us = now_us_;
   process(t_us);

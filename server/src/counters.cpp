@@ -39,6 +39,8 @@ const char* Name(Counter c) noexcept {
       return "rejected_stamp_backwards";
     case Counter::kRejectedStampAhead:
       return "rejected_stamp_ahead";
+    case Counter::kRejectedStampBehind:
+      return "rejected_stamp_behind";
     case Counter::kRejectedUnknownChannel:
       return "rejected_unknown_channel";
     case Counter::kRejectedStampNotIncreasing:

@@ -116,6 +116,13 @@ void PlantSession::RejectLoop(const loop::MeasResult& r, std::int64_t now_us) {
                "step if the next sample confirms it";
       });
       return;
+    case loop::MeasOutcome::kStampBehind:
+      Reject(Counter::kRejectedStampBehind, now_us, [&] {
+        return "seq " + seq() + " stamped " + std::to_string(meas_.t_us) +
+               " us, before the newest stamp and late after it by more than "
+               "timing.clock_step_us: a backward plant clock step if the next sample confirms it";
+      });
+      return;
     case loop::MeasOutcome::kController:
       Reject(CounterFor(r.status), now_us, [&] {
         return std::string("controller: ") + control::to_string(r.status) + " (seq " + seq() +

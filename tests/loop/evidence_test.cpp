@@ -264,22 +264,56 @@ TEST(Evidence, ARealRestartIsDetectedWithinThreeSamples) {
   EXPECT_EQ(a.server.unit().estimate()(0), 1.5);
 }
 
-// The clock went back but the seqs went on (a plant restart that keeps its seq, or a backward
-// clock step): newer seqs with older stamps, three in a row.
+// Seqs 1..40 stamped 10 s + k 40 ms, each arriving at its stamp (an uplink of 0), all accepted.
+void FeedFortyOnTime(ServerLoop* loop, Measurement* m, Command* c) {
+  for (int k = 1; k <= 40; ++k) {
+    m->seq = static_cast<std::uint64_t>(k);
+    m->t_us = 10'000'000 + k * 40'000;
+    ASSERT_TRUE(loop->OnMeasurement(*m, m->t_us, m->t_us, c).accepted());
+  }
+}
+
+// The clock went back 9.06 s but the seqs went on, and the arrivals show it (recv - stamp grew
+// by the step): a backward clock step, absorbed at the second sample (the first is held back),
+// not a restart. Step = fastest uplink (0 here) - (recv - stamp) of the confirming sample:
+// 0 - (11'740'042 - (1'000'000 + 42 * 40'000)) = -9'060'042 us.
+TEST(Evidence, NewerSeqsWithAClockGoneBackAndLateArrivalsAreABackwardClockStep) {
+  ServerLoop loop(MassLoopConfig());
+  Command c;
+  Measurement m;
+  m.y = control::VecY::Constant(1, 0.0);
+  FeedFortyOnTime(&loop, &m, &c);
+  for (int k = 41; k <= 43; ++k) {
+    m.seq = static_cast<std::uint64_t>(k);
+    m.t_us = 1'000'000 + k * 40'000;
+    const std::int64_t recv = 11'700'000 + (k - 41) * 40'000 + k;
+    const MeasResult r = loop.OnMeasurement(m, recv, recv, &c);
+    EXPECT_EQ(r.accepted(), k >= 42) << k;
+    EXPECT_FALSE(r.restarted) << k;
+    if (k == 41) {
+      EXPECT_EQ(r.outcome, MeasOutcome::kStampBehind);
+    }
+    if (k == 42) {
+      EXPECT_EQ(r.clock_step_us, -9'060'042);
+    }
+  }
+  EXPECT_EQ(loop.counters().resyncs, 0u);
+  EXPECT_EQ(loop.counters().clock_steps, 1u);
+  EXPECT_EQ(loop.clock_shift_us(), -9'060'042);
+}
+
+// The clock went back but the seqs went on, arriving on time for their stamps (no arrival
+// evidence of a step): newer seqs with older stamps, three in a row, are a restart.
 TEST(Evidence, NewerSeqsWithAClockGoneBackAreARestartAfterThree) {
   ServerLoop loop(MassLoopConfig());
   Command c;
   Measurement m;
   m.y = control::VecY::Constant(1, 0.0);
-  for (int k = 1; k <= 40; ++k) {
-    m.seq = static_cast<std::uint64_t>(k);
-    m.t_us = 10'000'000 + k * 40'000;
-    ASSERT_TRUE(loop.OnMeasurement(m, m.t_us, m.t_us, &c).accepted());
-  }
+  FeedFortyOnTime(&loop, &m, &c);
   for (int k = 41; k <= 43; ++k) {
     m.seq = static_cast<std::uint64_t>(k);
     m.t_us = 1'000'000 + k * 40'000;
-    const MeasResult r = loop.OnMeasurement(m, 11'700'000 + k, 11'700'000 + k, &c);
+    const MeasResult r = loop.OnMeasurement(m, m.t_us, m.t_us, &c);
     EXPECT_EQ(r.accepted(), k == 43) << k;
     EXPECT_EQ(r.restarted, k == 43) << k;
   }

@@ -86,6 +86,30 @@ TEST(PlantCommandBuffer, ApplyAtZeroMeansOnArrival) {
   EXPECT_EQ(b.counters().late_applied, 0U);
 }
 
+// The plant clock steps back 300 us at clock 900: the command on arrival at 700, valid 500,
+// keeps its real-time validity: it ended at 1200 on the old clock, 900 on the new one; a
+// pending one (apply 1100 old) now comes at 800. Times kept on the old clock would have left it
+// in force until 1200 on the new clock (300 us too long) and frozen the buffer's time at 900.
+TEST(PlantCommandBuffer, AClockStepMovesEveryTimeItHolds) {
+  CommandBuffer b = make();
+  ASSERT_EQ(b.submit(cmd(1, 0, 3.0, 500), 700), SubmitResult::kAccepted);
+  ASSERT_EQ(b.submit(cmd(2, 1100, 4.0, 50), 750), SubmitResult::kAccepted);
+  EXPECT_EQ(b.at(900)[0], 3.0);
+  b.shift_clock(-300);
+  EXPECT_EQ(b.now_us(), 600);
+  EXPECT_EQ(b.applied().t_us, 400);  // the echo on the new clock
+  EXPECT_EQ(b.at(799)[0], 3.0);
+  EXPECT_EQ(b.at(800)[0], 4.0);   // seq 2 at its real-time apply instant
+  EXPECT_EQ(b.at(849)[0], 4.0);
+  EXPECT_EQ(b.at(850)[0], 0.0);   // and its validity (50) from it
+  // Forward: times move the other way.
+  CommandBuffer f = make();
+  ASSERT_EQ(f.submit(cmd(1, 0, 3.0, 500), 700), SubmitResult::kAccepted);
+  f.shift_clock(+1000);
+  EXPECT_EQ(f.at(2199)[0], 3.0);
+  EXPECT_EQ(f.at(2200)[0], 0.0);
+}
+
 TEST(PlantCommandBuffer, ArrivingAfterItsApplyTimeIsAppliedLateAtArrival) {
   CommandBuffer b = make();
   ASSERT_EQ(b.submit(cmd(1, 1000, 2.0, 5000), 1500), SubmitResult::kAccepted);

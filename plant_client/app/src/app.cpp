@@ -537,6 +537,9 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
     const std::int64_t d = config.clock_steps[next_clock_step].delta_us;
     station->StepClock(d);
     off += d;
+    // The buffer's times moved with the clock (real-time meaning kept): so do the expiries the
+    // validity check compares with.
+    for (auto& e : expiry_by_seq) e.second += d;
     spdlog::warn("clock step (--clock-step): plant clock {:+.6f} s at plant time {:.6f} s",
                  static_cast<double>(d) * 1e-6, static_cast<double>(t) * 1e-6);
   }

@@ -68,9 +68,15 @@ class PlantStation {
   std::int64_t now_us() const { return now_us_; }
   std::int64_t PlantClock(std::int64_t host_us) const { return host_us + config_.clock_offset_us; }
   /// The plant clock steps by delta_us (an NTP step on the plant's host, fault injection): from
-  /// now on stamps, arrival and apply times are on the new clock; the times already in the
-  /// buffer stay as they were (a real plant's would).
-  void StepClock(std::int64_t delta_us) { config_.clock_offset_us += delta_us; }
+  /// now on stamps, arrival and apply times are on the new clock. The times already in the
+  /// buffer move with it, as on a plant that schedules on a monotonic clock and only stamps on
+  /// the stepping one (docs/protocol.md): a command keeps its real-time apply instant and
+  /// validity. (Kept as they were, a backward step froze the buffer's time and stretched the
+  /// validity in force by |delta| in real time.)
+  void StepClock(std::int64_t delta_us) {
+    config_.clock_offset_us += delta_us;
+    buffer_.shift_clock(delta_us);
+  }
   std::int64_t HostTime(std::int64_t plant_us) const { return plant_us - config_.clock_offset_us; }
   /// Seq the next sample will have (the first is 1).
   std::uint64_t next_seq() const { return next_seq_; }

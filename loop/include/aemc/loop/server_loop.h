@@ -26,9 +26,10 @@ struct TimingConfig {
   Mode mode = Mode::kStamp;
   int counter_bits = 16;  ///< [1, 32] (ticks are at most 32 bits on the wire)
   double tick_s = 1e-4;   ///< counter tick [s], (0, 1]
-  /// Stamp mode: a forward step of the plant clock larger than this [us] is detected (a sample
-  /// arriving sooner after its stamp than the fastest uplink of the last 64) and absorbed, so
-  /// the loop's time axis stays continuous; 0 = off. [0, 3600e6]
+  /// Stamp mode: a step of the plant clock larger than this [us] is detected and absorbed, so
+  /// the loop's time axis stays continuous: forward, a sample arriving sooner after its stamp
+  /// than the fastest uplink of the last 64; backward, a newer seq stamped before the newest
+  /// stamp and arriving that much later after its stamp. 0 = off. [0, 3600e6]
   std::int64_t clock_step_us = 250000;
 };
 
@@ -84,6 +85,10 @@ enum class MeasOutcome : std::uint8_t {
   /// The stamp jumped ahead of the arrival by more than timing.clock_step_us: a plant clock
   /// step, absorbed when the next sample confirms it (a single bad stamp changes nothing).
   kStampAhead,
+  /// A newer seq stamped before the newest stamp, arriving later after its stamp than the
+  /// fastest uplink by more than timing.clock_step_us: a backward plant clock step, absorbed
+  /// when the next sample confirms it.
+  kStampBehind,
   kController,      ///< the controller refused it: MeasResult::status says why
 };
 const char* to_string(MeasOutcome o) noexcept;

@@ -162,6 +162,10 @@ class CommandBuffer {
   const CommandBufferCounters& counters() const { return counters_; }
   /// Latest time seen by submit() or at() (INT64_MIN before any call).
   std::int64_t now_us() const { return now_us_; }
+  /// The plant clock stepped by delta_us: every time held (apply, effect, expiry, the echo,
+  /// now) moves with it, so the commands keep their real-time meaning (a validity stays a
+  /// real-time bound, a backward step neither extends it nor freezes the buffer's time).
+  void shift_clock(std::int64_t delta_us);
   /// The next time the value in force will change by itself (activation of a pending
   /// command, horizon step or expiry), INT64_MAX if none: the caller can stop its integration
   /// there and call at().

@@ -54,8 +54,8 @@ struct BrokerConfig {
   std::string password_file;  ///< file holding the password (trailing newline ignored)
   std::optional<TlsConfig> tls;
   int keepalive_s = 10;
-  double reconnect_min_s = 0.1;   ///< [s], see mqtt::ClientOptions
-  double reconnect_max_s = 0.25;
+  double reconnect_min_s = 0.05;   ///< [s], see mqtt::ClientOptions
+  double reconnect_max_s = 0.2;
 };
 
 struct ServerConfig {

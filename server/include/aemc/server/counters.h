@@ -34,6 +34,7 @@ enum class Counter : std::uint8_t {
   kRejectedRetained,        ///< a retained measurement (stale by construction)
   kRejectedStampBackwards,  ///< stamp order contradicts seq order (newer seq, older stamp)
   kRejectedStampAhead,      ///< stamp ahead of its arrival: a plant clock step, unconfirmed
+  kRejectedStampBehind,     ///< newer seq stamped back, arriving late: a backward step, unconfirmed
   // Controller rejections (rejected_<to_string(status)>).
   kRejectedUnknownChannel,
   kRejectedStampNotIncreasing,

@@ -41,8 +41,8 @@ struct BrokerConfig {
   std::optional<TlsConfig> tls;
   int keepalive_s = 10;
   int connect_timeout_s = 5;
-  double reconnect_min_s = 0.1;   ///< [s], see mqtt::ClientOptions
-  double reconnect_max_s = 0.25;
+  double reconnect_min_s = 0.05;   ///< [s], see mqtt::ClientOptions
+  double reconnect_max_s = 0.2;
   /// How long start-up waits for the first connection before the clock starts anyway [s].
   double connect_wait_s = 5.0;
   /// Measurements kept while the broker is unreachable and published, in stamp order, once

@@ -38,8 +38,8 @@ struct ClientOptions {
   /// long after the broker's return the connection is back: a control loop wants it short (a
   /// retry to a broker that is down costs one refused TCP connect). The transport retries
   /// itself, not through Paho's automatic reconnect (whole seconds only).
-  double reconnect_min_s = 0.1;
-  double reconnect_max_s = 0.25;
+  double reconnect_min_s = 0.05;
+  double reconnect_max_s = 0.2;
   /// Last will, normally the retained "offline" status.
   std::optional<Message> will;
   /// Publishes handed over and not yet completed; beyond it Publish() drops (kBackpressure).
