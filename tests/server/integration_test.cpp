@@ -539,15 +539,21 @@ TEST(ServerIntegration, TlsAndCredentials) {
   nlohmann::json untrusted = j;
   untrusted["broker"]["tls"] = nlohmann::json::object();  // system CAs: the test CA is unknown
   EXPECT_FALSE(connects(untrusted, seconds(3)));
-  EXPECT_NE(error.find("TLS connection: check broker.uri's host against the broker certificate, "
-                       "and broker.tls.ca_file"),
+  // The cause named (OpenSSL's words, found by the transport's own handshake).
+  // (mosquitto sends the test CA along: OpenSSL says "self-signed certificate in certificate
+  // chain"; without it, "unable to get local issuer certificate".)
+  EXPECT_NE(error.find("TLS certificate verify failed: "), std::string::npos) << error;
+  EXPECT_NE(error.find("(check broker.tls.ca_file: none given, the system trust store was used)"),
             std::string::npos)
       << error;
   // The certificate names 127.0.0.1 only: "localhost" does not match it.
   nlohmann::json wrong_host = j;
   wrong_host["broker"]["uri"] = "ssl://localhost:" + std::to_string(broker.port());
   EXPECT_FALSE(connects(wrong_host, seconds(3)));
-  EXPECT_NE(error.find("TLS"), std::string::npos) << error;
+  EXPECT_NE(error.find("TLS certificate verify failed: hostname mismatch (the broker certificate "
+                       "does not name \"localhost\""),
+            std::string::npos)
+      << error;
   untrusted["broker"]["tls"] = {{"verify", false}};  // unless verification is off
   EXPECT_TRUE(connects(untrusted, seconds(10))) << broker.ReadLog();
 }

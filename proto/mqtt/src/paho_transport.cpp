@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "broker_socket.h"
+#include "tls_probe.h"
 
 namespace aemc::mqtt {
 
@@ -185,7 +186,8 @@ constexpr std::uint64_t kCountMask = 0xffffffffULL;
 // What an operator needs from a failed connect: who refused and why, with the config fields to
 // look at. MQTT 5 refusals (CONNACK reason >= 0x80) arrive as the token's return code or its
 // reason code depending on the path. Paho reports a TLS failure only as "TCP/TLS connect
-// failure", so the hint names the usual causes.
+// failure": a handshake of our own (ProbeTls) finds OpenSSL's reason, and the hint names the
+// config field it points at.
 std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptions& o) {
   int reason = 0;
   for (const int c : {e.get_return_code(), e.get_reason_code()}) {
@@ -217,11 +219,27 @@ std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptio
     return s;
   }
   s = e.what();
-  if (o.tls) {
-    s += " (TLS connection: check broker.uri's host against the broker certificate, and "
-         "broker.tls.ca_file)";
+  if (!o.tls) return s;
+  detail::TlsProbeOptions p;
+  std::string why;
+  if (detail::SplitHostPort(o.uri, 8883, &p.host, &p.port)) {
+    p.ca_file = o.tls->ca_file;
+    p.verify = o.tls->verify;
+    why = detail::ProbeTls(p);
   }
-  return s;
+  if (why.find("mismatch") != std::string::npos) {
+    return s + ": TLS " + why + " (the broker certificate does not name \"" + p.host +
+           "\": check broker.uri's host against it)";
+  }
+  if (why.find("certificate verify failed") != std::string::npos) {
+    return s + ": TLS " + why + " (check broker.tls.ca_file" +
+           (o.tls->ca_file.empty() ? std::string(": none given, the system trust store was used")
+                                   : ": \"" + o.tls->ca_file + "\"") +
+           ")";
+  }
+  if (!why.empty()) return s + ": TLS connection: " + why;
+  return s + " (TLS connection: check broker.uri's host against the broker certificate, and "
+             "broker.tls.ca_file)";
 }
 
 class PahoTransport final : public Transport {
@@ -554,10 +572,9 @@ class PahoTransport final : public Transport {
     } catch (const ::mqtt::exception& e) {
       ++c_connect_failures_;
       ++*failures;
-      std::string why;
+      const std::string why = DescribeConnectFailure(e, options_);  // may probe: not locked
       {
         std::lock_guard<std::mutex> lock(error_mu_);
-        why = DescribeConnectFailure(e, options_);
         last_error_ = why;
       }
       Report(why, *failures, reported, next_report);
