@@ -238,8 +238,9 @@ std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptio
            ")";
   }
   if (!why.empty()) return s + ": TLS connection: " + why;
-  return s + " (TLS connection: check broker.uri's host against the broker certificate, and "
-             "broker.tls.ca_file)";
+  return s +
+         " (TLS connection: check broker.uri's host against the broker certificate, and "
+         "broker.tls.ca_file)";
 }
 
 class PahoTransport final : public Transport {
@@ -460,14 +461,33 @@ class PahoTransport final : public Transport {
   std::unique_ptr<::mqtt::async_client> MakeClient() {
     auto c = std::make_unique<::mqtt::async_client>(options_.uri, options_.client_id,
                                                     CreateOptions(options_));
-    c->set_connected_handler([this](const std::string& cause) { OnConnected(cause); });
-    c->set_connection_lost_handler([this](const std::string& cause) { OnLost(cause); });
+    c->set_connected_handler([this](const std::string& cause) {
+      const InCallback scope(this);
+      OnConnected(cause);
+    });
+    c->set_connection_lost_handler([this](const std::string& cause) {
+      const InCallback scope(this);
+      OnLost(cause);
+    });
     c->set_disconnected_handler([this](const ::mqtt::properties&, ::mqtt::ReasonCode rc) {
+      const InCallback scope(this);
       OnLost("disconnected by the broker, reason code " + std::to_string(static_cast<int>(rc)));
     });
-    c->set_message_callback([this](::mqtt::const_message_ptr m) { OnMessage(m); });
+    c->set_message_callback([this](::mqtt::const_message_ptr m) {
+      const InCallback scope(this);
+      OnMessage(m);
+    });
     return c;
   }
+
+  // Our handlers running on Paho's threads (RenewClient() destroys a client only when none is).
+  struct InCallback {
+    explicit InCallback(PahoTransport* t) : t_(t) { t_->callbacks_.fetch_add(1); }
+    ~InCallback() { t_->callbacks_.fetch_sub(1); }
+    InCallback(const InCallback&) = delete;
+    InCallback& operator=(const InCallback&) = delete;
+    PahoTransport* t_;
+  };
 
   // A fresh Paho client for the next attempt. Paho C (1.3.11) reads every socket on one
   // process-wide receive thread that polls with a 1 s timeout once it has seen any socket event,
@@ -484,6 +504,12 @@ class PahoTransport final : public Transport {
       } catch (const ::mqtt::exception&) {
       }
       old = std::move(client_);
+    }
+    // Not while a callback of the old client runs (Paho C calls them without its lock, and the
+    // C++ wrapper touches the client after our handler returns): ours are counted, and the
+    // caller waited reconnect_min_s since the loss or the failed attempt for the rest.
+    for (int i = 0; i < 1000 && callbacks_.load() > 0; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
     old.reset();  // first: a new client created before would keep Paho's threads running
     auto fresh = MakeClient();
@@ -511,13 +537,17 @@ class PahoTransport final : public Transport {
         cv_.wait(lock, [this] { return stopping_.load() || need_connect_; });
         if (stopping_.load()) return;
       }
-      // While the broker is down or the backoff runs, not when it is back.
-      if (client_used_) RenewClient();
-      std::uint64_t epoch = 0;
       {
         std::unique_lock<std::mutex> lock(mu_);
         cv_.wait_until(lock, reconnect_at_, [this] { return stopping_.load(); });
         if (stopping_.load()) return;
+      }
+      // At least reconnect_min_s after the loss or the failed attempt, so that Paho's callbacks
+      // for them are over; with the probe (broker down: no Paho attempt) only once an outage.
+      if (client_used_) RenewClient();
+      std::uint64_t epoch = 0;
+      {
+        std::lock_guard<std::mutex> lock(mu_);
         epoch = loss_epoch_;
       }
       bool ok = false;
@@ -699,8 +729,9 @@ class PahoTransport final : public Transport {
   // failed attempt, see ConnectLoop(); every other use holds client_mu_ shared.
   mutable std::shared_mutex client_mu_;
   std::unique_ptr<::mqtt::async_client> client_;
-  bool client_used_ = false;  // connector thread: client_ has made a connect attempt
-  bool probe_ = false;        // the broker's address is numeric: ConnectLoop() probes its port
+  bool client_used_ = false;       // connector thread: client_ has made a connect attempt
+  std::atomic<int> callbacks_{0};  // InCallback scopes open
+  bool probe_ = false;             // the broker's address is numeric: ConnectLoop() probes its port
   RefusalLog refusals_;
   bool nodelay_ = false;
   detail::BrokerEndpoint endpoint_;

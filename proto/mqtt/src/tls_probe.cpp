@@ -82,7 +82,7 @@ std::string OpenSslError() {
 
 std::string ProbeTls(const TlsProbeOptions& o) {
   std::unique_ptr<SSL_CTX, decltype(&::SSL_CTX_free)> ctx(::SSL_CTX_new(::TLS_client_method()),
-                                                           &::SSL_CTX_free);
+                                                          &::SSL_CTX_free);
   if (!ctx) return "OpenSSL could not make a context";
   ::ERR_clear_error();
   if (o.ca_file.empty()) {
@@ -118,9 +118,9 @@ std::string ProbeTls(const TlsProbeOptions& o) {
   std::string out;
   if (rc != 1) {
     const long v = ::SSL_get_verify_result(ssl.get());
-    out = v != X509_V_OK ? std::string("certificate verify failed: ") +
-                               ::X509_verify_cert_error_string(v)
-                         : "TLS handshake: " + OpenSslError();
+    out = v != X509_V_OK
+              ? std::string("certificate verify failed: ") + ::X509_verify_cert_error_string(v)
+              : "TLS handshake: " + OpenSslError();
   } else {
     ::SSL_shutdown(ssl.get());
   }

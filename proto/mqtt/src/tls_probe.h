@@ -9,7 +9,7 @@
 namespace aemc::mqtt::detail {
 
 struct TlsProbeOptions {
-  std::string host;     ///< as in the uri: a name or a numeric address
+  std::string host;  ///< as in the uri: a name or a numeric address
   int port = 8883;
   std::string ca_file;  ///< empty: OpenSSL's default trust store
   bool verify = true;   ///< the certificate chain and the host name / address
