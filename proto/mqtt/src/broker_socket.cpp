@@ -133,6 +133,7 @@ bool ParseBrokerEndpoint(const std::string& uri, BrokerEndpoint* out) {
     if (end == port.c_str() || *end != '\0' || p < 1 || p > 65535) return false;
   }
   BrokerEndpoint b;
+  b.host = host;
   b.port = static_cast<std::uint16_t>(p);
   if (::inet_pton(AF_INET, host.c_str(), b.address) == 1) {
     b.has_address = true;

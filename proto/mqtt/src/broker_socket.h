@@ -10,6 +10,7 @@ namespace aemc::mqtt::detail {
 /// The broker end of a connection: the port, and the address when the uri's host is a
 /// numeric IPv4/IPv6 literal (a name is not resolved here: that could block the thread).
 struct BrokerEndpoint {
+  std::string host;  ///< as in the uri (brackets of an IPv6 literal removed)
   std::uint16_t port = 0;
   bool has_address = false;
   int family = 0;               ///< AF_INET or AF_INET6 when has_address

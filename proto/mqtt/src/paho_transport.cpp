@@ -222,7 +222,10 @@ std::string DescribeConnectFailure(const ::mqtt::exception& e, const ClientOptio
   if (!o.tls) return s;
   detail::TlsProbeOptions p;
   std::string why;
-  if (detail::SplitHostPort(o.uri, 8883, &p.host, &p.port)) {
+  detail::BrokerEndpoint endpoint;
+  if (detail::ParseBrokerEndpoint(o.uri, &endpoint)) {
+    p.host = endpoint.host;
+    p.port = endpoint.port;
     p.ca_file = o.tls->ca_file;
     p.verify = o.tls->verify;
     why = detail::ProbeTls(p);
@@ -524,7 +527,7 @@ class PahoTransport final : public Transport {
   // loss, and after a failed attempt a backoff later that doubles from reconnect_min_s to
   // reconnect_max_s (jittered down by up to a fifth); a connection resets the backoff. The
   // first failure of an outage is reported at once, later ones when the cause changes or
-  // every 10 s (Report()).
+  // every 10 s (Failed()).
   void ConnectLoop() {
     std::minstd_rand jitter(static_cast<unsigned>(std::hash<std::string>{}(options_.client_id)));
     double backoff_s = options_.reconnect_min_s;
@@ -554,14 +557,8 @@ class PahoTransport final : public Transport {
       std::string probe_error;
       if (probe_ && !detail::ProbeBroker(endpoint_, std::chrono::milliseconds(250), &probe_error)) {
         // Down: no Paho attempt (it would make a socket event on its threads, see RenewClient).
-        ++c_connect_failures_;
-        ++failures;
-        const std::string why = "broker " + options_.uri + " not reachable: " + probe_error;
-        {
-          std::lock_guard<std::mutex> lock(error_mu_);
-          last_error_ = why;
-        }
-        Report(why, failures, &reported, &next_report);
+        Failed("broker " + options_.uri + " not reachable: " + probe_error, &failures, &reported,
+               &next_report);
       } else {
         ok = AttemptConnect(&failures, &reported, &next_report);
         if (stopping_.load()) return;
@@ -600,26 +597,26 @@ class PahoTransport final : public Transport {
       }
       return true;
     } catch (const ::mqtt::exception& e) {
-      ++c_connect_failures_;
-      ++*failures;
-      const std::string why = DescribeConnectFailure(e, options_);  // may probe: not locked
-      {
-        std::lock_guard<std::mutex> lock(error_mu_);
-        last_error_ = why;
-      }
-      Report(why, *failures, reported, next_report);
+      // DescribeConnectFailure may probe the broker: not under error_mu_.
+      Failed(DescribeConnectFailure(e, options_), failures, reported, next_report);
       return false;
     }
   }
 
-  // A failed attempt to the connection handler: the first of an outage, then only when the
-  // cause changes or every 10 s.
-  void Report(const std::string& why, std::uint64_t failures, std::string* reported,
+  // A failed attempt: counted, kept for last_connect_error(), and told to the connection
+  // handler (the first of an outage, then only when the cause changes or every 10 s).
+  void Failed(const std::string& why, std::uint64_t* failures, std::string* reported,
               std::chrono::steady_clock::time_point* next_report) {
+    ++c_connect_failures_;
+    ++*failures;
+    {
+      std::lock_guard<std::mutex> lock(error_mu_);
+      last_error_ = why;
+    }
     const auto now = std::chrono::steady_clock::now();
     if (!on_connection_ || stopping_.load() || (why == *reported && now < *next_report)) return;
     on_connection_(false,
-                   failures > 1 ? why + fmt::format(" ({} attempts so far)", failures) : why);
+                   *failures > 1 ? why + fmt::format(" ({} attempts so far)", *failures) : why);
     *reported = why;
     *next_report = now + std::chrono::seconds(10);
   }

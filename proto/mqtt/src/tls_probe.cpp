@@ -16,27 +16,6 @@
 
 namespace aemc::mqtt::detail {
 
-bool SplitHostPort(const std::string& uri, int default_port, std::string* host, int* port) {
-  std::size_t p = uri.find("://");
-  p = p == std::string::npos ? 0 : p + 3;
-  std::string rest = uri.substr(p);
-  rest = rest.substr(0, rest.find('/'));
-  *port = default_port;
-  if (!rest.empty() && rest.front() == '[') {
-    const std::size_t close = rest.find(']');
-    if (close == std::string::npos) return false;
-    *host = rest.substr(1, close - 1);
-    if (close + 1 < rest.size() && rest[close + 1] == ':') {
-      *port = std::atoi(rest.c_str() + close + 2);
-    }
-  } else {
-    const std::size_t colon = rest.rfind(':');
-    *host = rest.substr(0, colon);
-    if (colon != std::string::npos) *port = std::atoi(rest.c_str() + colon + 1);
-  }
-  return !host->empty() && *port > 0 && *port < 65536;
-}
-
 namespace {
 
 int Connect(const std::string& host, int port, std::chrono::milliseconds timeout,

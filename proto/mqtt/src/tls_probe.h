@@ -22,8 +22,4 @@ struct TlsProbeOptions {
 /// failed: hostname mismatch", or why no TCP connection was made.
 std::string ProbeTls(const TlsProbeOptions& o);
 
-/// Host and port of scheme://host[:port][/path] (brackets of an IPv6 literal removed); false if
-/// there is no host.
-bool SplitHostPort(const std::string& uri, int default_port, std::string* host, int* port);
-
 }  // namespace aemc::mqtt::detail
