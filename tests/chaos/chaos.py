@@ -423,38 +423,30 @@ def common(run, check, fig, fault, fault_end, excursion_factor, floor, recovery_
     validity_check(check, run.ps)
 
 
-def case_broker_stall(run, check, fig):
-    run.start()
-    run.wait_until(FAULT_AT_S)
-    run.broker.stall()
-    fault = run.now()
-    time.sleep(BROKER_STALL_S)
-    run.broker.resume()
-    end = run.now()
-    run.finish(check)
-    fig.update(fault_s=fault, fault_end_s=end)
-    common(run, check, fig, fault, end, STALL_EXCURSION_FACTOR, STALL_EXCURSION_FLOOR_M,
-           STALL_RECOVERY_MAX_S)
-    pc = plant_counters(run.latest_counters())
-    handled_check(check, pc)
-    fig["unreceived"] = accounting(run, check, pc.get("received"))
+def case_stall(stall, resume, seconds):
+    """A process stopped (SIGSTOP) for `seconds`, then resumed: stall(run) and resume(run)."""
+    def case(run, check, fig):
+        run.start()
+        run.wait_until(FAULT_AT_S)
+        stall(run)
+        fault = run.now()
+        time.sleep(seconds)
+        resume(run)
+        end = run.now()
+        run.finish(check)
+        fig.update(fault_s=fault, fault_end_s=end)
+        common(run, check, fig, fault, end, STALL_EXCURSION_FACTOR, STALL_EXCURSION_FLOOR_M,
+               STALL_RECOVERY_MAX_S)
+        pc = plant_counters(run.latest_counters())
+        handled_check(check, pc)
+        fig["unreceived"] = accounting(run, check, pc.get("received"))
+    return case
 
 
-def case_daemon_stall(run, check, fig):
-    run.start()
-    run.wait_until(FAULT_AT_S)
-    loop.stall(run.server)
-    fault = run.now()
-    time.sleep(DAEMON_STALL_S)
-    loop.resume(run.server)
-    end = run.now()
-    run.finish(check)
-    fig.update(fault_s=fault, fault_end_s=end)
-    common(run, check, fig, fault, end, STALL_EXCURSION_FACTOR, STALL_EXCURSION_FLOOR_M,
-           STALL_RECOVERY_MAX_S)
-    pc = plant_counters(run.latest_counters())
-    handled_check(check, pc)
-    fig["unreceived"] = accounting(run, check, pc.get("received"))
+case_broker_stall = case_stall(lambda run: run.broker.stall(), lambda run: run.broker.resume(),
+                               BROKER_STALL_S)
+case_daemon_stall = case_stall(lambda run: loop.stall(run.server),
+                               lambda run: loop.resume(run.server), DAEMON_STALL_S)
 
 
 def case_daemon_restart(run, check, fig):
