@@ -223,6 +223,8 @@ TEST(PlantAppConfig, ErrorsNameTheFieldAndTheValue) {
       {[](json& j) { j["broker"]["extra"] = 1; }, "broker.extra: unknown field"},
       {[](json& j) { j["broker"]["offline_buffer"] = -1; },
        "broker.offline_buffer: must be in [0, 100000] (got -1)"},
+      {[](json& j) { j["broker"]["offline_flush_wait_s"] = 61; },
+       "broker.offline_flush_wait_s: must be in [0, 60] (got 61)"},
       {[](json& j) { j["broker"]["reconnect_min_s"] = 0.001; },
        "broker.reconnect_min_s: must be in [0.01, 3600] (got 0.001)"},
       {[](json& j) { j.erase("plant"); }, "plant: required object is missing"},
