@@ -17,6 +17,10 @@ std::uint64_t splitmix64(std::uint64_t x) {
   return x ^ (x >> 31);
 }
 
+std::uint64_t run_component_seed(std::uint64_t run_seed, RunComponent c) {
+  return splitmix64(run_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(c));
+}
+
 std::uint64_t derive_seed(std::uint64_t seed, std::uint64_t stream) {
   return splitmix64(splitmix64(seed) ^ (stream * 0xD1B54A32D192ED03ULL + 1ULL));
 }

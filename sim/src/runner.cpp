@@ -34,14 +34,6 @@ struct Event {
   }
 };
 
-std::uint64_t Mix(std::uint64_t seed, std::uint64_t salt) {
-  // splitmix64 step: distinct, reproducible seeds per component.
-  std::uint64_t z = seed + 0x9E3779B97F4A7C15ULL * (salt + 1);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-
 struct Stats {
   double sum = 0, sum2 = 0, max_abs = 0;
   std::uint64_t n = 0;
@@ -121,17 +113,18 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   auto ctl = MakeController(controller_name, s);
   const bool mass = s.plant == PlantKind::kMass;
   plant::MassPlantConfig mc = s.mass;
-  mc.seed = Mix(opt.seed, 1) ^ s.mass.seed;
+  mc.seed = plant::run_component_seed(opt.seed, plant::RunComponent::kMass) ^ s.mass.seed;
   plant::RotaryPlantConfig rc = s.rotary;
-  rc.seed = Mix(opt.seed, 2) ^ s.rotary.seed;
+  rc.seed = plant::run_component_seed(opt.seed, plant::RunComponent::kRotary) ^ s.rotary.seed;
   plant::LinkConfig up = s.uplink, down = s.downlink;
-  up.seed = Mix(opt.seed, 3) ^ s.uplink.seed;
-  down.seed = Mix(opt.seed, 4) ^ s.downlink.seed;
+  up.seed = plant::run_component_seed(opt.seed, plant::RunComponent::kUplink) ^ s.uplink.seed;
+  down.seed = plant::run_component_seed(opt.seed, plant::RunComponent::kDownlink) ^ s.downlink.seed;
   up.trace = down.trace = false;
   plant::MassPlant mass_plant(mc);
   plant::RotaryPlant rotary_plant(rc);
   plant::Link uplink(up), downlink(down);
-  plant::Rng sampling_rng(Mix(opt.seed, 5) ^ s.sampling_seed);
+  plant::Rng sampling_rng(plant::run_component_seed(opt.seed, plant::RunComponent::kSampling) ^
+                          s.sampling_seed);
 
   const std::int64_t off = s.plant_clock_offset_us;  // plant clock = sim clock + off
   MassModel mass_model(mass_plant);

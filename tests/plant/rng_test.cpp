@@ -44,6 +44,18 @@ TEST(PlantRng, DerivedSeedsAreDistinct) {
   EXPECT_NE(derive_seed(0, 0), 0U);
 }
 
+TEST(PlantRng, RunComponentSeedsAreTheSimulatorsSeeds) {
+  // Expected values: the formula aemc-sim used before aemc-plant shared it, splitmix64 of
+  // seed + 0x9E3779B97F4A7C15 * (component + 1) computed in Python with 64-bit wrap-around, so
+  // every simulated figure in docs/results.md keeps its realisation.
+  EXPECT_EQ(run_component_seed(1, RunComponent::kMass), 0xbeeb8da1658eec67ULL);
+  EXPECT_EQ(run_component_seed(1, RunComponent::kRotary), 0xf893a2eefb32555eULL);
+  EXPECT_EQ(run_component_seed(1, RunComponent::kUplink), 0x71c18690ee42c90bULL);
+  EXPECT_EQ(run_component_seed(1, RunComponent::kDownlink), 0x71bb54d8d101b5b9ULL);
+  EXPECT_EQ(run_component_seed(1, RunComponent::kSampling), 0xc34d0bff90150280ULL);
+  EXPECT_EQ(run_component_seed(7, RunComponent::kUplink), 0x953aeb70673e29cbULL);
+}
+
 TEST(PlantRng, UniformRangeMeanVariance) {
   // U[0,1): mean 1/2, variance 1/12.
   Rng rng(7);

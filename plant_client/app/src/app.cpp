@@ -281,8 +281,8 @@ struct PlantApp::Impl {
 
 namespace {
 
-plant::LinkConfig Seeded(plant::LinkConfig l, std::uint64_t seed, std::uint64_t stream) {
-  l.seed = plant::derive_seed(seed, stream) ^ l.seed;
+plant::LinkConfig Seeded(plant::LinkConfig l, std::uint64_t seed, plant::RunComponent c) {
+  l.seed = plant::run_component_seed(seed, c) ^ l.seed;
   l.trace = true;  // read back and cleared after every submit (drop reasons, trace files)
   return l;
 }
@@ -306,10 +306,11 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
       cmd_topic(topics.cmd(c.plant_id)),
       target_topic(topics.target(c.plant_id)),
       off(c.plant_clock_offset_us),
-      uplink(Seeded(c.uplink, c.seed, 3)),
-      downlink(Seeded(c.downlink, c.seed, 4)),
+      uplink(Seeded(c.uplink, c.seed, plant::RunComponent::kUplink)),
+      downlink(Seeded(c.downlink, c.seed, plant::RunComponent::kDownlink)),
       station_config(Checked(c)),
-      sampling_rng(plant::derive_seed(c.seed, 5) ^ c.sampling.seed),
+      sampling_rng(plant::run_component_seed(c.seed, plant::RunComponent::kSampling) ^
+                   c.sampling.seed),
       late_hist(kLateBins + 1, 0),
       limiter(c.reject_log_interval_s) {
   limits.ny = 1;
@@ -317,11 +318,11 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
   limits.max_horizon = std::max<std::size_t>(1, c.command_buffer.max_horizon);
   if (c.kind == PlantKind::kMass) {
     plant::MassPlantConfig m = c.mass;
-    m.seed = plant::derive_seed(c.seed, 1) ^ m.seed;
+    m.seed = plant::run_component_seed(c.seed, plant::RunComponent::kMass) ^ m.seed;
     mass.emplace(m);
   } else {
     plant::RotaryPlantConfig r = c.rotary;
-    r.seed = plant::derive_seed(c.seed, 2) ^ r.seed;
+    r.seed = plant::run_component_seed(c.seed, plant::RunComponent::kRotary) ^ r.seed;
     rotary.emplace(r);
   }
   model.emplace(mass ? &*mass : nullptr, rotary ? &*rotary : nullptr);

@@ -15,6 +15,20 @@ std::uint64_t splitmix64(std::uint64_t x);
 /// numbers across a parameter sweep).
 std::uint64_t derive_seed(std::uint64_t seed, std::uint64_t stream);
 
+/// The components of one run that draw random numbers, each seeded apart from the run's seed.
+enum class RunComponent : std::uint64_t {
+  kMass = 1,
+  kRotary = 2,
+  kUplink = 3,
+  kDownlink = 4,
+  kSampling = 5,
+};
+
+/// Seed of component `c` in a run seeded `run_seed` (to be xored with the component's own
+/// configured seed). aemc-sim and aemc-plant both take their seeds from here, so a plant run
+/// with `--seed S` sees the noise, loss and jitter realisation `aemc-sim --seed S` simulates.
+std::uint64_t run_component_seed(std::uint64_t run_seed, RunComponent c);
+
 /// A random stream whose output depends only on the seed.
 ///
 /// The engine is std::mt19937_64, whose output sequence the C++ standard fixes. The transforms
