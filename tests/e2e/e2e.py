@@ -11,6 +11,12 @@ on both links, a target step, about 30 s.
 The tracking bound is derived from the simulator: aemc-sim runs the same scenario (same
 configs, duration, impairments, target time) over 5 seeds and the bound is 1.5 x the worst
 of them; the real-time loop adds only scheduling noise to what the simulator models.
+aemc-plant and aemc-sim derive their random components from the seed alike
+(plant::run_component_seed), so the plant's run with --seed S (1 here) sees the noise, loss and
+jitter realisation of `aemc-sim --seed S`, and the run is also compared with that simulation.
+
+Measurement options (the ctest cases use the defaults): --seed S, --duration D, --clean (no
+injected jitter or loss, in the plant and in the simulated bound).
 """
 import argparse
 import csv
@@ -26,6 +32,7 @@ import loop  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 IMPAIR = ["--jitter", "0.01", "--burst-loss", "0.2"]
 DURATION_S = 32.0
+SEED = 1
 TARGET_AT_S = 2.0
 TARGET_M = 10.0
 DELAY_S = 0.83
@@ -44,17 +51,18 @@ class Check:
 CONFIG = os.path.join(ROOT, "config")
 
 
+def sim_rms(bindir, out, seed):
+    path = os.path.join(out, f"sim_{seed}.json")
+    subprocess.run([os.path.join(bindir, "aemc-sim"), "--config",
+                    os.path.join(CONFIG, "cil.json"), "--duration", str(DURATION_S),
+                    "--seed", str(seed), "--quiet", "--summary-json", path] + IMPAIR,
+                   check=True, stdout=subprocess.DEVNULL)
+    with open(path) as f:
+        return json.load(f)["tracking_rms"]
+
+
 def sim_bound(bindir, out):
-    worst = 0.0
-    for seed in range(1, 6):
-        path = os.path.join(out, f"sim_{seed}.json")
-        subprocess.run([os.path.join(bindir, "aemc-sim"), "--config",
-                        os.path.join(CONFIG, "cil.json"), "--duration", str(DURATION_S),
-                        "--seed", str(seed), "--quiet", "--summary-json", path] + IMPAIR,
-                       check=True, stdout=subprocess.DEVNULL)
-        with open(path) as f:
-            worst = max(worst, json.load(f)["tracking_rms"])
-    return worst
+    return max(sim_rms(bindir, out, seed) for seed in range(1, 6))
 
 
 def run_loop(bindir, out, case, check):
@@ -70,7 +78,7 @@ def run_loop(bindir, out, case, check):
     plant = loop.start([os.path.join(bindir, "aemc-plant"), "--config",
                         os.path.join(CONFIG, "plant-cil.json"), "--broker", broker.uri,
                         "--duration", str(DURATION_S), "--no-status", "--summary-json",
-                        plant_summary, "--trace-csv", plant_trace] + IMPAIR,
+                        plant_summary, "--trace-csv", plant_trace, "--seed", str(SEED)] + IMPAIR,
                        os.path.join(out, "plant.log"))
     t0 = time.monotonic()
     obs.publish_target("cil1", 0.0)
@@ -132,12 +140,14 @@ def run_external(broker, summary_path, check):
 def steady(bindir, out, external=None, plant_summary=None):
     check = Check()
     bound = 1.5 * sim_bound(bindir, out)
+    same_seed = sim_rms(bindir, out, SEED)
     if external:
         ps, state = run_external(external, plant_summary, check)
     else:
         ps, state, _, _, _ = run_loop(bindir, out, "steady", check)
     tr = ps["tracking"]
-    print(f"  plant: tracking rms {tr['rms']} m, max {tr['max']} m; sim-derived bound {bound:.3f} m")
+    print(f"  plant: tracking rms {tr['rms']} m, max {tr['max']} m; simulated with seed {SEED}: "
+          f"{same_seed:.3f} m; sim-derived bound {bound:.3f} m")
     check(tr["has_target"] and tr["samples"] > 100, "tracking window has samples")
     check(tr["max"] is not None and tr["max"] < 5.0,
           "loop stable: max tracking error after settling < 5 m (the simulator's limit)")
@@ -202,7 +212,7 @@ def restart(bindir, out):
 
 
 def main():
-    global CONFIG
+    global CONFIG, SEED, DURATION_S, IMPAIR
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin-dir", default=os.path.join(ROOT, "build/bin"))
     ap.add_argument("--case", choices=["steady", "restart"], required=True)
@@ -212,8 +222,14 @@ def main():
                     help="broker of an already running server and plant (docker compose); "
                          "only the steady case, without the process-control checks")
     ap.add_argument("--plant-summary", help="with --external: the plant's --summary-json file")
+    ap.add_argument("--seed", type=int, default=SEED, help="the plant's run seed (measurements)")
+    ap.add_argument("--duration", type=float, default=DURATION_S, help="plant seconds")
+    ap.add_argument("--clean", action="store_true", help="no injected jitter or loss")
     a = ap.parse_args()
     CONFIG = a.config_dir
+    SEED, DURATION_S = a.seed, a.duration
+    if a.clean:
+        IMPAIR = []
     if a.external and (a.case != "steady" or not a.plant_summary):
         ap.error("--external needs --case steady and --plant-summary")
     out = a.out or os.path.join("/tmp", f"aemc-e2e-{a.case}-{os.getpid()}")

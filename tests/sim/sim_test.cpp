@@ -8,6 +8,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "aemc/plant/link.h"
 #include "aemc/proto/controller_config.h"
 #include "aemc/sim/cli.h"
 #include "aemc/sim/runner.h"
@@ -63,6 +64,44 @@ TEST(Sim, CloudInTheLoopAsyncEmcTracksAndUncompensatedDoesNot) {
   const Summary nocomp = sim::Run(s, "async-emc-nocomp", opt).summary;
   EXPECT_FALSE(nocomp.stable);
   EXPECT_GT(nocomp.tracking_rms, 3.0 * emc.tracking_rms);
+}
+
+// Issue 10 item 7: with Table II + 10 ms uniform jitter + 20 % bursty loss (Gilbert-Elliott,
+// mean burst 4) on both links, tracking RMS after settling stays within 1.3x of the
+// unimpaired run of the same seed, for seed 1 and summed over seeds 1-5 (the realisations
+// aemc-sim --seed S and aemc-plant --seed S share). The bound is the issue's requirement; the
+// shipped loss-aware gains (eso.gain_interval_max_s = the 40 ms period) are what meet it, so
+// the same runs with them off must exceed it (1.62x for seed 1, docs/results.md).
+TEST(Sim, BurstyLossCostsAtMostThirtyPercentOfTracking) {
+  const Scenario clean = Load("cil.json");
+  ASSERT_GT(clean.design.gain_interval_max_s, 0.0);
+  Scenario impaired = clean;
+  plant::SetBurstLoss(&impaired.uplink, 0.2, 4.0);
+  plant::SetBurstLoss(&impaired.downlink, 0.2, 4.0);
+  plant::SetUniformJitter(&impaired.uplink, 0.01);
+  plant::SetUniformJitter(&impaired.downlink, 0.01);
+  Scenario impaired_off = impaired, clean_off = clean;
+  impaired_off.design.gain_interval_max_s = clean_off.design.gain_interval_max_s = 0.0;
+  double sum_clean = 0, sum_impaired = 0, sum_clean_off = 0, sum_impaired_off = 0;
+  for (std::uint64_t seed = 1; seed <= 5; ++seed) {
+    RunOptions opt;
+    opt.seed = seed;
+    const double c = sim::Run(clean, "async-emc", opt).summary.tracking_rms;
+    const double i = sim::Run(impaired, "async-emc", opt).summary.tracking_rms;
+    const double c_off = sim::Run(clean_off, "async-emc", opt).summary.tracking_rms;
+    const double i_off = sim::Run(impaired_off, "async-emc", opt).summary.tracking_rms;
+    EXPECT_DOUBLE_EQ(c, c_off) << "seed " << seed << ": no interval exceeds 40 ms unimpaired";
+    if (seed == 1) {
+      EXPECT_LE(i / c, 1.3) << "seed 1: " << i << " m impaired vs " << c << " m";
+      EXPECT_GT(i_off / c_off, 1.3) << "seed 1 without the loss-aware gains";
+    }
+    sum_clean += c;
+    sum_impaired += i;
+    sum_clean_off += c_off;
+    sum_impaired_off += i_off;
+  }
+  EXPECT_LE(sum_impaired / sum_clean, 1.3);
+  EXPECT_GT(sum_impaired_off / sum_clean_off, 1.3);
 }
 
 // Table I: the 16-bit 0.1 ms stamp wraps every 6.5536 s; a 10 s run crosses it and every
