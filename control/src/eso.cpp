@@ -44,6 +44,13 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
     os << "eso.gain_interval_max_s = " << tc << ": must be finite and >= 0 (0 = off)";
     throw std::invalid_argument(os.str());
   }
+  const double gap = config.gain_gap_min_s;
+  // Without T_c (0, off) the gap minimum has no effect, so one knob turns the rule off.
+  if (!(std::isfinite(gap) && gap >= 0.0 && (gap == 0.0 || tc == 0.0 || gap >= tc))) {
+    std::ostringstream os;
+    os << "eso.gain_gap_min_s = " << gap << ": must be 0 or >= eso.gain_interval_max_s = " << tc;
+    throw std::invalid_argument(os.str());
+  }
   if (config.kind == EsoKind::kDynamic) return;
   // The static ESO places with one row at a time: some row must make the pair numerically
   // observable (the same test as the per-interval placement).
@@ -76,7 +83,7 @@ VecX Eso::ScalingAt(double T_s, int row) const {
 
 void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
   const double tc = config_.gain_interval_max_s;
-  if (tc > 0.0 && T_s > tc) {
+  if (tc > 0.0 && T_s > tc && T_s > config_.gain_gap_min_s) {
     // Loss-aware: gains placed for the model over T (the gap) with the per-step eigenvalues
     // mapped at T_c, so the sample after lost ones is corrected like a regular sample instead
     // of being trusted for a (k+1)-period step; a frozen interval T > T_c keeps its requested

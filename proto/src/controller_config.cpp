@@ -243,6 +243,7 @@ control::ControllerConfig ParseControllerConfig(const json& j, const std::string
     c.eso.mapping = Mapping(e);
     c.eso.eigenvalues_rad_s = Eigenvalues(e, "eigenvalues_rad_s");
     c.eso.gain_interval_max_s = e.Number("gain_interval_max_s", 0.0, 0.0, 3600.0);
+    c.eso.gain_gap_min_s = e.Number("gain_gap_min_s", 0.0, 0.0, 3600.0);
     e.RejectUnknown();
   }
   {

@@ -21,12 +21,14 @@ struct Overrides {
          burst_length = 4.0, jitter_s = -1;
   std::string estimate_for_command;  // empty: the scenario's
   double gain_interval_max_s = -1;
+  double gain_gap_min_s = -1;
 };
 
 void Apply(const Overrides& o, Scenario* s) {
   if (o.control_bw > 0) s->design.control_bandwidth_rad_s = o.control_bw;
   if (o.observer_bw > 0) s->design.observer_bandwidth_rad_s = o.observer_bw;
   if (o.gain_interval_max_s >= 0) s->design.gain_interval_max_s = o.gain_interval_max_s;
+  if (o.gain_gap_min_s >= 0) s->design.gain_gap_min_s = o.gain_gap_min_s;
   if (!o.estimate_for_command.empty()) {
     s->design.estimate_for_command = o.estimate_for_command == "predictor"
                                          ? control::CommandEstimate::kPredictor
@@ -97,6 +99,10 @@ int SimMain(const std::vector<std::string>& args, std::ostream& out, std::ostrea
   app.add_option("--gain-interval-max", o.gain_interval_max_s,
                  "async-emc's loss-aware ESO gains above this interval [s], 0 = off "
                  "(overrides the design)")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--gain-gap-min", o.gain_gap_min_s,
+                 "the loss-aware gains only for intervals longer than this [s], 0 = all above "
+                 "--gain-interval-max (overrides the design)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--uplink-delay", o.uplink_delay_s, "constant uplink delay [s]")
       ->check(CLI::NonNegativeNumber);

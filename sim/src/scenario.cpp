@@ -67,6 +67,7 @@ Scenario ParseScenario(const json& j, const std::string& path) {
             : control::CommandEstimate::kFiltered;
     s.design.gamma_max = d.Number("gamma_max", 1.0, 0.0, 2.0, true);
     s.design.gain_interval_max_s = d.Number("gain_interval_max_s", 0.0, 0.0, 3600.0);
+    s.design.gain_gap_min_s = d.Number("gain_gap_min_s", 0.0, 0.0, 3600.0);
     s.design.u_max = d.Number("u_max", 1e300, 0.0, 1e300, true);
     s.design.nominal_period_s = d.Number("nominal_period_s", 0.04, 0.0, 10.0, true);
     s.design.v_max = d.Number("v_max", 1.0, 0.0, 1e9, true);
@@ -144,6 +145,7 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
   c.eso.mapping.kind = d.mapping;
   c.eso.mapping.gamma_max = d.gamma_max;
   c.eso.gain_interval_max_s = d.gain_interval_max_s;
+  c.eso.gain_gap_min_s = d.gain_gap_min_s;
   c.estimate_for_command = d.estimate_for_command;
   const int no = d.eso == control::EsoKind::kStatic ? 3 : 4;
   c.eso.eigenvalues_rad_s.assign(static_cast<std::size_t>(no), {-d.observer_bandwidth_rad_s, 0.0});

@@ -244,6 +244,60 @@ TEST(EsoLossAware, LongIntervalsKeepThePerStepEigenvaluesOfTc) {
   }
 }
 
+// gain_gap_min_s: intervals up to it keep the paper's gains even above T_c (one lost sample),
+// longer ones get the loss-aware gains, bit for bit those of the rule without the gap.
+TEST(EsoLossAware, GapMinimumKeepsThePapersGainsForShortGaps) {
+  const EmbeddedModel model = MakeMassModel(50.0);
+  EsoConfig cfg;
+  cfg.eigenvalues_rad_s = {-1.0, -1.0, -1.0};
+  const Eso plain(model, cfg);
+  cfg.gain_interval_max_s = 0.04;
+  const Eso capped(model, cfg);
+  cfg.gain_gap_min_s = 0.1;
+  const Eso gapped(model, cfg);
+  EsoGains p, c, g;
+  for (const double T : {0.04, 0.08, 0.1}) {  // up to the gap minimum: the paper's gains
+    plain.ComputeGains(T, 0, &p);
+    gapped.ComputeGains(T, 0, &g);
+    EXPECT_EQ(p.L, g.L) << T;
+  }
+  cfg.gain_interval_max_s = 0.0;  // off: the gap minimum alone changes nothing
+  const Eso gap_alone(model, cfg);
+  gap_alone.ComputeGains(0.4, 0, &g);
+  plain.ComputeGains(0.4, 0, &p);
+  EXPECT_EQ(p.L, g.L);
+  capped.ComputeGains(0.08, 0, &c);
+  plain.ComputeGains(0.08, 0, &p);
+  EXPECT_NE(c.L, p.L);  // without the gap minimum, one lost sample already changes them
+  for (const double T : {0.12, 0.4, 5.0}) {  // beyond it: the loss-aware gains
+    capped.ComputeGains(T, 0, &c);
+    gapped.ComputeGains(T, 0, &g);
+    plain.ComputeGains(T, 0, &p);
+    EXPECT_EQ(c.L, g.L) << T;
+    EXPECT_NE(p.L, g.L) << T;
+  }
+  struct Bad {
+    double tc, gap;
+    const char* says;
+  };
+  for (const Bad& b : {Bad{0.04, 0.02,
+                           "eso.gain_gap_min_s = 0.02: must be 0 or >= "
+                           "eso.gain_interval_max_s = 0.04"},
+                       Bad{0.04, -1.0,
+                           "eso.gain_gap_min_s = -1: must be 0 or >= "
+                           "eso.gain_interval_max_s = 0.04"}}) {
+    EsoConfig bad = cfg;
+    bad.gain_interval_max_s = b.tc;
+    bad.gain_gap_min_s = b.gap;
+    try {
+      Eso e(model, bad);
+      ADD_FAILURE() << "accepted " << b.tc << " / " << b.gap;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(b.says), std::string::npos) << e.what();
+    }
+  }
+}
+
 // Phi singular (an Euler I + A T of a generic model with an eigenvalue -1/T): no M, refused.
 TEST(EsoFilter, RefusesASingularPhi) {
   Eigen::MatrixXd A(2, 2), B(2, 1), C(1, 2), G = Eigen::MatrixXd::Identity(2, 2);

@@ -104,6 +104,33 @@ TEST(Sim, BurstyLossCostsAtMostThirtyPercentOfTracking) {
   EXPECT_GT(sum_impaired_off / sum_clean_off, 1.3);
 }
 
+// The loss-aware gains must not cost under independent (Bernoulli) loss, where most gaps are
+// one lost sample: eso.gain_gap_min_s (0.1 s) keeps the paper's gains there. Bound: within
+// 3 % of the gains off, summed over seeds 1-5 at 10 % loss on both links (the simulator gives
+// -0.2 %); the same loss-aware gains on every gap (gain_gap_min_s 0) cost +23 % over seeds
+// 1-10 (docs/results.md), which this would catch.
+TEST(Sim, LossAwareGainsDoNotCostUnderIndependentLoss) {
+  Scenario on = Load("cil.json");
+  ASSERT_GT(on.design.gain_gap_min_s, on.design.gain_interval_max_s);
+  for (plant::LinkConfig* l : {&on.uplink, &on.downlink}) {
+    l->loss.kind = plant::LossKind::kBernoulli;
+    l->loss.p = 0.1;
+  }
+  Scenario off = on, every_gap = on;
+  off.design.gain_interval_max_s = off.design.gain_gap_min_s = 0.0;
+  every_gap.design.gain_gap_min_s = 0.0;
+  double sum_on = 0, sum_off = 0, sum_every = 0;
+  for (std::uint64_t seed = 1; seed <= 5; ++seed) {
+    RunOptions opt;
+    opt.seed = seed;
+    sum_on += sim::Run(on, "async-emc", opt).summary.tracking_rms;
+    sum_off += sim::Run(off, "async-emc", opt).summary.tracking_rms;
+    sum_every += sim::Run(every_gap, "async-emc", opt).summary.tracking_rms;
+  }
+  EXPECT_LE(sum_on / sum_off, 1.03);
+  EXPECT_GT(sum_every / sum_off, 1.1);
+}
+
 // Table I: the 16-bit 0.1 ms stamp wraps every 6.5536 s; a 10 s run crosses it and every
 // encoder event must be accepted (no stamp or interval rejection, no resync), while the angle
 // estimate stays well inside one encoder step.
@@ -296,6 +323,7 @@ TEST(Sim, ServerConfigRunsTheSimulatedDesign) {
       proto::ParseControllerConfig(plant.at("controller"), "server.plants[0].controller");
   ExpectSameModelAndObserver(srv, sim);
   EXPECT_EQ(srv.eso.gain_interval_max_s, sim.eso.gain_interval_max_s);
+  EXPECT_EQ(srv.eso.gain_gap_min_s, sim.eso.gain_gap_min_s);
   EXPECT_EQ(srv.estimate_for_command, sim.estimate_for_command);
   EXPECT_EQ(srv.law.eigenvalues_rad_s, sim.law.eigenvalues_rad_s);
   EXPECT_EQ(srv.law.u_max, sim.law.u_max);

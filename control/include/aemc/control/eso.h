@@ -31,6 +31,13 @@ struct EsoConfig {
   /// plant's regular sampling interval (e.g. 1.5 periods), not for plants whose rate varies by
   /// design.
   double gain_interval_max_s = 0.0;
+  /// With gain_interval_max_s on: the loss-aware gains apply only to intervals longer than
+  /// this (0 = every interval longer than T_c). Set between two and three periods, intervals
+  /// of one lost sample keep the paper's gains (placed at T): under independent losses those
+  /// single gaps dominate and the loss-aware gains on them cost tracking (docs/results.md),
+  /// while bursts of two or more are what over-weights one noisy sample. No effect while
+  /// gain_interval_max_s is 0 (off).
+  double gain_gap_min_s = 0.0;
 };
 
 /// Gains for one interval.

@@ -31,6 +31,7 @@ struct Design {
   control::CommandEstimate estimate_for_command = control::CommandEstimate::kFiltered;
   double gamma_max = 1.0;
   double gain_interval_max_s = 0.0;  ///< async-emc's loss-aware ESO gains (0 = off)
+  double gain_gap_min_s = 0.0;       ///< ... only for intervals longer than this (0 = above T_c)
   double u_max = 1e300;              ///< |u| limit [N or N m]
   double nominal_period_s = 0.04;    ///< what fixed-rate controllers assume (T_con)
   double v_max = 1.0;                ///< reference limits
