@@ -37,14 +37,25 @@ class Broker:
 
     With users ({name: password}) it refuses anonymous clients and checks a password file
     (made with mosquitto_passwd -b); with acl (the text of a mosquitto ACL file) it also
-    enforces that. The port stays the same across kill() and start(), so clients reconnect
-    to the same URI; stall() and resume() SIGSTOP and SIGCONT it (a broker that hangs)."""
+    enforces that; anonymous=True still lets clients without a user name in (the ACL's lines
+    before its first `user` line are theirs). websockets=True adds an MQTT-over-WebSockets
+    listener on a second free loopback port (ws_port, ws_uri: the dashboard's); mosquitto
+    2.0.11 refuses to start with only a websockets listener, so the TCP one always stays. The
+    ports stay the same across kill() and start(), so clients reconnect to the same URI;
+    stall() and resume() SIGSTOP and SIGCONT it (a broker that hangs)."""
 
-    def __init__(self, workdir, port=None, users=None, acl=None):
+    def __init__(self, workdir, port=None, users=None, acl=None, websockets=False,
+                 anonymous=False):
         self.port = port or free_port()
+        self.ws_port = None
+        if websockets:
+            self.ws_port = free_port()
+            while self.ws_port == self.port:
+                self.ws_port = free_port()
         self.workdir = workdir
         self.users = users
         self.acl = acl
+        self.anonymous = anonymous
         self.proc = None
 
     def _write_auth(self):
@@ -63,7 +74,8 @@ class Broker:
                 subprocess.run([exe] + flags + [pw, user, password], check=True,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             os.chmod(pw, 0o644)
-            lines += ["allow_anonymous false", f"password_file {pw}"]
+            lines += [f"allow_anonymous {'true' if self.anonymous else 'false'}",
+                      f"password_file {pw}"]
             if self.acl is not None:
                 acl = os.path.join(auth, "acl")
                 with open(acl, "w") as f:
@@ -78,13 +90,23 @@ class Broker:
         conf = os.path.join(self.workdir, "mosquitto.conf")
         with open(conf, "w") as f:
             # As config/mosquitto.conf: no Nagle delay on the broker's sockets.
-            f.write(f"listener {self.port} 127.0.0.1\n" + self._write_auth() +
-                    "persistence false\nset_tcp_nodelay true\n")
+            f.write(f"listener {self.port} 127.0.0.1\n")
+            if self.ws_port:
+                # socket_domain ipv4: else mosquitto 2.0.11's websockets listener ignores the
+                # address and binds every interface (config/mosquitto.conf).
+                f.write(f"listener {self.ws_port} 127.0.0.1\nprotocol websockets\n"
+                        "socket_domain ipv4\n")
+            f.write(self._write_auth() + "persistence false\nset_tcp_nodelay true\n")
         exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
         self.log = open(os.path.join(self.workdir, "mosquitto.log"), "a")
-        self.proc = subprocess.Popen([exe, "-c", conf], stdout=self.log, stderr=subprocess.STDOUT)
-        if not wait_port(self.port):
-            raise RuntimeError(f"mosquitto did not start on port {self.port}")
+        # Its own session: a Ctrl-C at the terminal (the demo) reaches only the script, which
+        # stops the clients before the broker.
+        self.proc = subprocess.Popen([exe, "-c", conf], stdout=self.log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+        for port in (self.port, self.ws_port):
+            if port and not wait_port(port):
+                raise RuntimeError(f"mosquitto did not start on port {port} "
+                                   f"(see {self.workdir}/mosquitto.log)")
         return self
 
     def kill(self):
@@ -113,6 +135,10 @@ class Broker:
     @property
     def uri(self):
         return f"tcp://127.0.0.1:{self.port}"
+
+    @property
+    def ws_uri(self):
+        return f"ws://127.0.0.1:{self.ws_port}" if self.ws_port else None
 
 
 class Observer:
@@ -170,6 +196,18 @@ def start(cmd, log_path, env=None):
     log = open(log_path, "a")
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
                             start_new_session=True)
+
+
+def serve_static(directory, log_path):
+    """The dashboard's static files: Debian's python http.server on a free loopback port.
+    Returns (process, port); stop it with terminate()."""
+    port = free_port()
+    proc = start(["/usr/bin/python3", "-m", "http.server", "--bind", "127.0.0.1",
+                  "--directory", directory, str(port)], log_path)
+    if not wait_port(port):
+        terminate(proc)
+        raise RuntimeError(f"http.server did not start on port {port} (see {log_path})")
+    return proc, port
 
 
 def stall(proc):
