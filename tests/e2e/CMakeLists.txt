@@ -7,3 +7,11 @@ if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim)
     set_tests_properties(e2e_${case} PROPERTIES LABELS e2e TIMEOUT 180 RUN_SERIAL ON)
   endforeach()
 endif()
+# The live dashboard in Debian's headless Chromium during a real loop (tests/dashboard; needs
+# scripts/setup's full profile: chromium, node and the npm packages in dashboard/node_modules).
+if(TARGET aemc-server AND TARGET aemc-plant)
+  add_test(NAME e2e_dashboard
+    COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/dashboard/dashboard_test.py
+            --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${PROJECT_SOURCE_DIR}/out/dashboard)
+  set_tests_properties(e2e_dashboard PROPERTIES LABELS e2e TIMEOUT 120 RUN_SERIAL ON)
+endif()
