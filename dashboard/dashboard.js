@@ -388,13 +388,14 @@ function clientOptions(idPrefix, reconnectPeriod, userField, passwordField) {
 function connect() {
   const url = document.getElementById("broker-url").value.trim();
   const prefix = document.getElementById("prefix").value.trim();
-  if (!/^wss?:\/\/[^\s]+$/.test(url)) {
-    setConn("error", `broker: "${url}" is not a ws:// or wss:// URL`);
-    return;
-  }
+  // A refused setting leaves the current connection as it is (its badge too).
+  const refuse = (detail) => {
+    if (dash.client) document.getElementById("conn-detail").textContent = detail;
+    else setConn("error", detail);
+  };
+  if (!/^wss?:\/\/[^\s]+$/.test(url)) return refuse(`broker: "${url}" is not a ws:// or wss:// URL`);
   if (!PREFIX_RE.test(prefix)) {
-    setConn("error", `prefix: "${prefix}" is not levels of [A-Za-z0-9_.-] separated by /`);
-    return;
+    return refuse(`prefix: "${prefix}" is not levels of [A-Za-z0-9_.-] separated by /`);
   }
   if (dash.client) dash.client.end(true);
   dash.prefix = prefix;
@@ -486,6 +487,8 @@ function init() {
     const now = nowS();
     for (const p of dash.plants.values()) p.render(now);
     renderServers(now);
+    document.getElementById("msg-count").textContent =
+      `${dash.messages} messages, ${dash.ignored} ignored (not v1 JSON or not for the page)`;
   }, 250);
   connect();
 }

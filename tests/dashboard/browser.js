@@ -135,6 +135,31 @@ async function main() {
           `server status shown online serving ${id}: ${JSON.stringify(srv)}`);
     check(s3.last.target === 0, `reference before the step: ${s3.cells.target}`);
 
+    // Bad input: payloads that are not v1 JSON, or v1 with the wrong types, are skipped and
+    // counted (published here on the page's own connection, to topics only the page reads), and
+    // the form refuses an r that is not a finite number without publishing it.
+    const ignored0 = await page.evaluate(() => window.aemcDashboard.ignored);
+    await page.evaluate((id) => {
+      const c = window.aemcDashboard.client;
+      const t = `${window.aemcDashboard.prefix}/plant/${id}/state`;
+      for (const bad of ["{not json", '{"v":2,"x_hat":[1]}', '{"v":1,"x_hat":"a"}', "[1,2]"]) {
+        c.publish(t, bad, { qos: 1 });
+      }
+      c.publish(`${window.aemcDashboard.prefix}/server/aemc1/counters`, "null", { qos: 1 });
+    }, id);
+    check(await waitFor(page, (n) => window.aemcDashboard.ignored >= n + 5, ignored0, 5000),
+          "5 malformed payloads skipped and counted as ignored");
+    const s3b = await snapshot(page, id);
+    check(Number.isFinite(Number(s3b.cells.estimate)), `estimate still shown: ${s3b.cells.estimate}`);
+    for (const badR of ["abc", "1e999", ""]) {
+      await page.fill("#target-r", badR);
+      await page.click("#target-button");
+      const msg = await page.textContent("#target-result");
+      check(msg.includes(`r: "${badR}" is not a finite number`) &&
+            (await page.evaluate(() => window.aemcDashboard.lastTarget)) === null,
+            `form refuses r = "${badR}" naming the field and value: "${msg}"`);
+    }
+
     // The form: a wrong password is refused at connect, an anonymous publish by the ACL; the
     // operator's credentials publish it.
     const bad = await submitTarget(page, target, a.user, a.password + "-wrong");
@@ -171,6 +196,21 @@ async function main() {
     fs.mkdirSync(path.dirname(a.screenshot), { recursive: true });
     await page.screenshot({ path: a.screenshot, fullPage: true });
     console.log(`  screenshot ${a.screenshot}`);
+    // Bad connection settings are refused naming the field and value (the old connection stays).
+    for (const [field, value, expect] of [["#broker-url", "http://127.0.0.1:1", 'broker: "http://127.0.0.1:1"'],
+                                          ["#prefix", "aemc/+", 'prefix: "aemc/+"']]) {
+      const keep = await page.inputValue(field);
+      await page.fill(field, value);
+      await page.click("#connect-button");
+      const msg = await page.textContent("#conn-detail");
+      check(msg.includes(expect), `connect refuses ${field.slice(1)} = "${value}": "${msg}"`);
+      await page.fill(field, keep);
+    }
+    const measBefore = (await snapshot(page, id)).meas;
+    await page.waitForTimeout(500);
+    const badge = await page.textContent("#conn-state");
+    check((await snapshot(page, id)).meas > measBefore && badge === "connected",
+          `the viewer's connection stayed up (badge "${badge}")`);
     check(pageErrors.length === 0, `no script errors on the page (${pageErrors.join("; ")})`);
     check(outside.length === 0, `every request went to 127.0.0.1 (${outside.slice(0, 3).join(", ")})`);
   } finally {
