@@ -157,8 +157,8 @@ def check_plant_trace(trace):
         return failures
     worst = max(abs(p - TARGET_M) for p in pos[i1:])
     ok = worst < 5.0
-    print(f"  {'ok  ' if ok else 'FAIL'}  plant trace: then within {worst:.2f} m of the target to the "
-          f"end at plant time {t[-1]:.1f} s (stability limit 5 m)")
+    print(f"  {'ok  ' if ok else 'FAIL'}  plant trace: then within {worst:.2f} m of the target "
+          f"to the end at plant time {t[-1]:.1f} s (stability limit 5 m)")
     if not ok:
         failures.append("plant trace left the target by 5 m or more")
     return failures
