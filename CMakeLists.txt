@@ -1,6 +1,10 @@
 # aemc: asynchronous Embedded Model Control for networked control.
 cmake_minimum_required(VERSION 3.25)
-project(aemc VERSION 0.1.0 LANGUAGES CXX)
+project(aemc VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -43,6 +47,8 @@ endforeach()
 # Wire <-> loop message conversions, above both (server, aemc-plant, aemc-load, tests).
 if(TARGET aemc_proto AND TARGET aemc_loop)
   add_subdirectory(proto/loop)
+  # The C API of the plant station and codec (aemc/plant_c.h), above proto_loop.
+  add_subdirectory(plant_c)
 endif()
 if(AEMC_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   add_subdirectory(bench)

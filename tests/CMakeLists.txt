@@ -12,3 +12,7 @@ foreach(part control proto plant plant_client loop server sim e2e chaos docker)
     add_subdirectory(${part})
   endif()
 endforeach()
+# The C API, once it is built.
+if(TARGET aemc_plant_c)
+  add_subdirectory(plant_c)
+endif()
