@@ -45,6 +45,8 @@ thread_local std::string t_last_error;
 
 // Largest plant clock offset accepted (|offset|): 2^52 us (~143 years), as aemc-plant's config.
 constexpr std::int64_t kMaxOffsetUs = INT64_C(1) << 52;
+// Host times accepted (|t_us|): 2^62 us, so host time + offset never overflows.
+constexpr std::int64_t kMaxTimeUs = INT64_C(1) << 62;
 // The canonical meas payload with every integer at its widest and y empty: each y value adds at
 // most 24 characters ("-2.2250738585072014e-308") and a comma.
 constexpr char kWidestMeas[] =
@@ -63,6 +65,13 @@ aemc_status Fail(aemc_station* s, aemc_status status, const std::string& message
     }
   }
   return status;
+}
+
+aemc_status CheckTime(aemc_station* s, const char* field, std::int64_t t_us) {
+  if (t_us >= -kMaxTimeUs && t_us <= kMaxTimeUs) return AEMC_OK;
+  return Fail(s, AEMC_ERR_INVALID_ARG,
+              std::string(field) + " = " + std::to_string(t_us) +
+                  " is outside the allowed range [-2^62, 2^62]");
 }
 
 // Runs `body`, turning any exception into AEMC_ERR_INTERNAL (or `on_invalid` for
@@ -125,6 +134,7 @@ aemc_status Sample(aemc_station* s, std::int64_t t_us, const std::uint32_t* tick
                    std::size_t ny, unsigned channel, char* buf, std::size_t buf_size,
                    std::size_t* len) {
   if (s == nullptr) return Fail(nullptr, AEMC_ERR_NULL, "station is NULL");
+  if (const aemc_status e = CheckTime(s, "t_us", t_us); e != AEMC_OK) return e;
   if (y == nullptr || buf == nullptr) {
     return Fail(s, AEMC_ERR_NULL, y == nullptr ? "y is NULL" : "buf is NULL");
   }
@@ -300,6 +310,7 @@ aemc_status aemc_station_on_command(aemc_station* station, const char* payload, 
                                     int64_t t_us, aemc_submit_result* result) {
   if (station == nullptr) return Fail(nullptr, AEMC_ERR_NULL, "station is NULL");
   if (payload == nullptr && len > 0) return Fail(station, AEMC_ERR_NULL, "payload is NULL");
+  if (const aemc_status e = CheckTime(station, "t_us", t_us); e != AEMC_OK) return e;
   const PlantStation& st = *station->station;
   const std::int64_t at = st.now_us() == INT64_MIN ? t_us : std::max(t_us, st.now_us());
   if (st.PlantClock(at) < 0) {
@@ -322,6 +333,7 @@ aemc_status aemc_station_on_command(aemc_station* station, const char* payload, 
 
 aemc_status aemc_station_advance(aemc_station* station, int64_t t_us) {
   if (station == nullptr) return Fail(nullptr, AEMC_ERR_NULL, "station is NULL");
+  if (const aemc_status e = CheckTime(station, "t_us", t_us); e != AEMC_OK) return e;
   station->station->Advance(t_us);
   return AEMC_OK;
 }
@@ -329,6 +341,7 @@ aemc_status aemc_station_advance(aemc_station* station, int64_t t_us) {
 aemc_status aemc_station_command(aemc_station* station, int64_t t_us, double* u, size_t nu) {
   if (station == nullptr) return Fail(nullptr, AEMC_ERR_NULL, "station is NULL");
   if (u == nullptr) return Fail(station, AEMC_ERR_NULL, "u is NULL");
+  if (const aemc_status e = CheckTime(station, "t_us", t_us); e != AEMC_OK) return e;
   if (nu != station->config.buffer.nu) {
     return Fail(station, AEMC_ERR_SIZE,
                 "u has room for " + std::to_string(nu) + " values, the station's nu is " +

@@ -324,9 +324,16 @@ static void test_bad_input_leaves_state(void) {
   CHECK_STATUS(aemc_station_sample(s, 50000, &y, 1, 0, NULL, sizeof buf, &len), AEMC_ERR_NULL);
   CHECK_STATUS(aemc_station_step_clock(s, -(INT64_C(1) << 60)), AEMC_ERR_INVALID_ARG);
   CHECK_STATUS(aemc_station_step_clock(s, -2500), AEMC_ERR_INVALID_ARG); /* echo t 2000 < 0 */
+  /* Host times so large that the plant clock would overflow. */
+  CHECK_STATUS(aemc_station_command(s, INT64_MAX, &u, 1), AEMC_ERR_INVALID_ARG);
+  CHECK(contains(aemc_station_last_error(s), "t_us = 9223372036854775807"));
+  CHECK_STATUS(aemc_station_advance(s, INT64_MIN), AEMC_ERR_INVALID_ARG);
+  CHECK_STATUS(aemc_station_sample(s, INT64_MAX, &y, 1, 0, buf, sizeof buf, &len),
+               AEMC_ERR_INVALID_ARG);
+  CHECK_STATUS(aemc_station_on_command(s, "{}", 2, INT64_MAX, &r), AEMC_ERR_INVALID_ARG);
   after = take(s);
   CHECK(unchanged(before, after));
-  CHECK(after.counters.bad_calls == before.counters.bad_calls + 10);
+  CHECK(after.counters.bad_calls == before.counters.bad_calls + 14);
   CHECK(after.counters.decode_rejected == rejected);
   /* Still the command of seq 1 at host 1000. */
   CHECK(command_at(s, 1000) == 3.0);

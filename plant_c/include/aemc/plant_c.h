@@ -8,8 +8,8 @@
  *    API and nothing aborts on bad input.
  *  - A failing call leaves the station as it was (except for its error counters and last error
  *    message) and leaves the caller's output arguments unwritten unless stated otherwise.
- *  - Times are signed 64-bit microseconds. "Host time" is the caller's monotonic time axis; the
- *    plant clock (stamps, apply_at_us) is host time + plant_clock_offset_us.
+ *  - Times are signed 64-bit microseconds, |t_us| <= 2^62. "Host time" is the caller's monotonic
+ *    time axis; the plant clock (stamps, apply_at_us) is host time + plant_clock_offset_us.
  *  - Error messages name the field and the value; aemc_station_last_error() gives the
  *    station's last one, aemc_last_error() the calling thread's last one (also for
  *    aemc_station_create_*, which has no station yet).
