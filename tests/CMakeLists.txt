@@ -12,7 +12,8 @@ foreach(part control proto plant plant_client loop server sim e2e chaos docker)
     add_subdirectory(${part})
   endif()
 endforeach()
-# The C API, once it is built.
+# The C API and the install (consumer projects, the .deb), once the C API is there.
 if(TARGET aemc_plant_c)
   add_subdirectory(plant_c)
+  add_subdirectory(install)
 endif()
