@@ -36,3 +36,8 @@ if(TARGET aemc_mqtt)
     SOURCES paho_transport_test.cpp
     LIBS aemc::mqtt aemc::test_support spdlog::spdlog)
 endif()
+
+# Wire <-> loop conversions at the edges of the loop core's fixed capacities.
+aemc_add_test(NAME proto_loop_messages_test LABEL unit
+  SOURCES loop_messages_test.cpp
+  LIBS aemc::proto_loop aemc::loop aemc::proto)

@@ -3,7 +3,13 @@
 
 #include <limits>
 
+#include "aemc/control/history.h"
+#include "aemc/proto/codec.h"
+
 namespace aemc::proto {
+
+static_assert(Limits{}.max_horizon <= static_cast<std::size_t>(control::kMaxHorizon),
+              "the codec's default horizon limit must fit the loop core's command");
 
 void ToLoop(const Meas& m, loop::Measurement* out) {
   out->seq = m.seq;
@@ -25,7 +31,15 @@ void ToLoop(const Cmd& c, loop::Command* out) {
   out->u = Eigen::Map<const control::VecU>(c.u.data(), nu);
   out->valid_us = c.valid_us;
   out->horizon_dt_us = c.horizon ? c.horizon->dt_us : 0;
-  out->horizon.resize(nu, c.horizon ? static_cast<Eigen::Index>(c.horizon->u.size()) : 0);
+  const std::size_t entries = c.horizon ? c.horizon->u.size() : 0;
+  if (entries > static_cast<std::size_t>(control::kMaxHorizon)) {
+    // Beyond the fixed capacity (a codec with a wider Limits::max_horizon): one NaN entry,
+    // which the plant's buffer rejects, instead of writing past the matrix.
+    out->horizon.resize(nu, 1);
+    out->horizon.setConstant(std::numeric_limits<double>::quiet_NaN());
+    return;
+  }
+  out->horizon.resize(nu, static_cast<Eigen::Index>(entries));
   for (Eigen::Index k = 0; k < out->horizon.cols(); ++k) {
     const std::vector<double>& col = c.horizon->u[static_cast<std::size_t>(k)];
     if (static_cast<Eigen::Index>(col.size()) == nu) {

@@ -15,7 +15,9 @@ struct Limits {
   std::size_t max_payload_bytes = 4096;  ///< Longer payloads are rejected before parsing.
   std::size_t ny = 1;                    ///< Size of Meas::y.
   std::size_t nu = 1;                    ///< Size of Cmd::u and of each Horizon::u[k].
-  std::size_t max_horizon = 64;          ///< Maximum number of Horizon::u entries.
+  /// Maximum number of Horizon::u entries; at most the loop core's capacity
+  /// (control::kMaxHorizon, 32), which loop_messages.h checks at compile time.
+  std::size_t max_horizon = 32;
 
   /// True when every member is >= 1; otherwise writes which one is not (if error != nullptr).
   bool is_valid(std::string* error) const;

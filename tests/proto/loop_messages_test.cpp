@@ -1,0 +1,49 @@
+// proto <-> loop conversions at the loop core's fixed capacities: a horizon longer than
+// control::kMaxHorizon (32) is refused by the codec's default limits and, should a wider codec
+// pass one, becomes a command the plant's buffer rejects instead of a write past its storage.
+#include "aemc/proto/loop_messages.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+
+#include "aemc/control/history.h"
+#include "aemc/proto/codec.h"
+
+namespace aemc::proto {
+namespace {
+
+std::string CmdWithHorizon(int entries) {
+  std::string u;
+  for (int k = 0; k < entries; ++k) u += (k ? ",[" : "[") + std::to_string(k) + "]";
+  return R"({"v":1,"seq":7,"in_reply_to":3,"t_us":1000,"apply_at_us":2000,"u":[0.5],)"
+         R"("valid_us":1000000,"horizon":{"dt_us":40000,"u":[)" +
+         u + "]}}";
+}
+
+TEST(LoopMessages, DefaultLimitsMatchTheLoopCoreHorizon) {
+  EXPECT_EQ(Limits{}.max_horizon, static_cast<std::size_t>(control::kMaxHorizon));
+  const auto ok = decode_cmd(CmdWithHorizon(32), Limits{});
+  ASSERT_TRUE(ok.ok()) << to_string(ok.error());
+  const auto too_long = decode_cmd(CmdWithHorizon(33), Limits{});
+  ASSERT_FALSE(too_long.ok());
+  EXPECT_NE(too_long.error().field.find("horizon.u"), std::string::npos)
+      << to_string(too_long.error());
+}
+
+TEST(LoopMessages, AHorizonBeyondTheCapacityBecomesARejectedCommand) {
+  Limits wide;
+  wide.max_horizon = 64;
+  const auto c = decode_cmd(CmdWithHorizon(40), wide);
+  ASSERT_TRUE(c.ok()) << to_string(c.error());
+  const loop::Command l = ToLoop(c.value());
+  ASSERT_EQ(l.horizon.cols(), 1);
+  EXPECT_TRUE(std::isnan(l.horizon(0, 0)));
+  const loop::Command fits = ToLoop(decode_cmd(CmdWithHorizon(32), wide).value());
+  ASSERT_EQ(fits.horizon.cols(), 32);
+  EXPECT_EQ(fits.horizon(0, 31), 31.0);
+}
+
+}  // namespace
+}  // namespace aemc::proto
