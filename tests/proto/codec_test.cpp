@@ -543,9 +543,9 @@ TEST(ProtoCodecReject, HorizonLengthFollowsLimits) {
   EXPECT_EQ(r.error().reason, Reject::kWrongSize);
   EXPECT_EQ(r.error().field, "horizon.u");
   EXPECT_EQ(r.error().detail, "horizon.u has 4 elements, expected 1..3");
-  // The default limit is 64.
-  EXPECT_TRUE(decode_cmd(horizon(64), kOneByOne).ok());
-  EXPECT_EQ(decode_cmd(horizon(65), kOneByOne).error().reason, Reject::kWrongSize);
+  // The default limit is 32, the loop core's capacity (control::kMaxHorizon).
+  EXPECT_TRUE(decode_cmd(horizon(32), kOneByOne).ok());
+  EXPECT_EQ(decode_cmd(horizon(33), kOneByOne).error().reason, Reject::kWrongSize);
 }
 
 TEST(ProtoCodecReject, VectorSizesFollowLimits) {
