@@ -335,6 +335,7 @@ bool ServerLoop::MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to,
   cmd->valid_us = config_.command.valid_us;
   cmd->horizon_dt_us = req.horizon_dt_us;
   cmd->horizon = c.horizon;
+  cmd->lead_us = t_apply_us - reply_stamp_us;
   delay_.OnSent(cmd->seq, now_us, reply_stamp_us, apply_at_us);
   return true;
 }

@@ -43,6 +43,9 @@ struct Command {
   std::int64_t horizon_dt_us = 0;
   control::HorizonMat horizon;
   std::int64_t valid_us = 0;     ///< validity after the apply time (> 0)
+  /// Plant time the command was computed to take effect at, less the stamp of the sample it
+  /// answers [us]: how far past its sample the prediction reaches (not on the wire).
+  std::int64_t lead_us = 0;
 };
 
 /// Operator target.

@@ -161,6 +161,10 @@ class ServerLoop {
   /// Seq and arrival of the measurement with the newest stamp.
   std::uint64_t newest_seq() const { return newest_seq_; }
   std::int64_t newest_recv_us() const { return newest_recv_us_; }
+  /// Least (arrival - stamp) of the last 64 accepted samples [us] (server clock minus loop
+  /// time: the one-way delay plus the clocks' offset); INT64_MAX before any, and always in
+  /// counter mode.
+  std::int64_t uplink_min_us() const { return uplink_min_; }
 
  private:
   bool MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to, std::int64_t reply_stamp_us,
