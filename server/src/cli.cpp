@@ -10,11 +10,13 @@
 #include <atomic>
 #include <ctime>
 #include <exception>
+#include <memory>
 #include <string>
 #include <thread>
 
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/server/config.h"
+#include "aemc/server/health_http.h"
 #include "aemc/server/server.h"
 #include "aemc/server/version.h"
 
@@ -34,7 +36,7 @@ void SetUpLogging(const std::string& level) {
 int RunMain(int argc, char** argv) {
   CLI::App app{"aemc-server: asynchronous Embedded Model Control of plants over MQTT 5",
                "aemc-server"};
-  std::string config_file, broker, client_id, log_level = "info";
+  std::string config_file, broker, client_id, metrics, log_level = "info";
   bool require_broker = false, watch_undeclared = false;
   app.set_version_flag("--version", std::string("aemc-server ") + Version());
   app.add_option("--config", config_file, "Server configuration file (JSON)")->required();
@@ -42,6 +44,9 @@ int RunMain(int argc, char** argv) {
   app.add_option("--client-id", client_id, "MQTT client id, overrides broker.client_id");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error, critical or off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+  app.add_option("--metrics", metrics,
+                 "Serve GET /metrics, /livez and /readyz on ADDR:PORT (e.g. 127.0.0.1:9464); "
+                 "overrides metrics.listen");
   app.add_flag("--require-broker", require_broker,
                "Exit with code 4 if the broker cannot be reached at start-up (default: retry)");
   app.add_flag("--watch-undeclared-plants", watch_undeclared,
@@ -49,7 +54,8 @@ int RunMain(int argc, char** argv) {
                "undeclared plants (unknown_plant); sets watch_undeclared_plants");
   app.footer(
       "Exit codes: 0 stopped by SIGINT/SIGTERM, 2 bad command line, 3 bad configuration, "
-      "4 no broker at start-up (--require-broker).");
+      "4 no broker at start-up (--require-broker), 5 the metrics address cannot be listened "
+      "on.");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -64,6 +70,13 @@ int RunMain(int argc, char** argv) {
         broker);
     return kExitUsage;
   }
+  MetricsConfig metrics_flag;
+  if (!metrics.empty() && !ParseListenAddress(metrics, &metrics_flag.address)) {
+    spdlog::error("--metrics: {} (got \"{}\")", kListenAddressRule, metrics);
+    return kExitUsage;
+  }
+  metrics_flag.listen = metrics;
+  metrics_flag.field = "--metrics";
   ServerConfig config;
   mqtt::ClientOptions client;
   try {
@@ -75,6 +88,7 @@ int RunMain(int argc, char** argv) {
     }
     if (!client_id.empty()) config.broker.client_id = client_id;
     if (watch_undeclared) config.watch_undeclared_plants = true;
+    if (!metrics.empty()) config.metrics = metrics_flag;
     client = MakeClientOptions(config);
   } catch (const std::invalid_argument& e) {
     spdlog::error("configuration: {}", e.what());
@@ -95,6 +109,16 @@ int RunMain(int argc, char** argv) {
     options.require_broker = require_broker;
     // One connection per worker, client ids <client_id>-w<k>.
     Server server(config, PahoTransportFactory(client), options);
+    // Listening before connecting: /readyz tells why the daemon is not ready yet.
+    std::unique_ptr<HealthHttpServer> http;
+    if (config.metrics) {
+      try {
+        http = std::make_unique<HealthHttpServer>(*config.metrics, server);
+      } catch (const std::runtime_error& e) {
+        spdlog::error("{}", e.what());
+        return kExitListen;
+      }
+    }
     if (!server.Start()) return kExitNoBroker;
     std::atomic<bool> done{false};
     std::thread waiter([&] {

@@ -1,14 +1,15 @@
 // JSON -> ServerConfig, every field checked with an error that names its path and value.
 #include "aemc/server/config.h"
 
+#include <arpa/inet.h>
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <set>
 #include <sstream>
 #include <stdexcept>
-
-#include <spdlog/spdlog.h>
 
 #include "aemc/control/certificate.h"
 #include "aemc/proto/codec.h"
@@ -24,6 +25,47 @@ using proto::JsonFields;
 namespace {
 
 std::string Quote(const std::string& s) { return json(s).dump(); }
+
+}  // namespace
+
+const char* const kListenAddressRule =
+    "must be HOST:PORT with HOST an IPv4 address, a [bracketed] IPv6 address or localhost, "
+    "and PORT 1..65535";
+
+std::string ListenAddress::civetweb() const {
+  return (ipv6 ? "[" + host + "]" : host) + ":" + std::to_string(port);
+}
+
+bool ParseListenAddress(const std::string& text, ListenAddress* out) {
+  const std::size_t colon = text.rfind(':');
+  if (colon == std::string::npos || colon == 0) return false;
+  std::string host = text.substr(0, colon);
+  const std::string port = text.substr(colon + 1);
+  if (port.empty() || port.size() > 5 ||
+      !std::all_of(port.begin(), port.end(), [](char ch) { return ch >= '0' && ch <= '9'; })) {
+    return false;
+  }
+  const int p = std::stoi(port);
+  if (p < 1 || p > 65535) return false;
+  ListenAddress a;
+  a.port = p;
+  if (host.size() > 2 && host.front() == '[' && host.back() == ']') {
+    host = host.substr(1, host.size() - 2);
+    in6_addr v6{};
+    if (inet_pton(AF_INET6, host.c_str(), &v6) != 1) return false;
+    a.ipv6 = true;
+  } else if (host == "localhost") {
+    host = "127.0.0.1";
+  } else {
+    in_addr v4{};
+    if (inet_pton(AF_INET, host.c_str(), &v4) != 1) return false;
+  }
+  a.host = host;
+  *out = a;
+  return true;
+}
+
+namespace {
 
 TimingConfig ParseTiming(JsonFields t) {
   TimingConfig c;
@@ -190,6 +232,16 @@ ServerConfig Parse(const json& j) {
   c.counters_log_period_s =
       f.Number("counters_log_period_s", c.counters_log_period_s, 0.0, 86400.0);
   c.watch_undeclared_plants = f.Boolean("watch_undeclared_plants", c.watch_undeclared_plants);
+  if (f.Has("metrics")) {
+    JsonFields m = f.Object("metrics");
+    MetricsConfig mc;
+    mc.listen = m.RequiredString("listen");
+    if (!ParseListenAddress(mc.listen, &mc.address)) {
+      m.Fail("listen", std::string(kListenAddressRule) + " (got " + Quote(mc.listen) + ")");
+    }
+    m.RejectUnknown();
+    c.metrics = mc;
+  }
   if (!f.Has("plants")) f.Fail("plants", "required array of plant declarations is missing");
   const json& plants = f.Raw("plants");
   if (!plants.is_array() || plants.empty()) {

@@ -15,6 +15,7 @@
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
 #include "aemc/server/engine.h"
+#include "aemc/server/systemd.h"
 #include "aemc/server/version.h"
 
 namespace aemc::server {
@@ -33,6 +34,9 @@ std::uint64_t CommandSeqBaseNow() {
 }
 
 namespace {
+
+// The timer and Run() turn at least this often, so Live() sees them turning.
+constexpr std::int64_t kHeartbeatUs = 1000000;
 
 // Waits are capped at a minute, so a deadline of "never" does not overflow the clock.
 std::chrono::steady_clock::time_point ToTimePoint(std::int64_t us) {
@@ -75,6 +79,7 @@ class Server::Worker {
     transport_->SetConnectionHandler([this](bool connected, const std::string& cause) {
       server_.OnConnection(index_, connected, cause);
     });
+    transport_->SetSubscribedHandler([this] { server_.OnSubscribed(index_); });
     const proto::Topics& topics = engine_.topics();
     if (watch_all) {
       transport_->Subscribe(topics.plant_filter(proto::TopicKind::kMeas), 0);
@@ -107,6 +112,18 @@ class Server::Worker {
 
   const Engine& engine() const { return engine_; }
   mqtt::Transport& transport() { return *transport_; }
+  const mqtt::Transport& transport() const { return *transport_; }
+  /// The timer's last turn (steady us; 0: not started).
+  std::int64_t heartbeat_us() const { return heartbeat_us_.load(std::memory_order_relaxed); }
+
+  /// Every session's gauges at now_us, under the lock.
+  std::vector<PlantGauges> Gauges(std::int64_t now_us) {
+    std::vector<PlantGauges> g;
+    g.reserve(engine_.size());
+    std::lock_guard<std::mutex> lock(mu_);
+    for (std::size_t i = 0; i < engine_.size(); ++i) g.push_back(engine_.session(i).Gauges(now_us));
+    return g;
+  }
 
  private:
   // The connection's delivery thread.
@@ -125,7 +142,7 @@ class Server::Worker {
       return;
     }
     engine_.Handle(m.topic, m.payload, recv_us, SteadyNowUs(), m.retained, &out_);
-    Flush();
+    Flush(recv_us);
     if (engine_.next_deadline_us() < timer_wake_us_) cv_.notify_one();
   }
 
@@ -144,7 +161,9 @@ class Server::Worker {
   void TimerLoop() {
     std::unique_lock<std::mutex> lock(mu_);
     while (!stop_) {
-      timer_wake_us_ = engine_.next_deadline_us();
+      // At least once a second, with the lock: a worker stuck in a message stops the heartbeat.
+      heartbeat_us_.store(SteadyNowUs(), std::memory_order_relaxed);
+      timer_wake_us_ = std::min(engine_.next_deadline_us(), SteadyNowUs() + kHeartbeatUs);
       cv_.wait_until(lock, ToTimePoint(timer_wake_us_));
       if (stop_) break;
       const std::int64_t now = SteadyNowUs();
@@ -155,12 +174,18 @@ class Server::Worker {
     }
   }
 
-  // With mu_ held.
-  void Flush() {
+  // With mu_ held. `recv_us`: arrival of the message whose commands these are (the control
+  // step time is observed for them), INT64_MIN for a tick.
+  void Flush(std::int64_t recv_us = std::numeric_limits<std::int64_t>::min()) {
     for (const Publication& p : out_) {
       // States are for watchers: none while disconnected, and no failure counted for them.
       if (p.kind == Publication::Kind::kState && !transport_->connected()) continue;
       engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
+      if (p.kind == Publication::Kind::kCommand &&
+          recv_us != std::numeric_limits<std::int64_t>::min()) {
+        engine_.session(p.plant).histograms().control_step.Observe(
+            static_cast<double>(SteadyNowUs() - recv_us) * 1e-6);
+      }
     }
     out_.Clear();  // keeps the slots and their strings for the next message
   }
@@ -174,6 +199,7 @@ class Server::Worker {
   Outbox out_;  // reused by every message and tick
   std::condition_variable cv_;
   std::int64_t timer_wake_us_ = std::numeric_limits<std::int64_t>::min();
+  std::atomic<std::int64_t> heartbeat_us_{0};
   bool stop_ = false;
   std::thread timer_;
 };
@@ -225,10 +251,95 @@ std::size_t Server::WorkerOf(std::string_view plant_id) const {
 }
 
 mqtt::Transport& Server::transport(std::size_t k) { return workers_.at(k)->transport(); }
+const mqtt::Transport& Server::transport(std::size_t k) const {
+  return workers_.at(k)->transport();
+}
+
+void Server::Notify(const std::string& state) const {
+  if (options_.notify) {
+    options_.notify(state);
+  } else {
+    SystemdNotify(state);
+  }
+}
+
+Server::Health Server::Ready() const {
+  if (!started_.load()) return {false, "not started"};
+  if (stopping_.load()) return {false, "shutting down"};
+  for (std::size_t k = 0; k < workers_.size(); ++k) {
+    const mqtt::Transport& t = workers_[k]->transport();
+    if (!t.connected()) {
+      const std::string e = t.last_connect_error();
+      return {false, "worker " + std::to_string(k) + ": not connected to the broker " +
+                         config_.broker.uri + (e.empty() ? std::string() : ": " + e)};
+    }
+    if (!t.subscribed()) {
+      return {false, "worker " + std::to_string(k) +
+                         ": connected, its subscriptions to the "
+                         "topics of its " +
+                         std::to_string(workers_[k]->engine().size()) +
+                         " plant(s) not all granted (yet)"};
+    }
+  }
+  return {true, "connected and subscribed: serving " + std::to_string(config_.plants.size()) +
+                    " plant(s) on " + std::to_string(workers_.size()) + " worker(s)"};
+}
+
+Server::Health Server::Live(std::int64_t now_us) const {
+  if (!started_.load()) return {false, "not started"};
+  if (stopped_.load()) return {false, "stopped"};
+  const std::int64_t bound_us =
+      std::chrono::duration_cast<std::chrono::microseconds>(options_.live_bound).count();
+  const auto stale = [&](std::int64_t beat) { return beat == 0 || now_us - beat > bound_us; };
+  for (std::size_t k = 0; k < workers_.size(); ++k) {
+    const std::int64_t beat = workers_[k]->heartbeat_us();
+    if (stale(beat)) {
+      return {false, "worker " + std::to_string(k) + ": its timer has not turned for " +
+                         (beat == 0 ? std::string("ever")
+                                    : std::to_string((now_us - beat) / 1000) + " ms") +
+                         " (bound " + std::to_string(bound_us / 1000) + " ms)"};
+    }
+  }
+  const std::int64_t beat = run_heartbeat_us_.load(std::memory_order_relaxed);
+  if (stale(beat)) {
+    return {false, beat == 0 ? std::string("the main loop is not running")
+                             : "the main loop has not turned for " +
+                                   std::to_string((now_us - beat) / 1000) + " ms"};
+  }
+  return {true, "alive: " + std::to_string(workers_.size()) +
+                    " worker(s) and the main loop "
+                    "turning"};
+}
+
+void Server::ForEachPlant(
+    std::int64_t now_us,
+    const std::function<void(const PlantSession&, const PlantGauges&)>& f) const {
+  for (const auto& w : workers_) {
+    const std::vector<PlantGauges> g = w->Gauges(now_us);
+    for (std::size_t i = 0; i < g.size(); ++i) f(w->engine().session(i), g[i]);
+  }
+}
+
+void Server::OnSubscribed(std::size_t worker) {
+  (void)worker;
+  {
+    std::lock_guard<std::mutex> lock(run_mu_);
+    if (online_published_ || stopping_.load() || !Ready().ok) return;
+    online_published_ = true;
+    ready_event_ = true;
+    // Only now: every worker's broker has its subscriptions, so a plant that sees "online"
+    // can be sure its measurements are delivered.
+    workers_[0]->transport().Publish(mqtt::Message{
+        status_topic_, StatusPayload(config_, proto::Status::State::kOnline, SteadyNowUs()), 1,
+        true, 0});
+  }
+  run_cv_.notify_all();
+}
 
 void Server::OnConnection(std::size_t worker, bool connected, const std::string& cause) {
   {
     std::lock_guard<std::mutex> lock(run_mu_);
+    if (!connected) online_published_ = false;  // re-published once all are subscribed again
     if (connection_events_.size() < 64) connection_events_.push_back({worker, connected, cause});
   }
   run_cv_.notify_all();
@@ -239,9 +350,6 @@ bool Server::Start() {
   for (std::size_t w = 0; w < workers_.size(); ++w) {
     workers_[w]->SetUp(w == 0 && config_.watch_undeclared_plants);
   }
-  workers_[0]->transport().SetOnlineMessage(mqtt::Message{
-      status_topic_, StatusPayload(config_, proto::Status::State::kOnline, SteadyNowUs()), 1, true,
-      0});
   for (auto& w : workers_) w->StartTimer();
   for (auto& w : workers_) w->transport().Start();
   spdlog::info("aemc-server {} ({}): {} plant(s) on {} worker(s), one connection each, prefix {}",
@@ -291,13 +399,37 @@ void Server::Run() {
       report ? std::max<std::int64_t>(1000, std::llround(config_.counters_log_period_s * 1e6))
              : 3600LL * 1000000);
   auto next = std::chrono::steady_clock::now() + period;
+  // systemd's watchdog: WATCHDOG=1 every half of WATCHDOG_USEC while Live().
+  const std::chrono::microseconds watchdog = SystemdWatchdogInterval();
+  const auto turn = std::chrono::microseconds(
+      watchdog.count() > 0 ? std::min<std::int64_t>(kHeartbeatUs, watchdog.count() / 2)
+                           : kHeartbeatUs);
+  auto next_watchdog = std::chrono::steady_clock::now();
+  bool announced = false;
+  std::string withheld;  // why the last watchdog ping was withheld
   std::unique_lock<std::mutex> lock(run_mu_);
+  run_heartbeat_us_.store(SteadyNowUs(), std::memory_order_relaxed);
   while (!stop_requested_) {
-    run_cv_.wait_until(lock, next,
-                       [this] { return stop_requested_ || !connection_events_.empty(); });
+    run_cv_.wait_until(lock, std::min(next, std::chrono::steady_clock::now() + turn), [this] {
+      return stop_requested_ || !connection_events_.empty() || ready_event_;
+    });
+    run_heartbeat_us_.store(SteadyNowUs(), std::memory_order_relaxed);
     std::vector<ConnectionEvent> events;
     events.swap(connection_events_);
+    const bool ready_now = ready_event_;
+    ready_event_ = false;
     lock.unlock();
+    if (watchdog.count() > 0 && std::chrono::steady_clock::now() >= next_watchdog) {
+      const Health live = Live(SteadyNowUs());
+      if (live.ok) {
+        Notify("WATCHDOG=1");
+        withheld.clear();
+      } else if (live.reason != withheld) {
+        spdlog::error("watchdog ping withheld: {}", live.reason);
+        withheld = live.reason;
+      }
+      next_watchdog = std::chrono::steady_clock::now() + watchdog / 2;
+    }
     for (const auto& e : events) {
       if (e.connected) {
         spdlog::info("connected to {} (worker {}: {})", config_.broker.uri, e.worker, e.cause);
@@ -305,6 +437,13 @@ void Server::Run() {
         spdlog::warn("no connection to {} (worker {}): {}", config_.broker.uri, e.worker,
                      e.cause.empty() ? "connection lost" : e.cause);
       }
+    }
+    // After the connection lines of the same turn, which came first.
+    if (ready_now) {
+      const Health h = Ready();
+      spdlog::info("ready: {}", h.reason);
+      if (!announced) Notify("READY=1\nSTATUS=" + h.reason);
+      announced = true;
     }
     if (report && std::chrono::steady_clock::now() >= next) {
       const ServerCounters c = counters();
@@ -330,6 +469,7 @@ void Server::Run() {
 void Server::Stop() {
   if (!started_.load() || stopped_.exchange(true)) return;
   stopping_ = true;
+  Notify("STOPPING=1");
   // A message being handled finishes (its command goes out); none is handled after.
   for (auto& w : workers_) w->Fence();
   for (auto& w : workers_) w->StopTimer();

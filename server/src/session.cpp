@@ -177,6 +177,15 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
   }
   counters_.Add(Counter::kProcessed);
   if (r.replayed) counters_.Add(Counter::kLateReplayed);
+  echoed_none_ = loop_.config().echo_evidence && !meas_.has_applied;
+  if (!r.replayed) {
+    const double t_i = loop_.unit().last_interval_s();
+    if (t_i > 0.0) histograms_.interval.Observe(t_i);
+    const std::int64_t fastest = loop_.uplink_min_us();
+    if (fastest != INT64_MAX) {
+      histograms_.measurement_age.Observe(static_cast<double>(recv_us - r.t_us - fastest) * 1e-6);
+    }
+  }
   if (r.echo_refused()) {
     Reject(CounterFor(r.echo), now_us, [&] {
       return "echo of command " + std::to_string(meas_.applied.seq) + " applied at " +
@@ -225,6 +234,7 @@ void PlantSession::OnTarget(std::string_view payload, std::int64_t now_us) {
 }
 
 void PlantSession::Publish(const loop::Command& c, Outbox* out) {
+  histograms_.command_lead.Observe(static_cast<double>(c.lead_us) * 1e-6);
   proto::ToWire(c, &wire_cmd_, &spare_horizon_);
   Publication& p = out->Add();
   p.kind = Publication::Kind::kCommand;
@@ -268,6 +278,30 @@ void PlantSession::OnPublished(const Publication& p, bool ok) {
   } else if (kind == Publication::Kind::kCommand) {
     counters_.Add(Counter::kCommandsSent);
   }
+}
+
+PlantGauges PlantSession::Gauges(std::int64_t now_us) const {
+  PlantGauges g;
+  const control::DelayEstimator& d = loop_.delay();
+  g.delay_learned = d.learned();
+  if (g.delay_learned) g.loop_delay_s = d.loop_delay_s();
+  const control::ControllerUnit& unit = loop_.unit();
+  g.estimate_known = unit.initialized();
+  if (g.estimate_known) {
+    g.estimate_error = unit.estimate()(0) - unit.reference().At(unit.last_stamp_us()).p;
+  }
+  const bool fresh = counters_.Get(Counter::kProcessed) > 0 &&
+                     now_us - loop_.newest_recv_us() <= config_.command.valid_us;
+  if (!fresh) {
+    g.fallback = FallbackState::kSilent;
+  } else if (echoed_none_ && counters_.Get(Counter::kCommandsSent) > 0) {
+    g.fallback = FallbackState::kSafeCommand;
+  } else if (!d.learned() || d.suspect() || loop_.config().command.always_on_arrival) {
+    g.fallback = FallbackState::kOnArrival;
+  } else {
+    g.fallback = FallbackState::kScheduled;
+  }
+  return g;
 }
 
 proto::State PlantSession::MakeState(std::int64_t now_us) const {

@@ -4,9 +4,12 @@ if(NOT TARGET aemc_test_support)
   add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../support ${CMAKE_BINARY_DIR}/tests/support)
 endif()
 
+# civetweb's client for the GETs of the metrics and health endpoint.
+find_package(civetweb CONFIG REQUIRED)
+
 aemc_add_test(NAME server_unit_test LABEL unit
-  SOURCES config_test.cpp session_test.cpp server_test.cpp
-  LIBS aemc::server)
+  SOURCES config_test.cpp session_test.cpp server_test.cpp metrics_test.cpp
+  LIBS aemc::server aemc::test_support civetweb::civetweb)
 target_compile_definitions(server_unit_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 aemc_add_test(NAME server_integration_test LABEL integration TIMEOUT 90
@@ -27,3 +30,12 @@ aemc_add_test(NAME server_broker_acl_test LABEL integration TIMEOUT 90
   SOURCES broker_acl_test.cpp
   LIBS aemc::server aemc::test_support)
 target_compile_definitions(server_broker_acl_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# aemc-server --metrics against a real mosquitto: /readyz, /livez, /metrics against the counters
+# topic, bad values and a busy port, systemd's READY=1 and WATCHDOG=1 on a socket of the test's.
+aemc_add_test(NAME server_metrics_integration_test LABEL integration TIMEOUT 90
+  SOURCES metrics_integration_test.cpp
+  LIBS aemc::server aemc::test_support civetweb::civetweb)
+target_compile_definitions(server_metrics_integration_test PRIVATE
+  AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>")
+add_dependencies(server_metrics_integration_test aemc-server)

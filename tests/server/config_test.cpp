@@ -1,5 +1,5 @@
 // Server configuration: the example files parse, defaults are as documented, and every error
-// names its JSON path and the offending value.
+// names its JSON path and the offending value (the metrics listen address too).
 #include "aemc/server/config.h"
 
 #include <gtest/gtest.h>
@@ -368,6 +368,43 @@ TEST(ServerConfig, ClientOptionsValidation) {
   EXPECT_FALSE(mqtt::IsValidBrokerUri("tcp://"));
   EXPECT_FALSE(mqtt::IsValidBrokerUri("127.0.0.1:1883"));
   EXPECT_FALSE(mqtt::IsValidBrokerUri("tcp://a b:1"));
+}
+
+TEST(MetricsConfig, ListenAddressParsedAndBadOnesNamed) {
+  json j = ConfigJson();
+  EXPECT_FALSE(ParseServerConfig(j).metrics.has_value());  // off when absent
+  j["metrics"] = {{"listen", "127.0.0.1:9464"}};
+  const ServerConfig c = ParseServerConfig(j);
+  ASSERT_TRUE(c.metrics.has_value());
+  EXPECT_EQ(c.metrics->address.host, "127.0.0.1");
+  EXPECT_EQ(c.metrics->address.port, 9464);
+  EXPECT_EQ(c.metrics->address.civetweb(), "127.0.0.1:9464");
+  EXPECT_EQ(c.metrics->field, "metrics.listen");
+
+  ListenAddress a;
+  ASSERT_TRUE(ParseListenAddress("[::1]:80", &a));
+  EXPECT_TRUE(a.ipv6);
+  EXPECT_EQ(a.civetweb(), "[::1]:80");
+  ASSERT_TRUE(ParseListenAddress("localhost:65535", &a));
+  EXPECT_EQ(a.civetweb(), "127.0.0.1:65535");
+  for (const char* bad :
+       {"9464", ":9464", "127.0.0.1:", "127.0.0.1:0", "127.0.0.1:65536", "127.0.0.1:94x",
+        "example.com:80", "::1:80", "[::1]", "1.2.3:80", "127.0.0.1:-1", "127.0.0.1:009464"}) {
+    ListenAddress untouched;
+    untouched.port = 7;
+    EXPECT_FALSE(ParseListenAddress(bad, &untouched)) << bad;
+    EXPECT_EQ(untouched.port, 7) << bad;
+    j["metrics"] = {{"listen", bad}};
+    const std::string e = ErrorOf(j);
+    EXPECT_NE(e.find("metrics.listen: must be HOST:PORT"), std::string::npos) << e;
+    EXPECT_NE(e.find(std::string("(got \"") + bad + "\")"), std::string::npos) << e;
+  }
+  j["metrics"] = {{"listen", 9464}};
+  EXPECT_NE(ErrorOf(j).find("metrics.listen"), std::string::npos) << ErrorOf(j);
+  j["metrics"] = json::object();
+  EXPECT_NE(ErrorOf(j).find("metrics.listen: required"), std::string::npos) << ErrorOf(j);
+  j["metrics"] = {{"listen", "127.0.0.1:9464"}, {"path", "/m"}};
+  EXPECT_NE(ErrorOf(j).find("metrics.path"), std::string::npos) << ErrorOf(j);
 }
 
 }  // namespace

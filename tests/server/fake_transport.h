@@ -44,18 +44,23 @@ class FakeTransport final : public mqtt::Transport {
   explicit FakeTransport(FakeBroker& broker) : broker_(broker) {}
   void SetMessageHandler(MessageHandler h) override { on_message_ = std::move(h); }
   void SetConnectionHandler(ConnectionHandler h) override { on_connection_ = std::move(h); }
+  void SetSubscribedHandler(SubscribedHandler h) override { on_subscribed_ = std::move(h); }
   void Subscribe(const std::string& filter, int qos) override;
   void SetOnlineMessage(const mqtt::Message& m) override;
   void Start() override;
   bool WaitConnected(std::chrono::milliseconds) override { return connected(); }
   bool connected() const override;
+  bool subscribed() const override;
   mqtt::PublishResult Publish(const mqtt::Message& m) override;
   void Stop(const std::optional<mqtt::Message>& final_message, std::chrono::milliseconds) override;
   mqtt::TransportCounters counters() const override { return {}; }
 
   // ---- test side ----
-  /// What the broker would do on (re)connect: the online status, then the handler.
+  /// What the broker would do on (re)connect: the connection handler, then (unless the
+  /// broker holds SUBACKs back) the online status and the subscribed handler.
   void SetConnected(bool on);
+  /// The SUBACKs held back by FakeBroker::set_hold_subacks() arrive.
+  void AnswerSubscriptions();
   /// Delivers a message as the transport's thread would, if a subscription matches.
   void Deliver(const std::string& topic, const std::string& payload, bool retained);
   std::vector<std::pair<std::string, int>> Subscriptions() const;
@@ -65,6 +70,8 @@ class FakeTransport final : public mqtt::Transport {
   FakeBroker& broker_;
   MessageHandler on_message_;
   ConnectionHandler on_connection_;
+  SubscribedHandler on_subscribed_;
+  bool subscribed_ = false;
   std::vector<std::pair<std::string, int>> subscriptions_;  // under broker_.mu_
   std::optional<mqtt::Message> online_;
   bool connected_ = false;
@@ -84,6 +91,8 @@ class FakeBroker {
   }
 
   void set_connect_on_start(bool on) { connect_on_start_ = on; }
+  /// Connections come up without their SUBACKs until AnswerSubscriptions().
+  void set_hold_subacks(bool on) { hold_subacks_ = on; }
   void set_refuse(bool on) {
     std::lock_guard<std::mutex> lock(mu_);
     refuse_ = on;
@@ -130,6 +139,7 @@ class FakeBroker {
   std::vector<FakeTransport*> connections_;
   std::vector<mqtt::Message> published_;
   bool connect_on_start_ = true;
+  bool hold_subacks_ = false;
   bool refuse_ = false;
 };
 
@@ -147,6 +157,10 @@ inline void FakeTransport::Start() {
 inline bool FakeTransport::connected() const {
   std::lock_guard<std::mutex> lock(broker_.mu_);
   return connected_;
+}
+inline bool FakeTransport::subscribed() const {
+  std::lock_guard<std::mutex> lock(broker_.mu_);
+  return connected_ && subscribed_;
 }
 inline mqtt::PublishResult FakeTransport::Publish(const mqtt::Message& m) {
   {
@@ -171,9 +185,20 @@ inline void FakeTransport::SetConnected(bool on) {
     std::lock_guard<std::mutex> lock(broker_.mu_);
     if (stopped_) return;
     connected_ = on;
-    if (on && online_) broker_.published_.push_back(*online_);
+    subscribed_ = false;
   }
   if (on_connection_) on_connection_(on, on ? "fake connect" : "fake loss");
+  if (on && !broker_.hold_subacks_) AnswerSubscriptions();
+}
+inline void FakeTransport::AnswerSubscriptions() {
+  {
+    std::lock_guard<std::mutex> lock(broker_.mu_);
+    if (stopped_ || !connected_) return;
+    subscribed_ = true;
+    if (online_) broker_.published_.push_back(*online_);
+  }
+  broker_.cv_.notify_all();
+  if (on_subscribed_) on_subscribed_();
 }
 inline void FakeTransport::Deliver(const std::string& topic, const std::string& payload,
                                    bool retained) {

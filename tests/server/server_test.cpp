@@ -19,13 +19,7 @@ using testing::Config;
 using testing::ConfigJson;
 using testing::FakeBroker;
 
-std::string MeasPayload(std::uint64_t seq, std::int64_t t_us, double y = 0.0) {
-  proto::Meas m;
-  m.seq = seq;
-  m.t_us = t_us;
-  m.y = {y};
-  return proto::encode(m);
-}
+using testing::MeasPayload;
 
 std::vector<proto::Cmd> Commands(const std::vector<mqtt::Message>& pub, const std::string& topic) {
   std::vector<proto::Cmd> out;

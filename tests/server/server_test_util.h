@@ -51,6 +51,15 @@ inline nlohmann::json ConfigJson(const std::vector<std::string>& ids = {"p1"}) {
 
 inline ServerConfig Config(const nlohmann::json& j = ConfigJson()) { return ParseServerConfig(j); }
 
+/// A measurement payload: seq, stamp t_us, output y, no echo.
+inline std::string MeasPayload(std::uint64_t seq, std::int64_t t_us, double y = 0.0) {
+  proto::Meas m;
+  m.seq = seq;
+  m.t_us = t_us;
+  m.y = {y};
+  return proto::encode(m);
+}
+
 /// The timing of a plant on its own clock: plant time = server time + clock_offset_us;
 /// measurements every period, reaching the server after uplink_us; commands reach the plant
 /// downlink_us after they are sent. The plant half is the real one, a loop::PlantStation (its

@@ -269,15 +269,24 @@ class PahoTransport final : public Transport {
   void SetConnectionHandler(ConnectionHandler handler) override {
     on_connection_ = std::move(handler);
   }
+  void SetSubscribedHandler(SubscribedHandler handler) override {
+    on_subscribed_ = std::move(handler);
+  }
 
   void Subscribe(const std::string& filter, int qos) override {
     bool now = false;
+    std::uint64_t gen = 0;
     {
       std::lock_guard<std::mutex> lock(mu_);
       subscriptions_.emplace_back(filter, qos);
       now = connected_.load();
+      if (now) {
+        ++sub_pending_;
+        subscribed_ = false;
+        gen = sub_gen_;
+      }
     }
-    if (now) SubscribeOne(filter, qos);
+    if (now) SubscribeOne(filter, qos, gen);
   }
 
   void SetOnlineMessage(const Message& message) override {
@@ -301,6 +310,7 @@ class PahoTransport final : public Transport {
   }
 
   bool connected() const override { return connected_.load(); }
+  bool subscribed() const override { return connected_.load() && subscribed_.load(); }
 
   PublishResult Publish(const Message& message) override {
     if (stopping_.load() || !connected_.load()) {
@@ -415,18 +425,29 @@ class PahoTransport final : public Transport {
     explicit SubscribeListener(PahoTransport* t) : t_(t) {}
     void on_success(const ::mqtt::token& tok) override {
       // MQTT 5 reports a refused subscription as a SUBACK reason code >= 0x80.
+      bool refused = false;
       try {
         const ::mqtt::subscribe_response rsp = tok.get_subscribe_response();
         for (auto rc : rsp.get_reason_codes()) {
-          if (static_cast<int>(rc) >= 0x80) ++t_->c_subscribe_failures_;
+          if (static_cast<int>(rc) >= 0x80) {
+            ++t_->c_subscribe_failures_;
+            refused = true;
+          }
         }
       } catch (const std::exception&) {
         // No SUBACK details: nothing to check.
       }
+      t_->SubscriptionAnswered(Gen(tok), refused);
     }
-    void on_failure(const ::mqtt::token&) override { ++t_->c_subscribe_failures_; }
+    void on_failure(const ::mqtt::token& tok) override {
+      ++t_->c_subscribe_failures_;
+      t_->SubscriptionAnswered(Gen(tok), true);
+    }
 
    private:
+    static std::uint64_t Gen(const ::mqtt::token& tok) {
+      return static_cast<std::uint64_t>(reinterpret_cast<std::uintptr_t>(tok.get_user_context()));
+    }
     PahoTransport* t_;
   };
 
@@ -638,14 +659,44 @@ class PahoTransport final : public Transport {
     cv_.notify_all();
   }
 
-  void SubscribeOne(const std::string& filter, int qos) {
+  // `gen`: the connection the subscription belongs to (sub_gen_ when it was counted).
+  void SubscribeOne(const std::string& filter, int qos, std::uint64_t gen) {
+    bool failed = false;
     try {
       std::shared_lock<std::shared_mutex> lock(client_mu_);
       // None while it is renewed: not connected then, and OnConnected() subscribes.
-      if (client_) client_->subscribe(filter, qos, nullptr, subscribe_listener_);
+      if (client_) {
+        client_->subscribe(filter, qos, reinterpret_cast<void*>(static_cast<std::uintptr_t>(gen)),
+                           subscribe_listener_);
+      }
     } catch (const ::mqtt::exception&) {
       ++c_subscribe_failures_;
+      failed = true;
     }
+    if (failed) SubscriptionAnswered(gen, true);
+  }
+
+  // A SUBACK (or a failed SUBSCRIBE) of connection `gen`. When it was the last one of that
+  // connection: subscribed() turns true unless one was refused, the online status goes out and
+  // the subscribed handler runs. Answers for an older connection are ignored.
+  void SubscriptionAnswered(std::uint64_t gen, bool refused) {
+    std::optional<Message> online;
+    bool any_refused = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (gen != sub_gen_ || sub_pending_ == 0 || stopping_.load()) return;
+      if (refused) sub_refused_ = true;
+      if (--sub_pending_ > 0) return;
+      any_refused = sub_refused_;
+      subscribed_ = !any_refused && connected_.load();
+      online = online_;
+    }
+    if (any_refused) {
+      spdlog::warn("{}: the broker refused a subscription (see its log and ACL)",
+                   options_.client_id);
+    }
+    if (online) Publish(*online);
+    if (on_subscribed_) on_subscribed_();
   }
 
   void OnConnected(const std::string& cause) {
@@ -654,12 +705,16 @@ class PahoTransport final : public Transport {
     const std::uint64_t gen = (inflight_.load() >> 32) + 1;
     inflight_.store((gen & kCountMask) << 32);
     std::vector<std::pair<std::string, int>> subs;
-    std::optional<Message> online;
+    std::uint64_t sub_gen = 0;
     {
       std::lock_guard<std::mutex> lock(mu_);
       connected_ = true;
       subs = subscriptions_;
-      online = online_;
+      // The SUBACKs of this connection are counted afresh; the last one publishes the status.
+      sub_gen = ++sub_gen_;
+      sub_pending_ = subs.size() + 1;  // + 1: this call's own, answered below
+      sub_refused_ = false;
+      subscribed_ = false;
     }
     ++c_connects_;
     if (nodelay_ && detail::SetNoDelayOnNewConnection(this, endpoint_) == 0) {
@@ -667,16 +722,21 @@ class PahoTransport final : public Transport {
       spdlog::warn("{}: could not set TCP_NODELAY on the connection to {}", options_.client_id,
                    options_.uri);
     }
-    for (const auto& s : subs) SubscribeOne(s.first, s.second);
-    if (online) Publish(*online);
+    for (const auto& s : subs) SubscribeOne(s.first, s.second, sub_gen);
     cv_.notify_all();
     if (on_connection_) on_connection_(true, cause);
+    // This call's own count, answered last: a connection with no subscription is subscribed
+    // at once, and the subscribed handler never runs before the connection handler.
+    SubscriptionAnswered(sub_gen, false);
   }
 
   void OnLost(const std::string& cause) {
     {
       std::lock_guard<std::mutex> lock(mu_);
       if (!connected_.exchange(false)) return;  // connection-lost and disconnected both fire
+      subscribed_ = false;
+      ++sub_gen_;  // late SUBACKs of the lost connection are ignored
+      sub_pending_ = 0;
     }
     detail::ReleaseConnection(this);
     ++c_losses_;
@@ -735,11 +795,18 @@ class PahoTransport final : public Transport {
   ::mqtt::connect_options connect_options_;
   MessageHandler on_message_;
   ConnectionHandler on_connection_;
+  SubscribedHandler on_subscribed_;
 
   std::mutex mu_;  // subscriptions_, online_, started_ and the condition below
   std::condition_variable cv_;
   std::vector<std::pair<std::string, int>> subscriptions_;
   std::optional<Message> online_;
+  // SUBACKs: the connection they are counted for, how many are outstanding, whether one was
+  // refused.
+  std::uint64_t sub_gen_ = 0;
+  std::size_t sub_pending_ = 0;
+  bool sub_refused_ = false;
+  std::atomic<bool> subscribed_{false};
   bool started_ = false;
   bool need_connect_ = false;                           // the connector thread has to (re)connect
   std::uint64_t loss_epoch_ = 0;                        // connection losses seen

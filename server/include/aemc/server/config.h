@@ -58,6 +58,29 @@ struct BrokerConfig {
   double reconnect_max_s = 0.2;
 };
 
+/// An HTTP listen address: an IPv4 address, [IPv6 address] or localhost, and a port.
+struct ListenAddress {
+  std::string host;  ///< numeric: "127.0.0.1", "::1" (localhost is 127.0.0.1)
+  int port = 0;      ///< [1, 65535]
+  bool ipv6 = false;
+  /// civetweb's listening_ports form: "127.0.0.1:9464", "[::1]:9464".
+  std::string civetweb() const;
+};
+
+/// Parses "HOST:PORT"; false (out untouched) unless HOST is an IPv4 address, a bracketed IPv6
+/// address or "localhost" and PORT an integer in [1, 65535].
+bool ParseListenAddress(const std::string& text, ListenAddress* out);
+/// What ParseListenAddress() accepts, for error messages.
+extern const char* const kListenAddressRule;
+
+/// The metrics and health endpoint (GET /metrics, /livez, /readyz).
+struct MetricsConfig {
+  std::string listen;  ///< as given, e.g. "127.0.0.1:9464"
+  ListenAddress address;
+  /// What set it, for errors: "metrics.listen" or "--metrics".
+  std::string field = "metrics.listen";
+};
+
 struct ServerConfig {
   std::string server_id;
   std::string topic_prefix = "aemc/v1";
@@ -70,6 +93,7 @@ struct ServerConfig {
   /// declared plants' topics, so floods for other plant ids never reach the daemon.
   bool watch_undeclared_plants = false;
   std::vector<PlantConfig> plants;      ///< at least one, ids unique
+  std::optional<MetricsConfig> metrics;  ///< absent: no HTTP endpoint
 };
 
 /// Parses and validates a configuration. Unknown fields are errors.

@@ -41,6 +41,12 @@ struct ServerOptions {
   std::chrono::milliseconds broker_wait{5000};
   /// Budget of Stop() for the offline status, in-flight publishes and the disconnect.
   std::chrono::milliseconds stop_timeout{3000};
+  /// Live() fails when a worker's timer or the Run() loop has not turned for this long (they
+  /// turn at least once a second).
+  std::chrono::milliseconds live_bound{5000};
+  /// systemd's notification (sd_notify: READY=1 once ready, WATCHDOG=1 from Run() while
+  /// Live(), STOPPING=1); it does nothing without NOTIFY_SOCKET. Tests replace it.
+  std::function<void(const std::string& state)> notify;
 };
 
 /// Server-wide counters (plant counters are in each plant's state topic).
@@ -60,8 +66,17 @@ using TransportFactory = std::function<std::unique_ptr<mqtt::Transport>(std::siz
 /// base.client_id + "-w" + worker, and the last will on worker 0 only.
 TransportFactory PahoTransportFactory(mqtt::ClientOptions base);
 
+class PlantSession;
+struct PlantGauges;
+
 class Server {
  public:
+  /// A health check's answer: ok, or why not (for /livez and /readyz).
+  struct Health {
+    bool ok = false;
+    std::string reason;
+  };
+
   /// One worker per config.workers, fewer if there are fewer plants (at least one), each with
   /// a connection from `make_transport`.
   /// @throws std::invalid_argument from a plant's controller or the factory.
@@ -82,6 +97,18 @@ class Server {
   /// the retained "offline" status last and disconnects. Idempotent; called by the destructor.
   void Stop();
 
+  /// Connected to the broker on every worker's connection, each with all its subscriptions
+  /// granted (so every configured plant's meas and target topics reach the daemon), and not
+  /// stopping. The retained online status and systemd's READY=1 go out when this turns true.
+  Health Ready() const;
+  /// Every worker's timer and the Run() loop turned within options.live_bound of now_us
+  /// (steady clock), and the server is started and not stopped.
+  Health Live(std::int64_t now_us) const;
+  /// Calls f for every plant's session with its gauges at now_us; a worker's lock is held
+  /// only while its sessions' gauges are copied, not while f runs.
+  void ForEachPlant(std::int64_t now_us,
+                    const std::function<void(const PlantSession&, const PlantGauges&)>& f) const;
+
   ServerCounters counters() const;
   /// The counters topic payload: {"v":1,"t_us":...,"server":{...},"plants":{id:{...}}}.
   std::string CountersJson(std::int64_t now_us) const;
@@ -95,6 +122,7 @@ class Server {
   std::size_t workers() const { return workers_.size(); }
   /// Worker k's connection (0: the control connection).
   mqtt::Transport& transport(std::size_t k);
+  const mqtt::Transport& transport(std::size_t k) const;
 
  private:
   class Worker;
@@ -104,6 +132,9 @@ class Server {
     std::string cause;
   };
   void OnConnection(std::size_t worker, bool connected, const std::string& cause);
+  // A worker's connection has its SUBACKs: the online status when all have theirs.
+  void OnSubscribed(std::size_t worker);
+  void Notify(const std::string& state) const;
   // The worker owning a declared plant id, or npos.
   std::size_t DeclaredOwner(std::string_view plant_id) const;
 
@@ -117,11 +148,14 @@ class Server {
   std::atomic<bool> stopping_{false};
   std::atomic<bool> stopped_{false};
   std::atomic<std::uint64_t> dropped_stopping_{0};
+  std::atomic<std::int64_t> run_heartbeat_us_{0};  // Run()'s last turn, 0: not running
 
   std::mutex run_mu_;  // guards the fields below
   std::condition_variable run_cv_;
   bool stop_requested_ = false;
   std::vector<ConnectionEvent> connection_events_;
+  bool online_published_ = false;  // since the last connection loss of any worker
+  bool ready_event_ = false;       // Run() has a READY=1 to send
 };
 
 /// Steady clock [us], the server's clock for recv, send and command times.

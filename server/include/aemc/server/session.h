@@ -17,6 +17,7 @@
 #include "aemc/proto/topics.h"
 #include "aemc/server/config.h"
 #include "aemc/server/counters.h"
+#include "aemc/server/metrics.h"
 
 namespace aemc::server {
 
@@ -49,6 +50,15 @@ class Outbox {
  private:
   std::vector<Publication> slots_;  // slots_[0, size_) are the publications
   std::size_t size_ = 0;
+};
+
+/// What a scrape reads of a session besides its atomics (PlantSession::Gauges()).
+struct PlantGauges {
+  bool delay_learned = false;
+  double loop_delay_s = 0.0;    ///< learned sample-to-actuation delay (delay_learned)
+  bool estimate_known = false;  ///< an estimate exists (a sample was accepted)
+  double estimate_error = 0.0;  ///< x_hat[0] - reference position at the newest stamp
+  FallbackState fallback = FallbackState::kSilent;
 };
 
 /// Times: `recv_us` is when the message reached the server, `now_us` when it is processed and
@@ -87,6 +97,11 @@ class PlantSession {
   const PlantConfig& config() const { return config_; }
   const std::string& id() const { return config_.id; }
   const PlantCounters& counters() const { return counters_; }
+  /// Updated by the session and (control_step) by its worker; read by scrapes.
+  PlantHistograms& histograms() { return histograms_; }
+  const PlantHistograms& histograms() const { return histograms_; }
+  /// The scrape's view at now_us (not thread-safe: the worker's lock is held).
+  PlantGauges Gauges(std::int64_t now_us) const;
   /// The loop core this session wraps.
   const loop::ServerLoop& loop() const { return loop_; }
   const control::ControllerUnit& unit() const { return loop_.unit(); }
@@ -113,6 +128,9 @@ class PlantSession {
   proto::Limits limits_;
   loop::ServerLoop loop_;
   PlantCounters counters_;
+  PlantHistograms histograms_;
+  // The newest accepted sample echoed no command in force (the plant is on its safe command).
+  bool echoed_none_ = false;
   loop::LoopCounters mirrored_;  // loop counters already added to counters_
   // Reused per message, so the hot path keeps their storage.
   proto::Meas wire_meas_;

@@ -59,17 +59,24 @@ class Transport {
   /// cause changes or every 10 s, with the number of attempts) with the cause in words; same
   /// rules as MessageHandler.
   using ConnectionHandler = std::function<void(bool connected, const std::string& cause)>;
+  /// Called on the transport's own thread once the broker answered every subscription of a
+  /// connection (SUBACK), granted or refused (subscribed() tells which); same rules as
+  /// MessageHandler.
+  using SubscribedHandler = std::function<void()>;
 
   virtual ~Transport() = default;
 
   virtual void SetMessageHandler(MessageHandler handler) = 0;
   virtual void SetConnectionHandler(ConnectionHandler handler) = 0;
+  /// A transport that does not track SUBACKs never calls it (subscribed() is connected()).
+  virtual void SetSubscribedHandler(SubscribedHandler handler) { (void)handler; }
   /// Remembers a subscription; it is made on every connect and reconnect (clean start: the
   /// broker keeps nothing between connections).
   virtual void Subscribe(const std::string& filter, int qos) = 0;
-  /// Status published (retained) on every connect and reconnect, the counterpart of the last
-  /// will in the options: the broker forgets retained messages when it restarts without
-  /// persistence, so the status is re-published every time.
+  /// Status published (retained) on every connect and reconnect, once the broker answered
+  /// every subscription of the connection (so a peer that sees it can be sure its messages
+  /// reach us), the counterpart of the last will in the options: the broker forgets retained
+  /// messages when it restarts without persistence, so the status is re-published every time.
   virtual void SetOnlineMessage(const Message& message) = 0;
 
   /// Starts connecting and returns at once; retries with backoff until connected or Stop(),
@@ -78,6 +85,8 @@ class Transport {
   /// Waits up to `timeout` for a connection; true if connected.
   virtual bool WaitConnected(std::chrono::milliseconds timeout) = 0;
   virtual bool connected() const = 0;
+  /// Connected, and the broker granted every subscription of this connection. Thread-safe.
+  virtual bool subscribed() const { return connected(); }
 
   /// Publishes without blocking.
   virtual PublishResult Publish(const Message& message) = 0;
