@@ -272,7 +272,8 @@ std::string RenderMetrics(const Server& server, std::int64_t now_us) {
                    "mode): the age gained beyond the fastest recent sample",
                    plant, h.measurement_age);
     f.AddHistogram("aemc_control_step_seconds",
-                   "From a measurement's arrival to its command handed to the broker connection",
+                   "From a measurement's arrival (periodic mode: the tick's start) to its command "
+                   "handed to the broker connection",
                    plant, h.control_step);
     f.AddHistogram("aemc_command_lead_seconds",
                    "Plant time a command is computed to take effect at, less the stamp of the "

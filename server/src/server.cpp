@@ -169,22 +169,21 @@ class Server::Worker {
       const std::int64_t now = SteadyNowUs();
       if (now >= engine_.next_deadline_us()) {
         engine_.Tick(now, &out_);
-        Flush();
+        Flush(now);
       }
     }
   }
 
-  // With mu_ held. `recv_us`: arrival of the message whose commands these are (the control
-  // step time is observed for them), INT64_MIN for a tick.
-  void Flush(std::int64_t recv_us = std::numeric_limits<std::int64_t>::min()) {
+  // With mu_ held. `start_us`: arrival of the message, or start of the tick, whose commands
+  // these are: the control step time is observed from it for each command.
+  void Flush(std::int64_t start_us) {
     for (const Publication& p : out_) {
       // States are for watchers: none while disconnected, and no failure counted for them.
       if (p.kind == Publication::Kind::kState && !transport_->connected()) continue;
       engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
-      if (p.kind == Publication::Kind::kCommand &&
-          recv_us != std::numeric_limits<std::int64_t>::min()) {
+      if (p.kind == Publication::Kind::kCommand) {
         engine_.session(p.plant).histograms().control_step.Observe(
-            static_cast<double>(SteadyNowUs() - recv_us) * 1e-6);
+            static_cast<double>(SteadyNowUs() - start_us) * 1e-6);
       }
     }
     out_.Clear();  // keeps the slots and their strings for the next message

@@ -252,6 +252,32 @@ TEST(ServerMetrics, PageAgreesWithTheCountersTopic) {
   s.Stop();
 }
 
+// Periodic execution: commands come from the timer, each one's control step measured from the
+// tick's start.
+TEST(ServerMetrics, PeriodicCommandsHaveTheirControlStepsToo) {
+  json j = ConfigJson();
+  j["plants"][0]["execution"] = {{"mode", "periodic"}, {"period_s", 0.02}};
+  FakeBroker t;
+  ServerOptions o;
+  o.notify = [](const std::string&) {};
+  Server s(Config(j), t.Factory(), o);
+  ASSERT_TRUE(s.Start());
+  for (int k = 1; k <= 5; ++k) {
+    t.Inject("aemc/v1/plant/p1/meas",
+             MeasPayload(static_cast<std::uint64_t>(k), 1000000 + k * 20000));
+  }
+  std::string page;
+  ASSERT_TRUE(Eventually(
+      [&] {
+        page = RenderMetrics(s, SteadyNowUs());
+        const double sent = Sample(page, "aemc_commands_sent_total{plant=\"p1\"}");
+        return sent >= 3 && Sample(page, "aemc_control_step_seconds_count{plant=\"p1\"}") == sent;
+      },
+      seconds(10)))
+      << page;
+  s.Stop();
+}
+
 TEST(ServerMetrics, HttpServesThePathsAndRefusesABusyPort) {
   FakeBroker t;
   t.set_hold_subacks(true);

@@ -49,7 +49,8 @@ struct PlantHistograms {
   /// the age a sample gained on its way beyond the fastest recent one (the clocks are not
   /// synchronised, so the constant part of the one-way delay is not observable).
   AtomicHistogram measurement_age;
-  /// From a measurement's arrival to its command handed to the transport.
+  /// From a measurement's arrival (periodic mode: the tick's start) to its command handed to
+  /// the transport.
   AtomicHistogram control_step;
   /// Plant time a command was computed to take effect at, less the stamp of the sample it
   /// answers.
