@@ -29,9 +29,11 @@ done
 # The MQTT transport is not part of the package (it stays inside the executables).
 [ ! -e "$libdir/libaemc_mqtt.a" ] || fail "libaemc_mqtt.a installed"
 # The C library exports the C API and nothing else.
-if nm -D --defined-only "$libdir/libaemc_plant_c.so" | awk '$2 ~ /[TDB]/ {print $3}' \
-    | grep -v '^aemc_' | grep -q .; then
-  nm -D --defined-only "$libdir/libaemc_plant_c.so" | grep -v ' aemc_' >&2
+# (Captured, not `| grep -q .`: an early-exiting reader would let pipefail hide a match.)
+extra=$(nm -D --defined-only "$libdir/libaemc_plant_c.so" | awk '$2 ~ /[TDB]/ {print $3}' \
+        | { grep -v '^aemc_' || true; })
+if [ -n "$extra" ]; then
+  echo "$extra" >&2
   fail "libaemc_plant_c.so exports symbols other than aemc_*"
 fi
 # The unit names the installed binary and config.

@@ -20,16 +20,24 @@ deb=$(find "$tmp/out" -maxdepth 1 -name '*.deb')
 depends=$(dpkg-deb -f "$deb" Depends)
 echo "Depends: $depends"
 # Every shared library aemc-server needs comes from a package the .deb depends on.
+# (No pipeline here ends early, as `awk ... exit`, `head -1` or `grep -q` would: with pipefail
+# the writer's SIGPIPE fails the line at random and set -e ends the script without a word.)
+ldcache=$(ldconfig -p)
+depends_list=$(echo "$depends" | tr ',' '\n' | sed 's/^ *//; s/ .*//')
 for so in $(objdump -p "$build/bin/aemc-server" | awk '$1 == "NEEDED" {print $2}'); do
-  path=$(ldconfig -p | awk -v so="$so" '$1 == so {print $NF; exit}')
+  path=$(echo "$ldcache" | awk -v so="$so" '$1 == so && !found {print $NF; found = 1}')
   [ -n "$path" ] || fail "$so not found by ldconfig"
-  pkg=$(dpkg -S "$(readlink -f "$path")" 2>/dev/null | head -1 | cut -d: -f1) \
-    || pkg=$(dpkg -S "$path" | head -1 | cut -d: -f1)
-  echo "$depends" | tr ',' '\n' | sed 's/^ *//' | grep -q "^$pkg\b" \
-    || fail "$so (package $pkg) is not in Depends"
+  owners=$(dpkg -S "$(readlink -f "$path")" 2>/dev/null || dpkg -S "$path" 2>/dev/null || true)
+  pkg=$(echo "$owners" | awk -F: 'NR == 1 {print $1}')
+  [ -n "$pkg" ] || fail "$so ($path) belongs to no package"
+  # The package itself or a name it provides (libspdlog1.10 provides libspdlog1.10-fmt9).
+  names=$(printf '%s\n%s\n' "$pkg" \
+          "$(dpkg-query -W -f='${Provides}' "$pkg" | tr ',' '\n' | sed 's/^ *//; s/ .*//')")
+  echo "$depends_list" | grep -qxF "$names" \
+    || fail "$so (package $pkg, provides: $(echo $names)) is not in Depends"
 done
 # Paho MQTT C++ is linked statically (it is no Debian package); Paho C is Debian's.
-echo "$depends" | grep -q 'libpaho-mqtt1.3' || fail "Depends lacks Debian's Paho C"
+echo "$depends_list" | grep -qx 'libpaho-mqtt1.3' || fail "Depends lacks Debian's Paho C"
 
 dpkg-deb -c "$deb" | awk '{print $NF}' > "$tmp/files"
 for f in ./usr/bin/aemc-server ./usr/lib/systemd/system/aemc-server.service \
