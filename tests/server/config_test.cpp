@@ -62,6 +62,25 @@ TEST(ServerConfig, ShippedPlantAndServerConfigsAgreeOnTheBuffer) {
   }
 }
 
+// The loss-aware gain settings: a gap minimum below T_c is refused naming the field and both
+// values; out of range, the field and the value.
+TEST(ServerConfig, LossAwareGainSettingsAreChecked) {
+  json j = ConfigJson();
+  j["plants"][0]["controller"]["eso"]["gain_interval_max_s"] = 0.04;
+  j["plants"][0]["controller"]["eso"]["gain_gap_min_s"] = 0.1;
+  EXPECT_EQ(ErrorOf(j), "(accepted)");
+  j["plants"][0]["controller"]["eso"]["gain_gap_min_s"] = 0.02;
+  EXPECT_NE(ErrorOf(j).find("eso.gain_gap_min_s = 0.02: must be 0 or >= "
+                            "eso.gain_interval_max_s = 0.04"),
+            std::string::npos)
+      << ErrorOf(j);
+  j["plants"][0]["controller"]["eso"]["gain_gap_min_s"] = -1;
+  EXPECT_NE(ErrorOf(j).find("plants[0].controller.eso.gain_gap_min_s: must be in [0, 3600] "
+                            "(got -1)"),
+            std::string::npos)
+      << ErrorOf(j);
+}
+
 // Issue 10 item 4: the design certificate refuses a controller whose frozen-interval closed
 // loop is unstable somewhere in [min_interval_s, max_interval_s], naming the field, the
 // interval and the radius; allow_uncertified runs it with a warning. The paper's Euler rotary
