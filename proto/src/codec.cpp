@@ -518,7 +518,7 @@ Err target_body(const json& root, Target& t) {
 Err state_body(const json& root, State& s) {
   if (auto e = check_keys(root, "",
                           {"v", "t_us", "plant_t_us", "x_hat", "d_hat", "T_s", "eig_obs", "eig_ctl",
-                           "delay_s", "counters"})) {
+                           "delay_s", "counters", "r_ref"})) {
     return e;
   }
   if (auto e = required(root, "", "t_us", read_int, kI64Min, kI64Max, s.t_us)) return e;
@@ -547,6 +547,11 @@ Err state_body(const json& root, State& s) {
     std::uint64_t n = 0;
     if (auto e = read_uint(item.value(), member("counters", item.key()), kU64Max, n)) return e;
     s.counters.emplace(item.key(), n);
+  }
+  if (const json* r = find(root, "r_ref")) {
+    std::vector<double> r_ref;
+    if (auto e = read_vector(*r, "r_ref", std::size_t{1}, kSizeMax, r_ref)) return e;
+    s.r_ref = std::move(r_ref);
   }
   return std::nullopt;
 }
@@ -685,6 +690,7 @@ std::string encode(const State& s) {
             {"eig_ctl", eigen_json(s.eig_ctl)},
             {"delay_s", s.delay_s ? json(*s.delay_s) : json(nullptr)},
             {"counters", std::move(counters)}};
+  if (s.r_ref) j["r_ref"] = *s.r_ref;
   return dump(j);
 }
 

@@ -29,7 +29,7 @@ bool operator==(const Target& a, const Target& b) {
 bool operator==(const State& a, const State& b) {
   return a.t_us == b.t_us && a.plant_t_us == b.plant_t_us && a.x_hat == b.x_hat &&
          a.d_hat == b.d_hat && a.T_s == b.T_s && a.eig_obs == b.eig_obs && a.eig_ctl == b.eig_ctl &&
-         a.delay_s == b.delay_s && a.counters == b.counters;
+         a.delay_s == b.delay_s && a.counters == b.counters && a.r_ref == b.r_ref;
 }
 
 bool operator==(const Status& a, const Status& b) {

@@ -183,6 +183,28 @@ TEST(ProtoCodecRoundTrip, State) {
   ASSERT_TRUE(again.ok()) << to_string(again.error());
   EXPECT_EQ(again.value().delay_s, std::optional<double>(0.83));
   EXPECT_EQ(again.value(), learned);
+  EXPECT_FALSE(again.value().r_ref.has_value());  // absent on the wire: absent decoded
+}
+
+TEST(ProtoCodecRoundTrip, StateWithReference) {
+  const auto r = decode_state(R"({"v":1,"t_us":100,"plant_t_us":90,"x_hat":[1,2],"d_hat":[],
+      "T_s":0.04,"eig_obs":[],"eig_ctl":[],"delay_s":null,"counters":{},"r_ref":[2.5]})");
+  ASSERT_TRUE(r.ok()) << to_string(r.error());
+  EXPECT_EQ(r.value().r_ref, std::optional<std::vector<double>>(std::vector<double>{2.5}));
+  const std::string canonical =
+      R"({"T_s":0.04,"counters":{},"d_hat":[],"delay_s":null,"eig_ctl":[],"eig_obs":[],)"
+      R"("plant_t_us":90,"r_ref":[2.5],"t_us":100,"v":1,"x_hat":[1.0,2.0]})";
+  EXPECT_EQ(encode(r.value()), canonical);
+
+  State two = r.value();
+  two.r_ref = std::vector<double>{-0.125, 3.0};
+  const auto again = decode_state(encode(two));
+  ASSERT_TRUE(again.ok()) << to_string(again.error());
+  EXPECT_EQ(again.value(), two);
+  State none = two;
+  none.r_ref.reset();
+  EXPECT_NE(none, two);  // the field takes part in equality
+  EXPECT_EQ(encode(none).find("r_ref"), std::string::npos);
 }
 
 TEST(ProtoCodecRoundTrip, Status) {
@@ -380,6 +402,20 @@ std::vector<BadCase> bad_cases() {
        R"({"v":1,"t_us":0,"plant_t_us":0,"x_hat":[1],"d_hat":[],"T_s":0,"eig_obs":[],)"
        R"("eig_ctl":[],"delay_s":false,"counters":{}})",
        Reject::kWrongType, "delay_s"},
+      {"r_ref_string", Kind::kState, kStateHead + R"("eig_obs":[],"counters":{},"r_ref":[1,"2"]})",
+       Reject::kWrongType, "r_ref[1]"},
+      {"r_ref_null_element", Kind::kState,
+       kStateHead + R"("eig_obs":[],"counters":{},"r_ref":[null]})", Reject::kWrongType,
+       "r_ref[0]"},
+      {"r_ref_scalar", Kind::kState, kStateHead + R"("eig_obs":[],"counters":{},"r_ref":1.5})",
+       Reject::kWrongType, "r_ref"},
+      {"r_ref_null", Kind::kState, kStateHead + R"("eig_obs":[],"counters":{},"r_ref":null})",
+       Reject::kWrongType, "r_ref"},
+      {"r_ref_overflow", Kind::kState,
+       kStateHead + R"("eig_obs":[],"counters":{},"r_ref":[-1e999]})", Reject::kNonFinite,
+       "r_ref[0]"},
+      {"r_ref_empty", Kind::kState, kStateHead + R"("eig_obs":[],"counters":{},"r_ref":[]})",
+       Reject::kWrongSize, "r_ref"},
       {"counter_float", Kind::kState, kStateHead + R"("eig_obs":[],"counters":{"received":1.0}})",
        Reject::kWrongType, "counters.received"},
       {"version_text_number", Kind::kStatus, R"({"v":1,"state":"online","version":1})",

@@ -310,6 +310,17 @@ void hand_written(Writer& w) {
            R"({"v":1,"t_us":0,"plant_t_us":0,"x_hat":[1],)"
            R"("d_hat":[],"T_s":0,"eig_obs":[[1]],"eig_ctl":[],)"
            R"("delay_s":null,"counters":{}})");
+  const std::string state_head =
+      R"({"v":1,"t_us":0,"plant_t_us":0,"x_hat":[1],"d_hat":[],"T_s":0,"eig_obs":[],)"
+      R"("eig_ctl":[],"delay_s":null,"counters":{})";
+  w.expect("state", true, "r_ref_absent", state_head + "}");
+  w.expect("state", true, "r_ref_one", state_head + R"(,"r_ref":[-2.5]})");
+  w.expect("state", true, "r_ref_two", state_head + R"(,"r_ref":[0,1e300]})");
+  w.expect("state", false, "r_ref_empty", state_head + R"(,"r_ref":[]})");
+  w.expect("state", false, "r_ref_null", state_head + R"(,"r_ref":null})");
+  w.expect("state", false, "r_ref_scalar", state_head + R"(,"r_ref":1})");
+  w.expect("state", false, "r_ref_string", state_head + R"(,"r_ref":["1"]})");
+  w.expect("state", false, "r_ref_overflow", state_head + R"(,"r_ref":[1e999]})");
 }
 
 }  // namespace
@@ -336,7 +347,7 @@ int main(int argc, char** argv) {
       {"target", R"({"v":1,"r":-2,"mode":"velocity","limits":{"v_max":1,"a_max":2.5}})"},
       {"state", R"({"v":1,"t_us":5,"plant_t_us":4,"x_hat":[1,2],"d_hat":[0.1],"T_s":0.04,)"
                 R"("eig_obs":[[0.9,0.1]],"eig_ctl":[[0.5,0]],"delay_s":0.83,)"
-                R"("counters":{"received":3}})"},
+                R"("counters":{"received":3},"r_ref":[1.5]})"},
       {"state", R"({"v":1,"t_us":-5,"plant_t_us":0,"x_hat":[1],"d_hat":[],"T_s":0,)"
                 R"("eig_obs":[],"eig_ctl":[],"delay_s":null,"counters":{}})"},
       {"status", R"({"v":1,"state":"offline"})"},

@@ -76,6 +76,9 @@ struct State {
   std::vector<std::complex<double>> eig_ctl;  ///< Current discrete control eigenvalues.
   std::optional<double> delay_s;  ///< Learned sample-to-apply delay [s]; null until learned.
   std::map<std::string, std::uint64_t> counters;  ///< Counter name -> count.
+  /// Reference output(s) at plant_t_us (what the controller tracks there), non-empty; absent
+  /// (omitted on the wire) until the controller has a reference.
+  std::optional<std::vector<double>> r_ref;
 };
 
 /// Availability, plant or server -> anyone, topics {prefix}/plant/{id}/status and
