@@ -286,10 +286,9 @@ PlantGauges PlantSession::Gauges(std::int64_t now_us) const {
   g.delay_learned = d.learned();
   if (g.delay_learned) g.loop_delay_s = d.loop_delay_s();
   const control::ControllerUnit& unit = loop_.unit();
-  g.estimate_known = unit.initialized();
-  if (g.estimate_known) {
-    g.estimate_error = unit.estimate()(0) - unit.reference().At(unit.last_stamp_us()).p;
-  }
+  const std::optional<double> ref = ReferenceAtNewest();
+  g.estimate_known = ref.has_value();
+  if (ref) g.estimate_error = unit.estimate()(0) - *ref;
   const bool fresh = counters_.Get(Counter::kProcessed) > 0 &&
                      now_us - loop_.newest_recv_us() <= config_.command.valid_us;
   if (!fresh) {
@@ -302,6 +301,12 @@ PlantGauges PlantSession::Gauges(std::int64_t now_us) const {
     g.fallback = FallbackState::kScheduled;
   }
   return g;
+}
+
+std::optional<double> PlantSession::ReferenceAtNewest() const {
+  const control::ControllerUnit& unit = loop_.unit();
+  if (!unit.initialized()) return std::nullopt;
+  return unit.reference().At(unit.last_stamp_us()).p;
 }
 
 proto::State PlantSession::MakeState(std::int64_t now_us) const {
@@ -318,6 +323,7 @@ proto::State PlantSession::MakeState(std::int64_t now_us) const {
   s.eig_obs.assign(eo.data(), eo.data() + eo.size());
   s.eig_ctl.assign(ec.data(), ec.data() + ec.size());
   if (loop_.delay().learned()) s.delay_s = loop_.delay().loop_delay_s();
+  if (const std::optional<double> ref = ReferenceAtNewest()) s.r_ref = std::vector<double>{*ref};
   counters_.ForEach([&](const char* name, std::uint64_t v) { s.counters[name] = v; });
   unit.counters().ForEach(
       [&](const char* name, std::uint64_t v) { s.counters[std::string("ctl_") + name] = v; });

@@ -832,6 +832,81 @@ TEST(ServerSession, StateCarriesEstimateEigenvaluesAndCounters) {
   EXPECT_EQ(s.counters.at("commands_sent"), 40u);
   EXPECT_EQ(s.counters.at("ctl_accepted"), 40u);
   EXPECT_EQ(s.plant_t_us, loop.session().unit().last_stamp_us());
+  // The reference at the estimate's stamp: held at the first estimate (y = 0) without a target.
+  ASSERT_TRUE(s.r_ref.has_value());
+  EXPECT_EQ(s.r_ref->size(), 1u);
+}
+
+// Position of a bang-coast-bang profile from rest over a distance d >= v_max^2 / a_max (so it
+// reaches v_max), tau s after it starts: accelerate at a_max for v_max / a_max, coast at v_max,
+// brake at a_max, then hold at d. Written from the limits, not from the generator's code.
+double TrapezoidProfile(double d, double v_max, double a_max, double tau) {
+  const double ta = v_max / a_max;
+  const double d_acc = 0.5 * a_max * ta * ta;
+  const double total = 2.0 * ta + (d - 2.0 * d_acc) / v_max;
+  if (tau <= 0.0) return 0.0;
+  if (tau < ta) return 0.5 * a_max * tau * tau;
+  if (tau < total - ta) return d_acc + v_max * (tau - ta);
+  if (tau < total) return d - 0.5 * a_max * (total - tau) * (total - tau);
+  return d;
+}
+
+TEST(ServerSession, StateReferenceFollowsTheProfileAfterATarget) {
+  nlohmann::json j = ConfigJson();
+  j["state_rate_hz"] = 25;
+  Loop loop(Config(j));
+  // No measurement yet: no reference.
+  EXPECT_FALSE(loop.session().MakeState(1).r_ref.has_value());
+  for (int k = 0; k < 30; ++k) loop.Step();
+  const proto::State held = loop.session().MakeState(2);
+  ASSERT_TRUE(held.r_ref.has_value());
+  const double r0 = held.r_ref->at(0);
+  EXPECT_NEAR(r0, 0.0, 1e-9);  // the reference starts at the first estimate of y = 0
+  // The target arrives when the newest sample does, so it starts at that sample's stamp.
+  const LoopSim::Sample at = loop.sim.Next();
+  loop.Deliver(at);
+  const double step = 2.0;
+  proto::Target t;
+  t.r = r0 + step;
+  loop.Inject(kTargetTopic, proto::encode(t), at.recv_us);
+  ASSERT_EQ(loop.session().counters().Get(Counter::kTargetsApplied), 1u);
+  // PlantJson reference: v_max 0.5 m/s, a_max 0.2 m/s^2; 2 m >= 0.5^2 / 0.2 = 1.25 m, so the
+  // profile coasts: 2.5 s accelerating, 1.5 s at 0.5 m/s, 2.5 s braking: 6.5 s.
+  const double v_max = 0.5, a_max = 0.2, ramp_s = 2 * v_max / a_max + (step - 1.25) / v_max;
+  int between = 0, at_target = 0;
+  double previous = r0;
+  for (int k = 0; k < 200; ++k) {  // 8 s at 25 Hz
+    const LoopSim::Sample smp = loop.sim.Next();
+    loop.Deliver(smp);
+    Outbox out;
+    loop.engine->Tick(smp.recv_us, &out);
+    ASSERT_EQ(out.size(), 1u);
+    loop.Take(out);
+    auto st = proto::decode_state(out[0].message.payload, proto::Limits{});
+    ASSERT_TRUE(st.ok()) << proto::to_string(st.error());
+    const proto::State& s = st.value();
+    ASSERT_EQ(s.plant_t_us, smp.t_us);
+    ASSERT_TRUE(s.r_ref.has_value());
+    ASSERT_EQ(s.r_ref->size(), 1u);
+    const double r = s.r_ref->at(0);
+    const double tau = static_cast<double>(smp.t_us - at.t_us) * 1e-6;
+    SCOPED_TRACE(tau);
+    EXPECT_NEAR(r - r0, TrapezoidProfile(step, v_max, a_max, tau), 1e-9);
+    EXPECT_GE(r, previous);  // a step up from rest never moves the reference back
+    previous = r;
+    if (tau < ramp_s) {
+      EXPECT_GT(r, r0);
+      EXPECT_LT(r, t.r);
+      ++between;
+    } else {
+      EXPECT_EQ(r, t.r);  // held exactly at the target
+      ++at_target;
+    }
+    // The estimate-error gauge is the same reference at the same stamp.
+    EXPECT_DOUBLE_EQ(loop.session().Gauges(smp.recv_us).estimate_error, s.x_hat[0] - r);
+  }
+  EXPECT_GE(between, 150);  // 6.5 s of 8 s at 25 Hz: 162 samples
+  EXPECT_GE(at_target, 30);
 }
 
 TEST(ServerSession, PlantRestartIsDetectedAndServed) {

@@ -93,6 +93,10 @@ class PlantSession {
 
   /// The state message at now_us (what Tick publishes).
   proto::State MakeState(std::int64_t now_us) const;
+  /// The reference position the controller tracks at the newest stamp (unit().last_stamp_us());
+  /// nullopt until the controller is initialised (its reference starts at the first estimate).
+  /// The state's r_ref and the estimate-error gauge.
+  std::optional<double> ReferenceAtNewest() const;
 
   const PlantConfig& config() const { return config_; }
   const std::string& id() const { return config_.id; }
