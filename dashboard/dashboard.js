@@ -3,14 +3,18 @@
 //
 //   {prefix}/plant/+/meas       position: y[0] at arrival; T_i from consecutive received stamps
 //   {prefix}/plant/+/cmd        the command u[0] at arrival
-//   {prefix}/plant/+/state      estimate x_hat[0], T_s (the server's latest T_i), delay_s, counters
-//   {prefix}/plant/+/target     the reference r (retained), also what the form publishes
+//   {prefix}/plant/+/state      estimate x_hat[0] and reference r_ref[0] (both at plant_t_us),
+//                               T_s (the server's latest T_i), delay_s, counters
+//   {prefix}/plant/+/target     the operator's target r (retained), also what the form publishes
 //   {prefix}/plant/+/status     the plant's availability (retained, last will)
 //   {prefix}/server/+/status    the server's availability, version and plants (retained)
 //   {prefix}/server/+/counters  the server-wide counters (aemc-server's extension)
 //
-// Charts are on the browser's arrival time. Nothing here is loaded from outside the page's own
-// origin: mqtt.js and uPlot come from node_modules (scripts/setup, npm, pinned versions).
+// Charts are on the browser's arrival time. The state's estimate and reference share one stamp
+// (plant_t_us), so they go on the same row at the state's arrival; the target is a step from
+// its arrival, the reference the profile the controller tracks towards it. Nothing here is
+// loaded from outside the page's own origin: mqtt.js and uPlot come from node_modules
+// (scripts/setup, npm, pinned versions).
 /* global mqtt, uPlot */
 "use strict";
 
@@ -52,7 +56,7 @@ function nowS() {
 // ---------------------------------------------------------------------------------------------
 // A chart whose series arrive at different instants: one shared x, a row per arrival, null in
 // the series that did not arrive then (uPlot joins the gaps with spanGaps). "step" series carry
-// their last value on every row (the reference).
+// their last value on every row (the target).
 
 class LiveChart {
   constructor(parent, title, unit, series) {
@@ -127,9 +131,10 @@ class Plant {
     this.states = 0;
     this.cmds = 0;
     this.lastStamp = null;
-    this.last = { position: null, estimate: null, target: null, mode: null, u: null, Ti_ms: null,
-                  Ts_ms: null, delay_s: null, status: null, stateAt: null };
-    this.series = { position: [], estimate: [] }; // [t, value], for the test and the readouts
+    this.last = { position: null, estimate: null, reference: null, target: null, mode: null,
+                  u: null, Ti_ms: null, Ts_ms: null, delay_s: null, status: null, stateAt: null };
+    // [t, value] (reference: [t, value, plant_t_us]), for the test and the readouts
+    this.series = { position: [], estimate: [], reference: [] };
     const card = el("div", { class: "plant", id: `plant-${id}` });
     this.badge = el("span", { class: "badge unknown" }, "status: unknown");
     this.age = el("span", { class: "muted" });
@@ -137,7 +142,8 @@ class Plant {
     this.readouts = el("div", { class: "readouts" });
     this.cells = {};
     const cells = [
-      ["position", "position y"], ["estimate", "estimate x̂"], ["target", "reference r"],
+      ["position", "position y"], ["estimate", "estimate x̂"], ["reference", "reference r_ref"],
+      ["target", "target r"],
       ["u", "command u"], ["Ti_ms", "T_i [ms]"], ["delay", "learned delay [s]"],
       ["received", "received"], ["processed", "processed"], ["commands_sent", "commands sent"],
       ["rejected", "rejected"], ["duplicates", "duplicates"], ["meas", "meas seen here"],
@@ -153,7 +159,8 @@ class Plant {
     this.pos = new LiveChart(charts, "position, estimate and reference", "output", [
       { label: "position y (meas)", color: "#9aa7b4", points: true },
       { label: "estimate x̂ (state)", color: "#d62728", width: 2 },
-      { label: "reference r (target)", color: "#ff7f0e", step: true, width: 2 },
+      { label: "reference r_ref (state)", color: "#ff7f0e", width: 2 },
+      { label: "target r (target)", color: "#7f7f7f", step: true, width: 1 },
     ]);
     this.cmd = new LiveChart(charts, "command", "u", [{ label: "u[0] (cmd)", color: "#1f77b4" }]);
     this.ti = new LiveChart(charts, "sampling interval T_i", "ms", [
@@ -201,11 +208,21 @@ class Plant {
 
   onState(s, t) {
     if (!Array.isArray(s.x_hat) || typeof s.x_hat[0] !== "number") return false;
+    // r_ref is optional (absent until the controller has a reference); a present but malformed
+    // one makes the state unusable, as the codec rejects it (docs/protocol.md).
+    const hasRef = s.r_ref !== undefined;
+    if (hasRef && (!Array.isArray(s.r_ref) || !Number.isFinite(s.r_ref[0]))) return false;
     this.states += 1;
     this.last.stateAt = t;
     this.last.estimate = s.x_hat[0];
     this.series.estimate.push([t, s.x_hat[0]]);
-    this.pos.add(t, { 1: s.x_hat[0] });
+    const row = { 1: s.x_hat[0] };
+    if (hasRef) {
+      row[2] = s.r_ref[0];
+      this.last.reference = s.r_ref[0];
+      this.series.reference.push([t, s.r_ref[0], s.plant_t_us]);
+    }
+    this.pos.add(t, row);
     if (typeof s.T_s === "number") {
       this.last.Ts_ms = 1000 * s.T_s;
       this.ti.add(t, { 1: this.last.Ts_ms });
@@ -219,13 +236,13 @@ class Plant {
   onTarget(tg, t) {
     if (tg === null) {
       this.last.target = null;
-      this.pos.current[2] = null;
+      this.pos.current[3] = null;
       return true;
     }
     if (typeof tg.r !== "number") return false;
     this.last.target = tg.r;
     this.last.mode = tg.mode || "position";
-    this.pos.add(t, { 2: tg.r });
+    this.pos.add(t, { 3: tg.r });
     return true;
   }
 
@@ -241,6 +258,7 @@ class Plant {
     const set = (k, v) => { this.cells[k].textContent = v; };
     set("position", fmt(this.last.position, 3));
     set("estimate", fmt(this.last.estimate, 3));
+    set("reference", fmt(this.last.reference, 3));
     set("target", this.last.target === null ? "–" :
       `${fmt(this.last.target, 3)}${this.last.mode === "velocity" ? " (velocity)" : ""}`);
     set("u", fmt(this.last.u, 2));
@@ -266,7 +284,7 @@ class Plant {
     }
     const before = now - dash.windowS;
     for (const ch of [this.pos, this.cmd, this.ti, this.delay]) ch.redraw(before);
-    for (const k of ["position", "estimate"]) {
+    for (const k of ["position", "estimate", "reference"]) {
       const a = this.series[k];
       let n = 0;
       while (n < a.length && a[n][0] < before) ++n;

@@ -3,7 +3,8 @@
 // prints one "ok"/"FAIL" line per check and, last, one line "RESULT {json}" for the harness.
 //
 //   node browser.js --url URL --plant ID --target R --user U --password P --bound S
-//                   --tolerance M --screenshot FILE [--chromium /usr/bin/chromium]
+//                   --tolerance M --v-max V --ramp-s S --screenshot FILE
+//                   [--chromium /usr/bin/chromium]
 "use strict";
 const fs = require("fs");
 const path = require("path");
@@ -16,7 +17,8 @@ function args() {
     if (!argv[i].startsWith("--") || i + 1 >= argv.length) throw new Error(`bad argument ${argv[i]}`);
     a[argv[i].slice(2)] = argv[i + 1];
   }
-  for (const k of ["url", "plant", "target", "user", "password", "bound", "tolerance", "screenshot"]) {
+  for (const k of ["url", "plant", "target", "user", "password", "bound", "tolerance", "v-max",
+                   "ramp-s", "screenshot"]) {
     if (a[k] === undefined) throw new Error(`missing --${k}`);
   }
   return a;
@@ -49,7 +51,9 @@ function snapshot(page, id) {
       posRows: p.pos.data[0].length, cmdRows: p.cmd.data[0].length, tiRows: p.ti.data[0].length,
       delayRows: p.delay.data[0].length,
       last: p.last, position: p.series.position.slice(-50), estimate: p.series.estimate.slice(-10),
-      cells: { position: cell("position"), estimate: cell("estimate"), target: cell("target"),
+      references: p.series.reference.length,
+      cells: { position: cell("position"), estimate: cell("estimate"), reference: cell("reference"),
+               target: cell("target"),
                u: cell("u"), Ti_ms: cell("Ti_ms"), delay: cell("delay"), received: cell("received"),
                meas: cell("meas") },
       counters: p.counters || {},
@@ -112,6 +116,9 @@ async function main() {
     // 1.5 s at 25 Hz is 37 samples less what the 20 % loss drops; 5 states at 5 Hz.
     check(s2.meas - s1.meas >= 15, `measurements keep arriving: ${s1.meas} -> ${s2.meas} in 1.5 s`);
     check(s2.states - s1.states >= 3, `states keep arriving: ${s1.states} -> ${s2.states} in 1.5 s`);
+    check(s2.references - s1.references >= 3 && Number.isFinite(Number(s2.cells.reference)),
+          `reference points (state r_ref) keep arriving: ${s1.references} -> ${s2.references} ` +
+          `in 1.5 s, shown ${s2.cells.reference}`);
     check(s2.cmds > s1.cmds, `commands keep arriving: ${s1.cmds} -> ${s2.cmds}`);
     check(s2.posRows > s1.posRows && s2.cmdRows > s1.cmdRows && s2.tiRows > s1.tiRows,
           `chart rows grow (position ${s1.posRows} -> ${s2.posRows}, command ${s1.cmdRows} -> ` +
@@ -133,7 +140,7 @@ async function main() {
       ([sid, s]) => ({ sid, state: s.status && s.status.state, plants: s.status && s.status.plants })));
     check(srv.some((s) => s.state === "online" && (s.plants || []).includes(id)),
           `server status shown online serving ${id}: ${JSON.stringify(srv)}`);
-    check(s3.last.target === 0, `reference before the step: ${s3.cells.target}`);
+    check(s3.last.target === 0, `target before the step: ${s3.cells.target}`);
 
     // Bad input: payloads that are not v1 JSON, or v1 with the wrong types, are skipped and
     // counted (published here on the page's own connection, to topics only the page reads), and
@@ -142,13 +149,14 @@ async function main() {
     await page.evaluate((id) => {
       const c = window.aemcDashboard.client;
       const t = `${window.aemcDashboard.prefix}/plant/${id}/state`;
-      for (const bad of ["{not json", '{"v":2,"x_hat":[1]}', '{"v":1,"x_hat":"a"}', "[1,2]"]) {
+      for (const bad of ["{not json", '{"v":2,"x_hat":[1]}', '{"v":1,"x_hat":"a"}', "[1,2]",
+                         '{"v":1,"x_hat":[1],"r_ref":["a"]}']) {
         c.publish(t, bad, { qos: 1 });
       }
       c.publish(`${window.aemcDashboard.prefix}/server/aemc1/counters`, "null", { qos: 1 });
     }, id);
-    check(await waitFor(page, (n) => window.aemcDashboard.ignored >= n + 5, ignored0, 5000),
-          "5 malformed payloads skipped and counted as ignored");
+    check(await waitFor(page, (n) => window.aemcDashboard.ignored >= n + 6, ignored0, 5000),
+          "6 malformed payloads skipped and counted as ignored");
     const s3b = await snapshot(page, id);
     check(Number.isFinite(Number(s3b.cells.estimate)), `estimate still shown: ${s3b.cells.estimate}`);
     for (const badR of ["abc", "1e999", ""]) {
@@ -170,12 +178,17 @@ async function main() {
           `anonymous publish refused by the ACL and shown: "${anon.text}"`);
     await page.waitForTimeout(500);
     const s4 = await snapshot(page, id);
-    check(s4.last.target === 0, `refused targets left the reference at 0 (${s4.cells.target})`);
+    check(s4.last.target === 0, `refused targets left the target at 0 (${s4.cells.target})`);
+    // The reference holds at the target 0 before the step (it started at the first estimate and
+    // ramped there), so the step starts from rest and the profile only rises.
+    check(await waitFor(page, (id) => window.aemcDashboard.plants.get(id).last.reference === 0,
+                        id, 15000), "reference held at the target 0 before the step");
+    const refFrom = await page.evaluate(() => Date.now() / 1000); // rows are trimmed by age
     const good = await submitTarget(page, target, a.user, a.password);
     result.target_published_ms = Date.now();
     check(good.result && good.result.ok && good.cls === "ok", `operator's target acknowledged: "${good.text}"`);
     check(await waitFor(page, (x) => window.aemcDashboard.plants.get(x.id).last.target === x.r,
-                        { id, r: target }, 5000), `reference on the page follows: r = ${target}`);
+                        { id, r: target }, 5000), `target on the page follows: r = ${target}`);
     // Reached: the median of the last 25 position measurements (1 s at 25 Hz; the sensor noise
     // is averaged out) and the estimate both within the tolerance of the target.
     const reached = await waitFor(page, (x) => {
@@ -186,6 +199,28 @@ async function main() {
       return Math.abs(med - x.r) < x.tol && Math.abs(p.last.estimate - x.r) < x.tol;
     }, { id, r: target, tol }, bound * 1000);
     result.reached_after_s = reached ? (Date.now() - result.target_published_ms) / 1000 : null;
+    // The reference profile: from 0 it rises to the target at no more than v_max (on the plant
+    // clock of its stamps), strictly between for samples during the ramp, then exactly there.
+    check(await waitFor(page, (x) => window.aemcDashboard.plants.get(x.id).last.reference === x.r,
+                        { id, r: target }, 1000 * Number(a["ramp-s"]) + 5000),
+          `reference reached the target r = ${target}`);
+    const ref = await page.evaluate((x) => window.aemcDashboard.plants.get(x.id).series.reference
+      .filter((q) => q[0] >= x.from), { id, from: refFrom });
+    const margin = 0.02 * target;
+    const ramp = ref.filter((q) => q[1] > margin && q[1] < target - margin);
+    // The ramp lasts ramp-s; states at 5 Hz give 5 per second of it, lost ones aside.
+    check(ramp.length >= Math.floor(2 * Number(a["ramp-s"])),
+          `reference ramps: ${ramp.length} samples strictly between 0 and ${target} ` +
+          `(${ramp.slice(0, 4).map((q) => q[1].toFixed(2)).join(", ")}, ...)`);
+    let worst = 0, monotone = true;
+    for (let i = 1; i < ref.length; ++i) {
+      const dt = (ref[i][2] - ref[i - 1][2]) * 1e-6;
+      if (ref[i][1] < ref[i - 1][1]) monotone = false;
+      if (dt > 0) worst = Math.max(worst, (ref[i][1] - ref[i - 1][1]) / dt);
+    }
+    const vmax = Number(a["v-max"]);
+    check(monotone && worst <= vmax * (1 + 1e-9),
+          `reference rises monotonically at most v_max = ${vmax}: steepest ${worst.toFixed(3)} /s`);
     const s5 = await snapshot(page, id);
     const med = median(s5.position.slice(-25).map((q) => q[1]));
     check(reached, `the page's position trace reached r = ${target} within ${tol} in ` +

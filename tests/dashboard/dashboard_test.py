@@ -22,7 +22,10 @@ the first time. Table II's sensor noise (std about 1.5 m on y) makes the loop wa
 +-1.4 m around a constant target in a run like this one (the plant's noise-free position in its
 trace), so 1 m is a band the plant enters on its way up and not one a plant left at 0 can be
 in. The page has only the noisy measurement: it takes the median of its last 25 samples (1 s)
-together with the estimate. After that the plant trace must stay within 5 m of the target to
+together with the estimate. The reference the server tracks (state r_ref) is checked on the
+page: it rises from 0 to the target, strictly between for samples during the 6 s ramp (5 Hz
+states: at least 2 per second of it), at most v_max per second of plant time, then exactly at
+the target (the limits read from config/server.json). After that the plant trace must stay within 5 m of the target to
 the end (the e2e stability limit; the disturbance step of plant-cil.json, 20 N at plant time
 30 s, may fall inside the run).
 """
@@ -58,6 +61,17 @@ topic readwrite aemc/v1/#
 """
 
 
+def reference_limits():
+    """v_max, a_max of PLANT's reference in config/server.json and the profile's duration for
+    the step 0 -> TARGET_M (bang-coast-bang: d / v_max + v_max / a_max when it reaches v_max)."""
+    with open(os.path.join(ROOT, "config", "server.json")) as f:
+        cfg = json.load(f)
+    ref = next(p for p in cfg["plants"] if p["id"] == PLANT)["controller"]["reference"]
+    v, a = float(ref["v_max"]), float(ref["a_max"])
+    ramp = TARGET_M / v + v / a if TARGET_M >= v * v / a else 2.0 * (TARGET_M / a) ** 0.5
+    return v, ramp
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,6 +88,7 @@ def main():
         if not path or not os.path.exists(path):
             print(f"dashboard test: {what} not found ({path}); scripts/setup installs it")
             return 1
+    v_max, ramp_s = reference_limits()
     password = "op-" + os.urandom(6).hex()
     broker = loop.Broker(a.out, users={OPERATOR: password}, acl=ACL, websockets=True,
                          anonymous=True).start()
@@ -107,6 +122,7 @@ def main():
                                 "--url", url, "--plant", PLANT, "--target", str(TARGET_M),
                                 "--user", OPERATOR, "--password", password,
                                 "--bound", str(BOUND_S), "--tolerance", str(TOLERANCE_M),
+                                "--v-max", str(v_max), "--ramp-s", str(ramp_s),
                                 "--screenshot", shot, "--chromium", a.chromium],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                start_new_session=True)
