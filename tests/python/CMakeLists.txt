@@ -1,0 +1,25 @@
+# python/aemc_plant, the pure-Python plant (Debian's /usr/bin/python3 with python3-paho-mqtt).
+# Unit: the command buffer, station and pacer on scripted streams (no broker).
+add_test(NAME python_plant_unit
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/buffer_test.py -v)
+set_tests_properties(python_plant_unit PROPERTIES LABELS unit TIMEOUT 60)
+
+# Unit: the Python decoder against the C++ codec's verdicts on the shared schema examples
+# (the generator of tests/proto, run by the test itself).
+if(TARGET proto_schema_examples)
+  add_test(NAME python_plant_codec_agreement
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/codec_agreement.py
+            --examples-exe $<TARGET_FILE:proto_schema_examples>
+            --work ${CMAKE_CURRENT_BINARY_DIR}/codec_examples)
+  set_tests_properties(python_plant_codec_agreement PROPERTIES LABELS unit TIMEOUT 120)
+endif()
+
+# Integration: mosquitto + aemc-server + examples/python_plant.py, a 25 s closed loop; the
+# tracking bound comes from aemc-sim. Real time, so it runs alone.
+if(TARGET aemc-server AND TARGET aemc-sim)
+  add_test(NAME python_plant_closed_loop
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/closed_loop.py
+            --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/closed_loop)
+  set_tests_properties(python_plant_closed_loop PROPERTIES LABELS integration TIMEOUT 90
+                       RUN_SERIAL ON)
+endif()
