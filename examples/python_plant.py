@@ -35,7 +35,10 @@ class MassSim:
         self.m = mass_kg
         self.sigma_a = math.sqrt(actuator_noise_power / self.NOISE_STEP_S)
         self.sigma_s = math.sqrt(sensor_noise_power / period_s)
-        self.rng = random.Random(seed)
+        # Two streams, so that each realisation depends only on the seed and not on how the
+        # reads and writes interleave in real time.
+        self.rng_actuator = random.Random(2 * seed)
+        self.rng_sensor = random.Random(2 * seed + 1)
         self.x = 0.0
         self.v = 0.0
         self.u = 0.0
@@ -47,7 +50,8 @@ class MassSim:
     def _advance(self, t):
         while self.t < t:
             if self.t >= self.noise_until:
-                self.noise = self.sigma_a * self.rng.gauss(0.0, 1.0) if self.sigma_a else 0.0
+                self.noise = (self.sigma_a * self.rng_actuator.gauss(0.0, 1.0)
+                              if self.sigma_a else 0.0)
                 self.noise_until += self.NOISE_STEP_S * max(
                     1, math.floor((self.t - self.noise_until) / self.NOISE_STEP_S) + 1)
             h = min(t, self.noise_until) - self.t
@@ -60,7 +64,7 @@ class MassSim:
     def read_sensors(self):
         t = time.monotonic()
         self._advance(t)
-        y = self.x + (self.sigma_s * self.rng.gauss(0.0, 1.0) if self.sigma_s else 0.0)
+        y = self.x + (self.sigma_s * self.rng_sensor.gauss(0.0, 1.0) if self.sigma_s else 0.0)
         self.trace.append((t, self.x, y, self.u))
         return [y]
 

@@ -18,7 +18,6 @@ from urllib.parse import urlparse
 import paho.mqtt.client as mqtt
 
 from . import codec
-from .buffer import NEVER
 from .station import PlantClock, Pacer, Station, StationConfig
 
 __version__ = "0.1.0"
@@ -261,6 +260,9 @@ class Plant:
         nxt = min(pacer.next_us, self.station.next_event_us())
         if self._outbox:
             nxt = min(nxt, self._outbox[0][0])
+        with self._lock:
+            if self._inbox:  # a command waiting out the simulated downlink delay
+                nxt = min(nxt, self._inbox[0][0])
         if self._offline:
             nxt = min(nxt, now + 10000)
         return nxt

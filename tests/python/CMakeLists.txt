@@ -23,3 +23,10 @@ if(TARGET aemc-server AND TARGET aemc-sim)
   set_tests_properties(python_plant_closed_loop PROPERTIES LABELS integration TIMEOUT 90
                        RUN_SERIAL ON)
 endif()
+
+# Integration: the connection against a real mosquitto killed and restarted (reconnect, kept
+# measurements, retained status, the last will of a SIGKILLed plant); no server needed.
+add_test(NAME python_plant_reconnect
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reconnect.py
+          --out ${CMAKE_CURRENT_BINARY_DIR}/reconnect)
+set_tests_properties(python_plant_reconnect PROPERTIES LABELS integration TIMEOUT 60)

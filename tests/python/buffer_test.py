@@ -263,5 +263,48 @@ class PacerTest(unittest.TestCase):
             Pacer(0, clock=c)
 
 
+class PahoApiTest(unittest.TestCase):
+    """The paho 2.x code path against a stand-in module with 2.x's constructor signature
+    (paho-mqtt 2.x is not installed here): the callback API version is passed first, as
+    VERSION2, and the 2.x disconnect callback's extra argument is accepted."""
+
+    def test_client_made_with_callback_api_version2(self):
+        import importlib
+        import types
+        made = []
+
+        class FakeClient:
+            def __init__(self, *args, **kw):
+                made.append((args, kw))
+
+            def __getattr__(self, name):
+                return lambda *a, **k: None
+
+        fake = types.ModuleType("paho.mqtt.client")
+        fake.CallbackAPIVersion = types.SimpleNamespace(VERSION1="v1", VERSION2="v2")
+        fake.Client = FakeClient
+        fake.MQTTv5 = 5
+        fake.MQTT_ERR_SUCCESS, fake.MQTT_ERR_NO_CONN = 0, 4
+        import aemc_plant.plant as plant_mod
+        real = sys.modules["paho.mqtt.client"]
+        sys.modules["paho.mqtt.client"] = fake
+        try:
+            sys.modules["paho.mqtt"].client = fake
+            mod = importlib.reload(plant_mod)
+            self.assertTrue(mod._PAHO2)
+            p = mod.Plant(mod.PlantConfig(), lambda: [0.0], lambda u: None)
+            self.assertEqual(made[0][0], ("v2",))
+            self.assertEqual(made[0][1]["protocol"], 5)
+            p._connected = True
+            p._on_disconnect(None, None, {"flags": 0}, 0, None)  # 2.x: flags, reason, props
+            p._on_disconnect(None, None, 0, None)  # 1.x MQTT 5: reason, props
+            self.assertEqual(p.counters["connection_losses"], 1)
+        finally:
+            sys.modules["paho.mqtt.client"] = real
+            sys.modules["paho.mqtt"].client = real
+            importlib.reload(plant_mod)
+        self.assertEqual(plant_mod._PAHO2, hasattr(real, "CallbackAPIVersion"))  # back to real
+
+
 if __name__ == "__main__":
     unittest.main()

@@ -13,8 +13,8 @@ Checks:
     distribution the simulator samples, and that distribution is wide: over seeds 1-20 the
     settled RMS goes from 0.18 to 1.0 m (median 0.43), so 1.5 x the worst of 5 seeds (the rule
     of tests/e2e, whose plant sees the simulator's own realisation) would fail about one
-    realisation in six. The worst of 20 is about the 95th percentile; the example's fixed seed
-    (1) gives about 0.46 m;
+    realisation in six. The worst of 20 is about the 95th percentile; the example's seed 1
+    gives 0.58 to 0.60 m over runs;
   - the learned delay (state.delay_s) is at least the 0.83 s the links take and within
     0.083 s (10 %) of aemc-sim's learned loop delay on the same scenario;
   - every measurement accounted for: the server's received == the plant's published, and
@@ -36,11 +36,7 @@ import sys
 import threading
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(os.path.dirname(HERE))
-sys.path.insert(0, os.path.join(ROOT, "tests", "e2e"))
-import loop  # noqa: E402
-from e2e import Check  # noqa: E402
+from common import EXAMPLE, ROOT, Check, loop, verdict
 
 CONFIG = os.path.join(ROOT, "config")
 DURATION_S = 25.0
@@ -134,7 +130,7 @@ def main():
         time.sleep(0.5)
         summary_path = os.path.join(args.out, "plant.json")
         trace_path = os.path.join(args.out, "plant.csv")
-        plant = loop.start(["/usr/bin/python3", os.path.join(ROOT, "examples", "python_plant.py"),
+        plant = loop.start(["/usr/bin/python3", EXAMPLE,
                             "--broker", broker.uri, "--duration", str(DURATION_S), "--summary",
                             summary_path, "--trace", trace_path, "--seed", str(args.seed)],
                            os.path.join(args.out, "plant.log"))
@@ -239,11 +235,7 @@ def main():
           (echoed, bad_echo[:3]))
     seqs = [m["seq"] for m in wire.meas]
     check(seqs == list(range(1, len(seqs) + 1)), "measurement seqs 1, 2, ... without gaps")
-    if check.failures:
-        print("FAIL: %d checks" % len(check.failures))
-        return 1
-    print("OK")
-    return 0
+    return verdict(check)
 
 
 if __name__ == "__main__":
