@@ -133,7 +133,9 @@ class Station:
             self.bad_samples += 1
             raise ValueError("read_sensors(): %r must be %d finite numbers" % (y, self.config.ny))
         self.buffer.at(t_us)
-        m = codec.Meas(seq=self.next_seq, t_us=t_us, y=[float(v) for v in y],
+        # Stamped at the station's time: a t_us before the latest one seen acts at the latest
+        # (stamps never go back), as loop::PlantStation::Sample.
+        m = codec.Meas(seq=self.next_seq, t_us=self.buffer.now_us, y=[float(v) for v in y],
                        ch=self.config.channel, applied=self.buffer.echo())
         self.next_seq += 1
         return m

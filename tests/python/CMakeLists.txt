@@ -30,3 +30,12 @@ add_test(NAME python_plant_reconnect
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reconnect.py
           --out ${CMAKE_CURRENT_BINARY_DIR}/reconnect)
 set_tests_properties(python_plant_reconnect PROPERTIES LABELS integration TIMEOUT 60)
+
+# Unit: the Python station against the C++ one (the C API's shared library, through ctypes) on
+# random command streams.
+if(TARGET aemc_plant_c)
+  add_test(NAME python_plant_c_station_agreement
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/c_station_agreement.py
+            --lib $<TARGET_FILE:aemc_plant_c>)
+  set_tests_properties(python_plant_c_station_agreement PROPERTIES LABELS unit TIMEOUT 120)
+endif()

@@ -14,7 +14,7 @@ Checks:
     settled RMS goes from 0.18 to 1.0 m (median 0.43), so 1.5 x the worst of 5 seeds (the rule
     of tests/e2e, whose plant sees the simulator's own realisation) would fail about one
     realisation in six. The worst of 20 is about the 95th percentile; the example's seed 1
-    gives 0.58 to 0.60 m over runs;
+    gives 0.56 to 0.60 m over runs;
   - the learned delay (state.delay_s) is at least the 0.83 s the links take and within
     0.083 s (10 %) of aemc-sim's learned loop delay on the same scenario;
   - every measurement accounted for: the server's received == the plant's published, and
