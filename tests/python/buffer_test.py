@@ -263,6 +263,32 @@ class PacerTest(unittest.TestCase):
             Pacer(0, clock=c)
 
 
+class PlantConfigTest(unittest.TestCase):
+    """Bad configuration is refused naming the field and the value (no broker needed)."""
+
+    def test_bad_fields_named(self):
+        from aemc_plant.plant import PlantConfig
+        PlantConfig().validate()  # the defaults are valid
+        cases = [
+            (dict(plant_id="bad id"), "plant_id"), (dict(plant_id=""), "plant_id"),
+            (dict(prefix="aemc//v1"), "prefix"), (dict(prefix="a+b"), "prefix"),
+            (dict(broker="ws://host:1"), "broker"), (dict(broker="tcp://h:99999"), "broker"),
+            (dict(period_us=0), "period_us"), (dict(period_us=0.5), "period_us"),
+            (dict(reconnect_min_s=0), "reconnect_min_s"),
+            (dict(reconnect_min_s=1.0, reconnect_max_s=0.5), "reconnect_max_s"),
+            (dict(uplink_delay_s=-1), "uplink_delay_s"), (dict(offline_buffer=-1),
+                                                          "offline_buffer"),
+            (dict(clock_offset_us=1.5), "clock_offset_us"),
+            (dict(station=StationConfig(nu=2, buffer=BufferConfig(nu=1))),
+             "command_buffer.nu"),
+            (dict(station=StationConfig(channel=16)), "channel"),
+        ]
+        for kw, field in cases:
+            with self.assertRaises(ValueError, msg=kw) as e:
+                PlantConfig(**kw).validate()
+            self.assertTrue(str(e.exception).startswith(field), (field, str(e.exception)))
+
+
 class PahoApiTest(unittest.TestCase):
     """The paho 2.x code path against a stand-in module with 2.x's constructor signature
     (paho-mqtt 2.x is not installed here): the callback API version is passed first, as
