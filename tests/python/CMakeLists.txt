@@ -32,8 +32,10 @@ add_test(NAME python_plant_reconnect
 set_tests_properties(python_plant_reconnect PROPERTIES LABELS integration TIMEOUT 60)
 
 # Unit: the Python station against the C++ one (the C API's shared library, through ctypes) on
-# random command streams.
-if(TARGET aemc_plant_c)
+# random command streams. Not in the sanitizer build: an ASan-instrumented library cannot be
+# loaded into an uninstrumented python3 ("ASan runtime does not come first"); the C API itself
+# runs under ASan there in plant_c_test and plant_c_agreement_test.
+if(TARGET aemc_plant_c AND NOT AEMC_SANITIZE)
   add_test(NAME python_plant_c_station_agreement
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/c_station_agreement.py
             --lib $<TARGET_FILE:aemc_plant_c>)
