@@ -52,13 +52,8 @@ CONFIG = os.path.join(ROOT, "config")
 
 
 def sim_rms(bindir, out, seed):
-    path = os.path.join(out, f"sim_{seed}.json")
-    subprocess.run([os.path.join(bindir, "aemc-sim"), "--config",
-                    os.path.join(CONFIG, "cil.json"), "--duration", str(DURATION_S),
-                    "--seed", str(seed), "--quiet", "--summary-json", path] + IMPAIR,
-                   check=True, stdout=subprocess.DEVNULL)
-    with open(path) as f:
-        return json.load(f)["tracking_rms"]
+    return loop.sim_summary(bindir, os.path.join(CONFIG, "cil.json"), out, seed,
+                            ["--duration", str(DURATION_S)] + IMPAIR)["tracking_rms"]
 
 
 def sim_bound(bindir, out):

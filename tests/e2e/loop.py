@@ -178,6 +178,9 @@ class Observer:
         with self.lock:
             return self.last.get(topic)
 
+    def publish(self, topic, payload, qos=0):
+        self.client.publish(topic, payload, qos=qos).wait_for_publish(5)
+
     def publish_target(self, plant_id, r):
         info = self.client.publish(f"{self.prefix}/plant/{plant_id}/target",
                                    json.dumps({"v": 1, "r": float(r)}), qos=1, retain=True)
@@ -190,6 +193,16 @@ class Observer:
     def stop(self):
         self.client.loop_stop()
         self.client.disconnect()
+
+
+def sim_summary(bindir, config, out, seed, args=()):
+    """aemc-sim on `config` with `seed` and extra flags; its summary (also kept in out/)."""
+    path = os.path.join(out, f"sim_{seed}.json")
+    subprocess.run([os.path.join(bindir, "aemc-sim"), "--config", config, "--seed", str(seed),
+                    "--quiet", "--summary-json", path] + list(args),
+                   check=True, stdout=subprocess.DEVNULL)
+    with open(path) as f:
+        return json.load(f)
 
 
 def start(cmd, log_path, env=None):

@@ -58,49 +58,30 @@ SIM_SEEDS = 20
 
 
 def sim_summary(bindir, out, seed):
-    path = os.path.join(out, "sim_%d.json" % seed)
-    subprocess.run([os.path.join(bindir, "aemc-sim"), "--config", os.path.join(CONFIG, "cil.json"),
-                    "--controller", "async-emc", "--duration", str(DURATION_S), "--seed",
-                    str(seed), "--quiet", "--summary-json", path], check=True,
-                   stdout=subprocess.DEVNULL)
-    with open(path) as f:
-        return json.load(f)
+    return loop.sim_summary(bindir, os.path.join(CONFIG, "cil.json"), out, seed,
+                            ["--controller", "async-emc", "--duration", str(DURATION_S)])
 
 
 class Wire:
-    """Records the commands and measurements on the plant's topics."""
+    """Records the commands and measurements on the plant's topics (an Observer's hook)."""
 
-    def __init__(self, port):
-        import paho.mqtt.client as mqtt
+    def __init__(self):
         self.cmds = {}
         self.meas = []
         self.lock = threading.Lock()
-        self.c = (mqtt.Client(mqtt.CallbackAPIVersion.VERSION1, client_id="wire-%d" % os.getpid(),
-                              protocol=mqtt.MQTTv5)
-                  if hasattr(mqtt, "CallbackAPIVersion") else
-                  mqtt.Client(client_id="wire-%d" % os.getpid(), protocol=mqtt.MQTTv5))
-        self.c.on_message = self._on_message
-        self.c.on_connect = lambda c, u, f, rc, p=None: c.subscribe("aemc/v1/plant/cil1/+", 0)
-        self.c.connect("127.0.0.1", port)
-        self.c.loop_start()
 
-    def _on_message(self, client, userdata, msg):
+    def __call__(self, topic, payload, _t):
+        if not topic.startswith("aemc/v1/plant/cil1/"):
+            return
         try:
-            j = json.loads(msg.payload)
+            j = json.loads(payload)
         except ValueError:
             return  # our own bad payloads
         with self.lock:
-            if msg.topic.endswith("/cmd") and isinstance(j, dict) and "valid_us" in j:
+            if topic.endswith("/cmd") and isinstance(j, dict) and "valid_us" in j:
                 self.cmds[j["seq"]] = j
-            elif msg.topic.endswith("/meas"):
+            elif topic.endswith("/meas"):
                 self.meas.append(j)
-
-    def publish(self, topic, payload):
-        self.c.publish(topic, payload, qos=0).wait_for_publish(2)
-
-    def stop(self):
-        self.c.loop_stop()
-        self.c.disconnect()
 
 
 def main():
@@ -118,10 +99,10 @@ def main():
 
     broker = loop.Broker(args.out).start()
     procs = []
-    wire = obs = None
+    obs = None
+    wire = Wire()
     try:
-        obs = loop.Observer(broker.port)
-        wire = Wire(broker.port)
+        obs = loop.Observer(broker.port, on_message=wire)
         server = loop.start([os.path.join(args.bin_dir, "aemc-server"), "--config",
                              os.path.join(CONFIG, "server.json"), "--broker", broker.uri,
                              "--client-id", "py-server", "--log-level", "info"],
@@ -144,7 +125,7 @@ def main():
         time.sleep(5.0)
         for _ in range(BAD_EACH):
             for payload in BAD.values():
-                wire.publish("aemc/v1/plant/cil1/cmd", payload)
+                obs.publish("aemc/v1/plant/cil1/cmd", payload)
                 time.sleep(0.2)
         try:
             rc = plant.wait(DURATION_S + 30 - (time.monotonic() - t0))
@@ -160,9 +141,8 @@ def main():
     finally:
         for p in procs:
             loop.terminate(p)
-        for c in (wire, obs):
-            if c:
-                c.stop()
+        if obs:
+            obs.stop()
         broker.stop()
 
     with open(summary_path) as f:
