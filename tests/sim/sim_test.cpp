@@ -249,6 +249,16 @@ TEST(Sim, BadFlagsAndConfigsNameTheField) {
   EXPECT_EQ(RunCli({"--config", kConfigDir + "/cil.json", "--uplink-delay", "-1"}, &out, &err),
             2);
   EXPECT_NE(err.find("--uplink-delay"), std::string::npos) << err;
+  EXPECT_EQ(RunCli({"--config", kConfigDir + "/cil.json", "--gain-gap-min", "-0.1"}, &out, &err),
+            2);
+  EXPECT_NE(err.find("--gain-gap-min"), std::string::npos) << err;
+  // A gap minimum below the scenario's T_c (0.04 s): refused by the ESO, naming both fields.
+  EXPECT_NE(RunCli({"--config", kConfigDir + "/cil.json", "--gain-gap-min", "0.02", "--quiet"},
+                   &out, &err),
+            0);
+  EXPECT_NE(err.find("eso.gain_gap_min_s = 0.02: must be 0 or >= eso.gain_interval_max_s = 0.04"),
+            std::string::npos)
+      << err;
   EXPECT_EQ(RunCli({"--config", "/nonexistent/cil.json"}, &out, &err), 3);
   EXPECT_NE(err.find("/nonexistent/cil.json: cannot open"), std::string::npos) << err;
   EXPECT_EQ(RunCli({}, &out, &err), 2);
