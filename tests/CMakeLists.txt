@@ -19,3 +19,7 @@ if(TARGET aemc_plant_c)
   add_subdirectory(plant_c)
   add_subdirectory(install)
 endif()
+# The C99 microcontroller core (examples/mcu) against the C++ station.
+if(TARGET aemc_proto_loop)
+  add_subdirectory(mcu)
+endif()

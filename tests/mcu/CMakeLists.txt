@@ -1,0 +1,68 @@
+# The C99 microcontroller core (examples/mcu): built as strict C99 in several capacity / number
+# type variants, each checked against the C++ station on random command streams; its objects
+# checked for heap (and any other library) calls; and, with clang, cross-compiled for a 32-bit
+# Cortex-M0 without a C library.
+set(AEMC_MCU_DIR ${PROJECT_SOURCE_DIR}/examples/mcu)
+set(AEMC_MCU_C_FLAGS -pedantic -Wall -Wextra -Wconversion -Wshadow -Werror -ffp-contract=off)
+
+# aemc_mcu_core(<name> <defines>...): one build of the core with these AEMC_MCU_* values.
+function(aemc_mcu_core name)
+  add_library(${name} STATIC ${AEMC_MCU_DIR}/aemc_mcu.c)
+  set_target_properties(${name} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+  target_include_directories(${name} PUBLIC ${AEMC_MCU_DIR})
+  target_compile_definitions(${name} PUBLIC ${ARGN})
+  target_compile_options(${name} PRIVATE ${AEMC_MCU_C_FLAGS})
+  if(AEMC_SANITIZE AND NOT name STREQUAL "aemc_mcu")
+    target_compile_options(${name} PRIVATE -fsanitize=address,undefined -fno-omit-frame-pointer
+                                           -fno-sanitize-recover=undefined)
+  endif()
+endfunction()
+
+# The defaults of aemc_mcu.h, as a user builds it (checked for library calls below).
+aemc_mcu_core(aemc_mcu)
+# Test variants: nu up to 3 (the loop core's kMaxInputs), 8 horizon entries, 4 waiting, double
+# (compared exactly) and float (to a tolerance); and the smallest sensible one.
+aemc_mcu_core(aemc_mcu_t3 AEMC_MCU_MAX_NU=3 AEMC_MCU_MAX_HORIZON=8 AEMC_MCU_MAX_PENDING=4)
+aemc_mcu_core(aemc_mcu_small AEMC_MCU_MAX_NU=1 AEMC_MCU_MAX_HORIZON=2 AEMC_MCU_MAX_PENDING=1)
+aemc_mcu_core(aemc_mcu_float AEMC_MCU_MAX_NU=3 AEMC_MCU_MAX_HORIZON=8 AEMC_MCU_MAX_PENDING=4
+              AEMC_MCU_REAL=float)
+
+include(GoogleTest)
+foreach(variant t3 small float)
+  # aemc_add_test's settings, with the variant as a prefix of the (shared) test names.
+  set(exe mcu_agreement_${variant}_test)
+  add_executable(${exe} mcu_agreement_test.cpp)
+  aemc_target_settings(${exe})
+  target_link_libraries(${exe} PRIVATE aemc_mcu_${variant} aemc::loop aemc::proto_loop aemc::proto
+                                       GTest::gtest GTest::gtest_main)
+  # command_stream.h and plant_c_driver.h (the stream's event type) from the C API's tests.
+  target_include_directories(${exe} PRIVATE
+    ${PROJECT_SOURCE_DIR}/tests/plant_c ${PROJECT_SOURCE_DIR}/plant_c/include)
+  set_target_properties(${exe} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  gtest_discover_tests(${exe} TEST_PREFIX mcu_${variant}.
+    PROPERTIES LABELS unit TIMEOUT 60 DISCOVERY_TIMEOUT 60)
+endforeach()
+
+# No heap and no library: the object's undefined symbols may only be mem* (a compiler may turn
+# a copy loop into a memcpy call).
+find_program(AEMC_NM NAMES nm llvm-nm)
+if(AEMC_NM)
+  add_test(NAME mcu_no_heap
+    COMMAND ${CMAKE_COMMAND} -DNM=${AEMC_NM} -DLIB=$<TARGET_FILE:aemc_mcu>
+            "-DALLOWED=^mem(cpy|set|move)$"
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/check_symbols.cmake)
+  set_tests_properties(mcu_no_heap PROPERTIES LABELS unit TIMEOUT 30)
+endif()
+
+# Cortex-M0 (thumbv6m: 32-bit, no FPU, no 64-bit divide) without a C library: the freestanding
+# headers only, strict C99 with -Werror, and only the compiler runtime's helpers undefined.
+find_program(AEMC_CLANG NAMES clang clang-14)
+find_program(AEMC_LLVM_NM NAMES llvm-nm llvm-nm-14)
+if(AEMC_CLANG AND AEMC_LLVM_NM)
+  add_test(NAME mcu_cortex_m0_build
+    COMMAND ${CMAKE_COMMAND} -DCLANG=${AEMC_CLANG} -DNM=${AEMC_LLVM_NM}
+            -DSOURCE=${AEMC_MCU_DIR}/aemc_mcu.c -DOUT=${CMAKE_CURRENT_BINARY_DIR}/aemc_mcu_m0.o
+            -DTARGET=thumbv6m-none-eabi "-DALLOWED=^(__aeabi_[a-z0-9]+|mem(cpy|set|move))$"
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/check_symbols.cmake)
+  set_tests_properties(mcu_cortex_m0_build PROPERTIES LABELS unit TIMEOUT 60)
+endif()
