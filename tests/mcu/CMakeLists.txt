@@ -66,3 +66,13 @@ if(AEMC_CLANG AND AEMC_LLVM_NM)
             -P ${CMAKE_CURRENT_SOURCE_DIR}/check_symbols.cmake)
   set_tests_properties(mcu_cortex_m0_build PROPERTIES LABELS unit TIMEOUT 60)
 endif()
+
+# The main loop example (examples/mcu/main_loop.c, what docs/mcu.md shows) on a simulated
+# platform: commands applied and echoed, then the horizon's end, the ramp and the fallback.
+add_executable(mcu_main_loop_example ${AEMC_MCU_DIR}/main_loop.c)
+set_target_properties(mcu_main_loop_example PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
+  C_EXTENSIONS OFF RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+target_compile_options(mcu_main_loop_example PRIVATE ${AEMC_MCU_C_FLAGS})
+target_link_libraries(mcu_main_loop_example PRIVATE aemc_mcu)
+add_test(NAME mcu_main_loop_example COMMAND mcu_main_loop_example)
+set_tests_properties(mcu_main_loop_example PROPERTIES LABELS unit TIMEOUT 30)
