@@ -7,7 +7,7 @@ set(AEMC_MCU_C_FLAGS -pedantic -Wall -Wextra -Wconversion -Wshadow -Werror -ffp-
 
 # aemc_mcu_core(<name> <defines>...): one build of the core with these AEMC_MCU_* values.
 function(aemc_mcu_core name)
-  add_library(${name} STATIC ${AEMC_MCU_DIR}/aemc_mcu.c)
+  add_library(${name} STATIC ${AEMC_MCU_DIR}/aemc_mcu.c ${AEMC_MCU_DIR}/aemc_mcu_codec.c)
   set_target_properties(${name} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
   target_include_directories(${name} PUBLIC ${AEMC_MCU_DIR})
   target_compile_definitions(${name} PUBLIC ${ARGN})
@@ -59,12 +59,28 @@ endif()
 find_program(AEMC_CLANG NAMES clang clang-14)
 find_program(AEMC_LLVM_NM NAMES llvm-nm llvm-nm-14)
 if(AEMC_CLANG AND AEMC_LLVM_NM)
-  add_test(NAME mcu_cortex_m0_build
-    COMMAND ${CMAKE_COMMAND} -DCLANG=${AEMC_CLANG} -DNM=${AEMC_LLVM_NM}
-            -DSOURCE=${AEMC_MCU_DIR}/aemc_mcu.c -DOUT=${CMAKE_CURRENT_BINARY_DIR}/aemc_mcu_m0.o
-            -DTARGET=thumbv6m-none-eabi "-DALLOWED=^(__aeabi_[a-z0-9]+|mem(cpy|set|move))$"
-            -P ${CMAKE_CURRENT_SOURCE_DIR}/check_symbols.cmake)
-  set_tests_properties(mcu_cortex_m0_build PROPERTIES LABELS unit TIMEOUT 60)
+  foreach(part aemc_mcu aemc_mcu_codec)
+    add_test(NAME mcu_cortex_m0_build_${part}
+      COMMAND ${CMAKE_COMMAND} -DCLANG=${AEMC_CLANG} -DNM=${AEMC_LLVM_NM}
+              -DSOURCE=${AEMC_MCU_DIR}/${part}.c -DOUT=${CMAKE_CURRENT_BINARY_DIR}/${part}_m0.o
+              -DTARGET=thumbv6m-none-eabi "-DALLOWED=^(__aeabi_[a-z0-9]+|mem(cpy|set|move))$"
+              -P ${CMAKE_CURRENT_SOURCE_DIR}/check_symbols.cmake)
+    set_tests_properties(mcu_cortex_m0_build_${part} PROPERTIES LABELS unit TIMEOUT 60)
+  endforeach()
+endif()
+
+# The C99 cmd decoder and meas encoder against the C++ codec: every cmd schema example (the
+# generator of tests/proto, run by the test), commands the C++ encoder writes, measurements
+# the C99 encoder writes.
+if(TARGET proto_schema_examples)
+  add_executable(mcu_codec_agreement mcu_codec_agreement.cpp)
+  aemc_target_settings(mcu_codec_agreement)
+  target_link_libraries(mcu_codec_agreement PRIVATE aemc_mcu aemc::proto)
+  set_target_properties(mcu_codec_agreement PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  add_test(NAME mcu_codec_agreement
+    COMMAND mcu_codec_agreement $<TARGET_FILE:proto_schema_examples>
+            ${CMAKE_CURRENT_BINARY_DIR}/codec_examples)
+  set_tests_properties(mcu_codec_agreement PROPERTIES LABELS unit TIMEOUT 60)
 endif()
 
 # The main loop example (examples/mcu/main_loop.c, what docs/mcu.md shows) on a simulated
