@@ -400,8 +400,9 @@ static size_t scan_value(ctx* c, size_t i, int depth) {
           c->reason = AEMC_MCU_MALFORMED_JSON;
           return BAD;
         }
-        /* A duplicate of an earlier key of this object (compared decoded). */
-        while (next_member(c, &walk, &prev_key, &prev_value) && prev_key < i) {
+        /* A duplicate of an earlier key of this object (compared decoded); the members before
+         * this key are validated, this one's value not yet. */
+        while (skip_ws(c, walk + 1) < i && next_member(c, &walk, &prev_key, &prev_value)) {
           if (key_cmp(c, prev_key, i) == 0) {
             c->reason = AEMC_MCU_MALFORMED_JSON;
             return BAD;

@@ -18,8 +18,10 @@ function(aemc_mcu_core name)
   endif()
 endfunction()
 
-# The defaults of aemc_mcu.h, as a user builds it (checked for library calls below).
+# The defaults of aemc_mcu.h, as a user builds it (checked for library calls below), and the
+# same as the codec test's (sanitized in the sanitizer build).
 aemc_mcu_core(aemc_mcu)
+aemc_mcu_core(aemc_mcu_defaults)
 # Test variants: nu up to 3 (the loop core's kMaxInputs), 8 horizon entries, 4 waiting, double
 # (compared exactly) and float (to a tolerance); and the smallest sensible one.
 aemc_mcu_core(aemc_mcu_t3 AEMC_MCU_MAX_NU=3 AEMC_MCU_MAX_HORIZON=8 AEMC_MCU_MAX_PENDING=4)
@@ -75,7 +77,7 @@ endif()
 if(TARGET proto_schema_examples)
   add_executable(mcu_codec_agreement mcu_codec_agreement.cpp)
   aemc_target_settings(mcu_codec_agreement)
-  target_link_libraries(mcu_codec_agreement PRIVATE aemc_mcu aemc::proto)
+  target_link_libraries(mcu_codec_agreement PRIVATE aemc_mcu_defaults aemc::proto)
   set_target_properties(mcu_codec_agreement PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   add_test(NAME mcu_codec_agreement
     COMMAND mcu_codec_agreement $<TARGET_FILE:proto_schema_examples>

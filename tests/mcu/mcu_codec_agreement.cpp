@@ -6,7 +6,8 @@
 //    get the same verdict and reason from the C99 decoder, and the same field unless the C99
 //    decoder reports the payload as a whole (as python/aemc_plant's agreement test); for every
 //    accepted one the decoded fields must equal the C++ codec's (integers exactly, numbers as
-//    below).
+//    below); so must every prefix of every cmd example (payloads cut short), each decoded from
+//    a buffer of exactly its size (the sanitizer build links a sanitized codec).
 // 2. Commands the C++ encoder writes (random seqs, times, values of every magnitude, horizons)
 //    decode to the values encoded.
 // 3. Measurements the C99 encoder writes (the accepted meas examples' fields, and random values
@@ -234,13 +235,26 @@ int SchemaExamples(const std::string& exe, const std::string& work, Tally* t) {
       auto w = aemc::proto::decode_cmd(payload, limits);
       CompareCmd(got, w.value(), name, SimpleNumbers(payload), t);
     }
+    // Every prefix (a payload cut short), each in a buffer of exactly its size so that the
+    // sanitizer build sees any read past the end: the same verdict and reason as the C++.
+    for (std::size_t cut = 0; cut < payload.size(); ++cut) {
+      std::vector<char> exact(payload.begin(), payload.begin() + static_cast<std::ptrdiff_t>(cut));
+      const aemc_mcu_reject rp = aemc_mcu_decode_cmd(exact.data(), cut, &config, &got, nullptr);
+      const auto wp = aemc::proto::decode_cmd(std::string_view(exact.data(), cut), limits);
+      const std::string want_p = wp.ok() ? "decoded" : to_string(wp.error().reason);
+      ++counts["prefix"];
+      t->Check(want_p == aemc_mcu_reject_name(rp), name + " cut at " + std::to_string(cut) +
+                                                       ": C++ " + want_p + ", C99 " +
+                                                       aemc_mcu_reject_name(rp));
+    }
   }
   std::printf(
       "cmd examples: %d accepted, %d rejected; other examples: %d refused for their "
-      "text, %d not; meas examples re-encoded: %zu\n",
-      counts["accept"], counts["reject"], counts["text"], counts["other"], meas_encoded);
+      "text, %d not; cmd prefixes: %d; meas examples re-encoded: %zu\n",
+      counts["accept"], counts["reject"], counts["text"], counts["other"], counts["prefix"],
+      meas_encoded);
   if (counts["accept"] < 100 || counts["reject"] < 1000 || counts["text"] < 20 ||
-      meas_encoded < 50) {
+      counts["prefix"] < 100000 || meas_encoded < 50) {
     std::printf("FAIL: too few examples\n");
     return -1;
   }
