@@ -47,7 +47,7 @@ endforeach()
 
 # No heap and no library: the object's undefined symbols may only be mem* (a compiler may turn
 # a copy loop into a memcpy call).
-find_program(AEMC_NM NAMES nm llvm-nm)
+find_program(AEMC_NM NAMES nm)
 if(AEMC_NM)
   add_test(NAME mcu_no_heap
     COMMAND ${CMAKE_COMMAND} -DNM=${AEMC_NM} -DLIB=$<TARGET_FILE:aemc_mcu>
@@ -58,12 +58,12 @@ endif()
 
 # Cortex-M0 (thumbv6m: 32-bit, no FPU, no 64-bit divide) without a C library: the freestanding
 # headers only, strict C99 with -Werror, and only the compiler runtime's helpers undefined.
+# (binutils' nm reads the ARM objects; clang is in scripts/setup's full profile.)
 find_program(AEMC_CLANG NAMES clang clang-14)
-find_program(AEMC_LLVM_NM NAMES llvm-nm llvm-nm-14)
-if(AEMC_CLANG AND AEMC_LLVM_NM)
+if(AEMC_CLANG AND AEMC_NM)
   foreach(part aemc_mcu aemc_mcu_codec)
     add_test(NAME mcu_cortex_m0_build_${part}
-      COMMAND ${CMAKE_COMMAND} -DCLANG=${AEMC_CLANG} -DNM=${AEMC_LLVM_NM}
+      COMMAND ${CMAKE_COMMAND} -DCLANG=${AEMC_CLANG} -DNM=${AEMC_NM}
               -DSOURCE=${AEMC_MCU_DIR}/${part}.c -DOUT=${CMAKE_CURRENT_BINARY_DIR}/${part}_m0.o
               -DTARGET=thumbv6m-none-eabi "-DALLOWED=^(__aeabi_[a-z0-9]+|mem(cpy|set|move))$"
               -P ${CMAKE_CURRENT_SOURCE_DIR}/check_symbols.cmake)
