@@ -690,6 +690,10 @@ aemc_mcu_reject aemc_mcu_decode_cmd(const char* payload, size_t len, const aemc_
   if (payload == NULL || config == NULL || out == NULL) {
     return fail(&d, AEMC_MCU_MALFORMED_JSON, &whole);
   }
+  if (config->nu < 1 || config->nu > AEMC_MCU_MAX_NU) { /* a config aemc_mcu_init() refuses */
+    const path p = path_of("u");
+    return fail(&d, AEMC_MCU_WRONG_SIZE, &p);
+  }
   if (len > AEMC_MCU_MAX_PAYLOAD) return fail(&d, AEMC_MCU_TOO_LARGE, &whole);
   root = 0;
   if (len >= 3 && d.c.p[0] == 0xEF && d.c.p[1] == 0xBB && d.c.p[2] == 0xBF) root = 3; /* BOM */

@@ -55,8 +55,9 @@ typedef struct aemc_mcu_decode_error {
 } aemc_mcu_decode_error;
 
 /* Decodes a cmd payload for a plant with config->nu inputs and horizons of at most
- * config->max_horizon entries. Returns AEMC_MCU_DECODED and fills *out, or the reason (also in
- * *err if err is not NULL); *out is then unspecified. */
+ * config->max_horizon entries (at most AEMC_MCU_MAX_HORIZON are kept). Returns AEMC_MCU_DECODED
+ * and fills *out, or the reason (also in *err if err is not NULL); *out is then unspecified. A
+ * config nu outside [1, AEMC_MCU_MAX_NU] refuses every payload (wrong_size at u). */
 aemc_mcu_reject aemc_mcu_decode_cmd(const char* payload, size_t len, const aemc_mcu_config* config,
                                     aemc_mcu_cmd* out, aemc_mcu_decode_error* err);
 

@@ -394,6 +394,16 @@ void RandomValues(Tally* t) {
                  false);
     }
   }
+  // A config the core refuses (nu beyond the compiled arrays) makes the decoder refuse all.
+  {
+    aemc_mcu_config wide = config;
+    wide.nu = AEMC_MCU_MAX_NU + 1;
+    aemc_mcu_cmd got;
+    const std::string p =
+        R"({"v":1,"seq":1,"in_reply_to":5,"t_us":7,"apply_at_us":0,"u":[1,2,3],"valid_us":9})";
+    t->Check(aemc_mcu_decode_cmd(p.data(), p.size(), &wide, &got, nullptr) == AEMC_MCU_WRONG_SIZE,
+             "nu beyond AEMC_MCU_MAX_NU decoded");
+  }
   // Bad input to the encoder: non-finite y, ch > 15, a buffer too small.
   aemc_mcu_meas_header h{1, 0, 0, 0, 0};
   const double bad[2] = {std::numeric_limits<double>::quiet_NaN(), 1};
