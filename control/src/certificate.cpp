@@ -103,19 +103,17 @@ std::string Num(const char* fmt, double v) {
 // T with enough digits that a grid point near a decade reads as one.
 std::string Seconds(double T) { return Num(T >= 1e-3 ? "%.4g" : "%.3g", T); }
 
-FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const ControlLaw& law,
-                   double T, int row) {
+// The joint matrix N_cl (see the top of the file) of one interval T measured by sensor
+// channel `ch`; false if the gains cannot be placed (or N_cl is not finite).
+bool LoopMatrix(const ControllerConfig& config, const Eso& eso, const ControlLaw& law, double T,
+                int ch, Eigen::MatrixXd* out) {
   const EmbeddedModel& m = config.model;
   const int nc = m.nc, n = m.n(), o = eso.order();
-  FrozenLoop r;
-  r.T_s = T;
-  r.channel_row = row;
   EsoGains eg;
-  eso.ComputeGains(T, row, &eg);
+  eso.ComputeGains(T, ch, &eg);
   ControlGains kg;
   law.ComputeGains(T, &kg);
-  r.placed = eg.ok && kg.ok;
-  if (!r.placed) return r;
+  if (!(eg.ok && kg.ok)) return false;
 
   DiscreteModel plant, obs;
   Discretize(m, T, Discretization::kZoh, &plant);
@@ -128,7 +126,7 @@ FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const Control
         Eigen::MatrixXd(kg.K) * Eigen::MatrixXd(law.rejection().Q) + Eigen::MatrixXd(law.rejection().M);
     Kx.tail(m.nd) = kq.row(0);
   }
-  const Eigen::RowVectorXd c = m.C.row(row);
+  const Eigen::RowVectorXd c = m.C.row(eso.channel_row(ch));
   const Eigen::RowVectorXd cc = c.head(nc);
   const Eigen::VectorXd Gc = plant.Gamma.topRows(nc).col(0);
   const Eigen::VectorXd Ge = obs.Gamma.col(0);
@@ -174,10 +172,21 @@ FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const Control
     N.block(nc + n, nc, 1, n) = c;
     N(nc + n, nc + n) = -eg.beta;
   }
-  if (!N.allFinite()) {
-    r.placed = false;
-    return r;
-  }
+  if (!N.allFinite()) return false;
+  *out = std::move(N);
+  return true;
+}
+
+FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const ControlLaw& law, double T,
+                   int ch) {
+  const int nc = config.model.nc, o = eso.order();
+  FrozenLoop r;
+  r.T_s = T;
+  r.channel = ch;
+  Eigen::MatrixXd N;
+  r.placed = LoopMatrix(config, eso, law, T, ch, &N);
+  if (!r.placed) return r;
+  const int dim = nc + o;
   const bool triangular = N.block(nc, 0, o, nc).cwiseAbs().maxCoeff() == 0.0;
   auto eig = [](Eigen::MatrixXd a, bool* ok) {
     Balance(&a);
@@ -213,6 +222,49 @@ FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const Control
   return r;
 }
 
+// Channels that see only part of the state do not make a stable loop alone (what they do not
+// see keeps its open-loop modes): the loop is certified over the fusion cycle, every channel
+// measured once in turn, each T after the previous one. Radius and margin per step (the
+// cycle's radius to the power 1 / channels); no gamma form here, the product is formed in lambda.
+FrozenLoop AnalyzeCycle(const ControllerConfig& config, const Eso& eso, const ControlLaw& law,
+                        double T) {
+  FrozenLoop r;
+  r.T_s = T;
+  r.channel = -1;
+  Eigen::MatrixXd P;
+  for (int ch = 0; ch < eso.channels(); ++ch) {
+    Eigen::MatrixXd N;
+    if (!LoopMatrix(config, eso, law, T, ch, &N)) return r;
+    N += Eigen::MatrixXd::Identity(N.rows(), N.cols());
+    P = ch == 0 ? N : Eigen::MatrixXd(N * P);
+  }
+  r.placed = true;
+  Balance(&P);
+  const Eigen::EigenSolver<Eigen::MatrixXd> es(P, false);
+  if (es.info() != Eigen::Success) {
+    r.placed = false;
+    return r;
+  }
+  const Eigen::VectorXcd lam = es.eigenvalues();
+  const double k = 1.0 / eso.channels();
+  r.eigenvalues.resize(lam.size());
+  r.gamma.resize(lam.size());
+  for (Eigen::Index i = 0; i < lam.size(); ++i) {
+    // Per-step equivalent: |lambda|^(1/k) at the same phase divided by k.
+    r.eigenvalues(i) = std::polar(std::pow(std::abs(lam(i)), k), std::arg(lam(i)) * k);
+    r.gamma(i) = r.eigenvalues(i) - 1.0;
+  }
+  r.radius = r.eigenvalues.cwiseAbs().maxCoeff();
+  r.margin = 1.0 - r.radius;
+  r.stable = r.margin > kCertificateMarginRel * SlowestRate(config) * T;
+  return r;
+}
+
+FrozenLoop Point(const ControllerConfig& config, const Eso& eso, const ControlLaw& law, double T,
+                 int ch) {
+  return ch >= 0 ? Analyze(config, eso, law, T, ch) : AnalyzeCycle(config, eso, law, T);
+}
+
 void CheckedOrThrow(const ControllerConfig& config) {
   // The unit's constructor validates every field with its own message.
   const ControllerUnit probe(config);
@@ -221,17 +273,18 @@ void CheckedOrThrow(const ControllerConfig& config) {
 
 }  // namespace
 
-FrozenLoop AnalyzeFrozenLoop(const ControllerConfig& config, double T_s, int channel_row) {
+FrozenLoop AnalyzeFrozenLoop(const ControllerConfig& config, double T_s, int channel) {
   CheckedOrThrow(config);
   if (!(T_s > 0.0 && std::isfinite(T_s))) {
     throw std::invalid_argument("AnalyzeFrozenLoop: T_s = " + Num("%g", T_s) + ": must be > 0");
   }
-  if (channel_row < 0 || channel_row >= config.model.ny) {
-    throw std::invalid_argument("AnalyzeFrozenLoop: channel_row out of range");
+  const Eso eso(config.model, EsoConfigFor(config));
+  if (channel < -1 || channel >= eso.channels()) {
+    throw std::invalid_argument("AnalyzeFrozenLoop: channel " + std::to_string(channel) +
+                                " out of range");
   }
-  const Eso eso(config.model, config.eso);
   const ControlLaw law(config.model, config.law);
-  return Analyze(config, eso, law, T_s, channel_row);
+  return Point(config, eso, law, T_s, channel);
 }
 
 std::vector<double> CertificateGrid(double lo_s, double hi_s, int points_per_decade) {
@@ -254,29 +307,34 @@ std::vector<double> CertificateGrid(double lo_s, double hi_s, int points_per_dec
 
 CertificateReport CertifyDesign(const ControllerConfig& config, int points_per_decade) {
   CheckedOrThrow(config);
-  const Eso eso(config.model, config.eso);
+  const Eso eso(config.model, EsoConfigFor(config));
   const ControlLaw law(config.model, config.law);
   CertificateReport rep;
   rep.lo_s = std::max(config.interval.min_interval_s, 1e-6);
   rep.hi_s = config.interval.max_interval_s;
   if (rep.hi_s < rep.lo_s) rep.hi_s = rep.lo_s;
   const std::vector<double> grid = CertificateGrid(rep.lo_s, rep.hi_s, points_per_decade);
-  std::vector<int> rows(config.channel_rows);
-  std::sort(rows.begin(), rows.end());
-  rows.erase(std::unique(rows.begin(), rows.end()), rows.end());
+  // Each channel alone when every one sees the whole state (the paper's case), else the
+  // fusion cycle (-1).
+  std::vector<int> rows;
+  if (eso.channels_full()) {
+    for (int ch = 0; ch < eso.channels(); ++ch) rows.push_back(ch);
+  } else {
+    rows.push_back(-1);
+  }
   rep.certified = true;
   bool worst_set = false;
   for (const int row : rows) {
     double last_good = 0.0;
     for (const double T : grid) {
-      const FrozenLoop p = Analyze(config, eso, law, T, row);
+      const FrozenLoop p = Point(config, eso, law, T, row);
       rep.points.push_back(p);
       const bool good = p.placed && p.stable;
       if (p.placed && (!worst_set || p.radius > rep.worst_radius)) {
         worst_set = true;
         rep.worst_radius = p.radius;
         rep.worst_T_s = T;
-        rep.worst_channel_row = row;
+        rep.worst_channel = row;
       }
       if (good) {
         last_good = T;
@@ -291,20 +349,21 @@ CertificateReport CertifyDesign(const ControllerConfig& config, int points_per_d
         double a = last_good, b = T;
         for (int it = 0; it < 60 && b / a > 1.0 + 1e-4; ++it) {
           const double mid = std::sqrt(a * b);
-          const FrozenLoop q = Analyze(config, eso, law, mid, row);
+          const FrozenLoop q = Point(config, eso, law, mid, row);
           (q.placed && q.stable ? a : b) = mid;
         }
         rep.stable_below_s = a;
       }
       std::string msg;
       if (!p.placed) {
-        msg = "pole placement fails at T = " + Seconds(T) + " s (sensor row " +
-              std::to_string(row) + ")";
+        msg = "pole placement fails at T = " + Seconds(T) + " s (" +
+              (row >= 0 ? "sensor channel " + std::to_string(row) : "the fusion cycle") + ")";
       } else {
         msg = "closed loop unstable at T = " + Seconds(T) + " s (spectral radius " +
               Num("%.3g", p.radius) + ")";
       }
-      if (rows.size() > 1) msg += " with sensor row " + std::to_string(row) + " alone";
+      if (rows.size() > 1) msg += " with sensor channel " + std::to_string(row) + " alone";
+      if (row < 0) msg += " over the fusion cycle (every sensor channel once, in turn)";
       rep.message = msg;
     }
   }

@@ -35,7 +35,7 @@ void Counters::ForEach(const std::function<void(const char*, std::uint64_t)>& f)
 
 namespace {
 
-const ControllerConfig& Validated(const ControllerConfig& c) {
+ControllerConfig Validated(const ControllerConfig& c) {
   auto fail = [](const std::string& s) { throw std::invalid_argument(s); };
   const auto& lim = c.interval;
   if (!(std::isfinite(lim.min_interval_s) && lim.min_interval_s >= 0.0)) {
@@ -80,10 +80,38 @@ const ControllerConfig& Validated(const ControllerConfig& c) {
   if (c.eso.kind == EsoKind::kDynamic && c.channel_rows.size() != 1) {
     fail("eso.kind = dynamic supports exactly one sensor channel");
   }
-  return c;
+  if (!c.channel_noise_density.empty()) {
+    if (c.channel_noise_density.size() != c.channel_rows.size()) {
+      fail("channel_noise_density: " + std::to_string(c.channel_noise_density.size()) +
+           " entries for " + std::to_string(c.channel_rows.size()) + " channels");
+    }
+    for (std::size_t i = 0; i < c.channel_noise_density.size(); ++i) {
+      const double v = c.channel_noise_density[i];
+      if (!(std::isfinite(v) && v > 0.0)) {
+        std::ostringstream os;
+        os << "channel_noise_density[" << i << "] = " << v << ": must be finite and > 0";
+        fail(os.str());
+      }
+    }
+  }
+  ControllerConfig out = c;
+  out.eso = EsoConfigFor(c);
+  return out;
 }
 
 }  // namespace
+
+EsoConfig EsoConfigFor(const ControllerConfig& config) {
+  EsoConfig e = config.eso;
+  e.channels.clear();
+  for (std::size_t i = 0; i < config.channel_rows.size(); ++i) {
+    EsoChannel ch;
+    ch.row = config.channel_rows[i];
+    if (i < config.channel_noise_density.size()) ch.noise_density = config.channel_noise_density[i];
+    e.channels.push_back(ch);
+  }
+  return e;
+}
 
 ControllerUnit::ControllerUnit(const ControllerConfig& config)
     : config_(Validated(config)),
@@ -116,7 +144,7 @@ void ControllerUnit::Initialize(const MeasurementIn& m) {
   e.state.x(j) = m.y(0) / c(j);
   e.state.p = 0.0;
   e.state.e = 0.0;
-  e.state.e_channel_row = row;
+  e.state.e_channel = m.channel;
   history_.Clear();
   commands_.Clear();
   dirty_from_us_ = INT64_MAX;
@@ -163,19 +191,19 @@ void ControllerUnit::ReplayFrom(std::int64_t t_us) {
 void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   const double T = static_cast<double>(next->t_us - prev.t_us) * 1e-6;
   next->T_s = T;
-  const int row_prev = prev.state.e_channel_row;
-  const EsoGains* g = eso_cache_.Find(T, row_prev);
+  const int ch_prev = prev.state.e_channel;
+  const EsoGains* g = eso_cache_.Find(T, ch_prev);
   if (g == nullptr) {
-    EsoGains* slot = eso_cache_.Insert(T, row_prev);
-    eso_.ComputeGains(T, row_prev, slot);
+    EsoGains* slot = eso_cache_.Insert(T, ch_prev);
+    eso_.ComputeGains(T, ch_prev, slot);
     g = slot;
   }
   if (!g->ok) {
     ++counters_.placement_failures;
     g = &eso_gains_;  // keep the previous gains (CheckFeed refuses a step without any)
-  } else if (g->T_s != eso_gains_.T_s || row_prev != eso_gains_row_) {
+  } else if (g->T_s != eso_gains_.T_s || ch_prev != eso_gains_channel_) {
     eso_gains_ = *g;  // (a replay repeats the same gains: no copy then)
-    eso_gains_row_ = row_prev;
+    eso_gains_channel_ = ch_prev;
   }
   counters_.eso_clamped += g->clamped > 0 ? 1 : 0;
   if (T >= eq14_limit_s_) ++counters_.eq14_violations;
@@ -187,7 +215,7 @@ void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   eso_.Propagate(dm, *g, du, &next->state);
   const int row = config_.channel_rows[static_cast<std::size_t>(next->channel)];
   next->state.e = next->y - config_.model.C.row(row).dot(next->state.x);
-  next->state.e_channel_row = row;
+  next->state.e_channel = next->channel;
 }
 
 FeedResult ControllerUnit::Feed(const MeasurementIn& m) { return Feed(m, nullptr); }
@@ -231,10 +259,10 @@ ControllerUnit::FeedPlan ControllerUnit::CheckFeed(const MeasurementIn& m) const
       // refuse the measurement if this interval's fails too. (An insert needs two entries,
       // hence an earlier successful step, so only the append can get here without gains.)
       const double T = static_cast<double>(m.t_us - newest) * 1e-6;
-      const int row = history_.back().state.e_channel_row;
-      const EsoGains* hit = eso_cache_.Find(T, row);
+      const int ch = history_.back().state.e_channel;
+      const EsoGains* hit = eso_cache_.Find(T, ch);
       EsoGains g;
-      if (hit == nullptr) eso_.ComputeGains(T, row, &g);
+      if (hit == nullptr) eso_.ComputeGains(T, ch, &g);
       if (!(hit != nullptr ? hit->ok : g.ok)) {
         return reject(Status::kNoGains, &Counters::rejected_no_gains);
       }
@@ -346,14 +374,14 @@ bool ControllerUnit::FilteredEstimate(VecX* x) const {
   // whose gains the next step reuses when the rate is steady (then x+ propagated to the next
   // stamp is exactly the next a priori estimate). The hold is a command-side interval.
   if (!(h.T_s > 0.0) || history_.size() < 2) return false;
-  const int row = h.state.e_channel_row;
+  const int ch = h.state.e_channel;
   // Usually the gains of the newest step itself (same T_i, one sensor channel).
-  const EsoGains* g = eso_gains_.T_s == h.T_s && eso_gains_row_ == row
+  const EsoGains* g = eso_gains_.T_s == h.T_s && eso_gains_channel_ == ch
                           ? &eso_gains_
-                          : eso_cache_.Find(h.T_s, row);
+                          : eso_cache_.Find(h.T_s, ch);
   EsoGains local;
   if (g == nullptr) {
-    eso_.ComputeGains(h.T_s, row, &local);
+    eso_.ComputeGains(h.T_s, ch, &local);
     g = &local;
   }
   if (!g->ok) return false;
@@ -570,9 +598,9 @@ ControllerUnit::EigenReport ControllerUnit::ReportEigenvalues() const {
   if (eso_gains_.T_s > 0.0) {
     DiscreteModel dm;
     Discretize(config_.model, eso_gains_.T_s, config_.eso.discretization, &dm);
-    const int row = history_.empty() ? config_.channel_rows[0] : history_.back().state.e_channel_row;
+    const int ch = eso_gains_channel_ >= 0 ? eso_gains_channel_ : 0;
     r.eso_requested = eso_eigenvalues();
-    r.eso_achieved = Eigenvalues(eso_.ErrorMatrix(dm, eso_gains_, row));
+    r.eso_achieved = Eigenvalues(eso_.ErrorMatrix(dm, eso_gains_, ch));
     r.eso_max_error = SetDistance(r.eso_achieved, r.eso_requested);
   }
   if (control_gains_.T_s > 0.0 && control_gains_.K.size() == nc) {

@@ -4,6 +4,7 @@
 #include "small_kernels.h"
 
 #include <Eigen/LU>
+#include <Eigen/QR>
 
 #include <algorithm>
 #include <cmath>
@@ -51,9 +52,24 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
     os << "eso.gain_gap_min_s = " << gap << ": must be 0 or >= eso.gain_interval_max_s = " << tc;
     throw std::invalid_argument(os.str());
   }
+  if (config.channels.empty()) {
+    for (int r = 0; r < model.ny; ++r) {
+      ChannelDesign d;
+      d.row = r;
+      d.k = order_;
+      d.s = s_;
+      ch_.push_back(d);
+    }
+  } else {
+    if (config.kind == EsoKind::kDynamic && config.channels.size() != 1) {
+      throw std::invalid_argument("eso.kind = dynamic supports exactly one sensor channel");
+    }
+    DesignChannels();
+  }
   if (config.kind == EsoKind::kDynamic) return;
-  // The static ESO places with one row at a time: some row must make the pair numerically
-  // observable (the same test as the per-interval placement).
+  // The static ESO places with one row at a time: some channel must make the pair
+  // numerically observable (the same test as the per-interval placement), and every channel
+  // that sees only part of the state its own block.
   double best = 0.0;
   for (double T : {1e-5, 1e-3, 0.1}) {
     DiscreteModel dm;
@@ -75,33 +91,210 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
        << best << " at best, at T = 1e-5, 1e-3, 0.1 s)";
     throw std::invalid_argument(os.str());
   }
+  for (std::size_t j = 0; j < ch_.size(); ++j) {
+    const ChannelDesign& d = ch_[j];
+    if (d.full) continue;
+    double best_j = 0.0;
+    for (double T : {1e-5, 1e-3, 0.1}) {
+      DiscreteModel dm;
+      Discretize(model, T, config.discretization, &dm);
+      const MatX Nu = d.U.transpose() * dm.N * d.U;
+      const RowVecX cu = model.C.row(d.row) * d.U;
+      const VecX S = d.scaling.At(T);
+      const MatX Nt = S.cwiseInverse().asDiagonal() * Nu * S.asDiagonal();
+      best_j = std::max(best_j,
+                        PlacementPivotRatio(Nt.transpose(), VecX(cu.transpose().cwiseProduct(S))));
+      best_j = std::max(best_j, PlacementPivotRatio(Nu.transpose(), VecX(cu.transpose())));
+    }
+    if (!(best_j > kMinPivotRatio)) {
+      std::ostringstream os;
+      os << "eso: sensor channel " << j << " (row " << d.row
+         << " of C): its block of the state is numerically unobservable from it (placement "
+            "pivot ratio "
+         << best_j << " at best)";
+      throw std::invalid_argument(os.str());
+    }
+  }
+}
+
+namespace {
+
+// Orthonormal basis of the unobservable subspace of (A, c): the kernel of the observability
+// matrix [c; c A; ...; c A^(n-1)], rows normalised (units), rank decided at 1e-10 relative.
+Eigen::MatrixXd Unobservable(const Eigen::MatrixXd& A, const Eigen::RowVectorXd& c) {
+  const Eigen::Index n = A.rows();
+  Eigen::MatrixXd O(n, n);
+  Eigen::RowVectorXd r = c;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const double m = r.cwiseAbs().maxCoeff();
+    O.row(i) = m > 0.0 ? Eigen::RowVectorXd(r / m) : r;
+    r = r * A;
+  }
+  Eigen::FullPivLU<Eigen::MatrixXd> lu(O);
+  lu.setThreshold(1e-10);
+  if (lu.rank() == n) return Eigen::MatrixXd(n, 0);
+  const Eigen::MatrixXd K = lu.kernel();
+  const Eigen::HouseholderQR<Eigen::MatrixXd> qr(K);
+  return Eigen::MatrixXd(qr.householderQ()).leftCols(K.cols());
+}
+
+// span(a) is contained in span(b) (b orthonormal).
+bool Within(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
+  if (a.cols() == 0) return true;
+  if (b.cols() == 0) return false;
+  return (a - b * (b.transpose() * a)).cwiseAbs().maxCoeff() < 1e-8;
+}
+
+}  // namespace
+
+void Eso::DesignChannels() {
+  const int n = model_.n();
+  const std::size_t nch = config_.channels.size();
+  const Eigen::MatrixXd A = model_.A;
+  if (config_.kind == EsoKind::kDynamic) {  // one channel (checked), the 3-state chain
+    ChannelDesign d;
+    d.row = config_.channels[0].row;
+    if (d.row < 0 || d.row >= model_.ny) {
+      throw std::invalid_argument("eso.channels[0].row = " + std::to_string(d.row) +
+                                  ": allowed 0.." + std::to_string(model_.ny - 1));
+    }
+    d.k = order_;
+    d.s = s_;
+    ch_.push_back(d);
+    return;
+  }
+  std::vector<Eigen::MatrixXd> unseen(nch);
+  bool densities = true;
+  for (std::size_t j = 0; j < nch; ++j) {
+    const EsoChannel& c = config_.channels[j];
+    const std::string f = "eso.channels[" + std::to_string(j) + "]";
+    if (c.row < 0 || c.row >= model_.ny) {
+      throw std::invalid_argument(f + ".row = " + std::to_string(c.row) + ": allowed 0.." +
+                                  std::to_string(model_.ny - 1));
+    }
+    if (!(std::isfinite(c.noise_density) && c.noise_density >= 0.0)) {
+      std::ostringstream os;
+      os << f << ".noise_density = " << c.noise_density << ": must be finite and >= 0";
+      throw std::invalid_argument(os.str());
+    }
+    densities = densities && c.noise_density > 0.0;
+    unseen[j] = Unobservable(A, Eigen::RowVectorXd(model_.C.row(c.row)));
+  }
+  // Channels in the order of their unobservable part, largest first (the ones that see the
+  // fewest states); equal sizes must be the same subspace, and each must contain the next.
+  std::vector<std::size_t> order(nch);
+  for (std::size_t j = 0; j < nch; ++j) order[j] = j;
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return unseen[a].cols() > unseen[b].cols();
+  });
+  if (unseen[order.back()].cols() > 0 && config_.kind == EsoKind::kStatic) {
+    throw std::invalid_argument(
+        "eso: the sensor channels together do not observe the state: " +
+        std::to_string(unseen[order.back()].cols()) +
+        " direction(s) of it are seen by no channel, directly or through A (a rate sensor "
+        "alone does not observe the position)");
+  }
+  ch_.resize(nch);
+  Eigen::MatrixXd prev = Eigen::MatrixXd::Identity(n, n);  // basis of the part still unplaced
+  int first = 0;
+  for (std::size_t a = 0; a < nch;) {
+    std::size_t b = a;
+    const Eigen::MatrixXd& w = unseen[order[a]];
+    while (b < nch && unseen[order[b]].cols() == w.cols()) {
+      if (!Within(unseen[order[b]], w) || !Within(w, unseen[order[b]])) {
+        throw std::invalid_argument("eso: sensor channels " + std::to_string(order[a]) + " and " +
+                                    std::to_string(order[b]) +
+                                    " see different parts of the state of the same size: not "
+                                    "supported (one design needs nested parts)");
+      }
+      ++b;
+    }
+    if (!Within(w, prev)) {
+      throw std::invalid_argument("eso: sensor channel " + std::to_string(order[a]) +
+                                  " does not see what the channels seeing fewer states see: "
+                                  "not supported (one design needs nested parts)");
+    }
+    const int k = static_cast<int>(prev.cols() - w.cols());
+    // U: orthonormal complement of span(w) within span(prev).
+    Eigen::MatrixXd U;
+    if (w.cols() == 0) {
+      U = prev;
+    } else {
+      const Eigen::MatrixXd m = prev.transpose() * w;
+      const Eigen::HouseholderQR<Eigen::MatrixXd> qr(m);
+      const Eigen::MatrixXd Q = qr.householderQ();
+      U = prev * Q.rightCols(k);
+    }
+    ContinuousEigenvalues block(config_.eigenvalues_rad_s.begin() + first,
+                                config_.eigenvalues_rad_s.begin() + first + k);
+    std::string names;
+    for (std::size_t i = a; i < b; ++i) names += (i > a ? ", " : "") + std::to_string(order[i]);
+    ValidateEigenvalues(
+        block, k, config_.mapping,
+        ("eso.eigenvalues_rad_s[" + std::to_string(first) + ".." + std::to_string(first + k - 1) +
+         "] (the block of sensor channel(s) " + names + ")")
+            .c_str());
+    double r_best = INFINITY;
+    for (std::size_t i = a; i < b; ++i) {
+      r_best = std::min(r_best, config_.channels[order[i]].noise_density);
+    }
+    for (std::size_t i = a; i < b; ++i) {
+      ChannelDesign& d = ch_[order[i]];
+      d.row = config_.channels[order[i]].row;
+      d.k = k;
+      d.first = first;
+      d.full = k == n;
+      const double rho =
+          densities ? std::pow(r_best / config_.channels[order[i]].noise_density, 0.5 / k) : 1.0;
+      d.s.resize(k);
+      for (int q = 0; q < k; ++q) d.s(q) = block[static_cast<std::size_t>(q)] * rho;
+      if (!d.full) {
+        d.U = U;
+        const MatX Au = U.transpose() * A * U;
+        const MatYX cu = model_.C.row(d.row) * d.U;
+        OutputScaling(Au, cu, &d.scaling);
+      }
+    }
+    first += k;
+    prev = w;
+    a = b;
+  }
+}
+
+bool Eso::channels_full() const {
+  for (const ChannelDesign& d : ch_) {
+    if (!d.full) return false;
+  }
+  return true;
 }
 
 VecX Eso::ScalingAt(double T_s, int row) const {
   return own_scaling_ ? row_scaling_[row].At(T_s) : model_.scaling(T_s);
 }
 
-void Eso::ComputeGains(double T_s, int c_row, EsoGains* g) const {
+void Eso::ComputeGains(double T_s, int channel, EsoGains* g) const {
   const double tc = config_.gain_interval_max_s;
   if (tc > 0.0 && T_s > tc && T_s > config_.gain_gap_min_s) {
     // Loss-aware: gains placed for the model over T (the gap) with the per-step eigenvalues
     // mapped at T_c, so the sample after lost ones is corrected like a regular sample instead
     // of being trusted for a (k+1)-period step; a frozen interval T > T_c keeps its requested
     // eigenvalues (inside the unit circle): the design certificate still holds.
-    PlaceGainsWith(T_s, tc, c_row, g);
+    PlaceGainsWith(T_s, tc, channel, g);
     return;
   }
-  PlaceGains(T_s, c_row, g);
+  PlaceGains(T_s, channel, g);
 }
 
-void Eso::PlaceGains(double T_s, int c_row, EsoGains* g) const {
-  PlaceGainsWith(T_s, T_s, c_row, g);
+void Eso::PlaceGains(double T_s, int channel, EsoGains* g) const {
+  PlaceGainsWith(T_s, T_s, channel, g);
 }
 
-void Eso::PlaceGainsWith(double T_s, double T_map, int c_row, EsoGains* g) const {
+void Eso::PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) const {
   const int n = model_.n();
+  const ChannelDesign& d = ch_[static_cast<std::size_t>(channel)];
+  const int c_row = d.row;
   g->T_s = T_s;
-  g->clamped = MapEigenvalues(s_, T_map, config_.mapping, &g->gamma);
+  g->clamped = MapEigenvalues(d.s, T_map, config_.mapping, &g->gamma);
   g->Lp.setZero(n);
   g->beta = 0.0;
   if (config_.kind == EsoKind::kDynamic) {
@@ -126,6 +319,26 @@ void Eso::PlaceGainsWith(double T_s, double T_map, int c_row, EsoGains* g) const
   }
   DiscreteModel dm;
   Discretize(model_, T_s, config_.discretization, &dm);
+  if (!d.full) {
+    // The channel's block: the error dynamics on span(U) (the part of the state this channel
+    // is the first to see, modulo what it does not see) is U' Phi U, block triangular with
+    // the rest because both parts are A-invariant; L = U L_u leaves the blocks of the
+    // channels seeing fewer states untouched.
+    const MatX Nu = d.U.transpose() * dm.N * d.U;
+    const RowVecX cu = model_.C.row(c_row) * d.U;
+    const VecX S = d.scaling.At(T_s);
+    const MatX Nt = S.cwiseInverse().asDiagonal() * Nu * S.asDiagonal();
+    const RowVecX ct = cu.cwiseProduct(S.transpose());
+    VecX Lt;
+    g->ok = PlaceObserver(Nt, ct, g->gamma, &Lt);
+    if (g->ok) {
+      g->L = d.U * S.cwiseProduct(Lt);
+    } else {
+      g->ok = PlaceObserver(Nu, cu, g->gamma, &Lt);
+      if (g->ok) g->L = d.U * Lt;
+    }
+    return;
+  }
   // Place in scaled coordinates x = S x_tilde, where the pair is well conditioned; L = S L_t.
   const VecX S = ScalingAt(T_s, c_row);
   const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N * S.asDiagonal();
@@ -187,8 +400,9 @@ bool Eso::Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s,
   return true;
 }
 
-MatX Eso::ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const {
+MatX Eso::ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int channel) const {
   const int n = model_.n();
+  const int c_row = channel_row(channel);
   MatX m = MatX::Zero(order_, order_);
   m.topLeftCorner(n, n) = dm.Phi - g.L * model_.C.row(c_row);
   if (config_.kind == EsoKind::kDynamic) {

@@ -13,7 +13,9 @@ namespace aemc::control {
 /// command computed from it and applied at its stamp (zero delay), held for T.
 struct FrozenLoop {
   double T_s = 0.0;
-  int channel_row = 0;   ///< row of C measured (each channel alone at T)
+  /// Sensor channel measured (each channel alone at T); -1: the fusion cycle, every channel
+  /// once in turn, each T after the previous (radius and eigenvalues per step).
+  int channel = 0;
   bool placed = false;   ///< ESO and control gains placed; false: nothing below is meaningful
   /// Eigenvalues lambda of the joint (plant state, estimate[, p]) matrix: nc + ESO order.
   CVecX eigenvalues;
@@ -32,9 +34,10 @@ struct FrozenLoop {
 /// one; an absolute 1 - 1e-9 would reject slow designs at 1 us for no reason.
 inline constexpr double kCertificateMarginRel = 1e-6;
 
-/// Builds the frozen-interval loop at T_s for sensor row `channel_row` and computes its
-/// eigenvalues. @throws std::invalid_argument if the config is invalid (as ControllerUnit).
-FrozenLoop AnalyzeFrozenLoop(const ControllerConfig& config, double T_s, int channel_row);
+/// Builds the frozen-interval loop at T_s for sensor channel `channel` (-1: the fusion cycle)
+/// and computes its eigenvalues. @throws std::invalid_argument if the config is invalid (as
+/// ControllerUnit) or the channel out of range.
+FrozenLoop AnalyzeFrozenLoop(const ControllerConfig& config, double T_s, int channel);
 
 /// lo, lo 10^(1/k), lo 10^(2/k), ... below hi, then hi: k points per decade plus both ends.
 std::vector<double> CertificateGrid(double lo_s, double hi_s, int points_per_decade);
@@ -45,7 +48,7 @@ struct CertificateReport {
   std::vector<FrozenLoop> points; ///< every grid point, every channel row
   double worst_T_s = 0.0;         ///< largest radius found
   double worst_radius = 0.0;
-  int worst_channel_row = 0;
+  int worst_channel = 0;
   /// First unstable (or unplaced) grid point, if any, and the radius there.
   double first_bad_T_s = 0.0;
   double first_bad_radius = 0.0;
@@ -58,11 +61,12 @@ struct CertificateReport {
 };
 
 /// Checks the frozen-interval loop on CertificateGrid(max(min_interval_s, 1e-6),
-/// max_interval_s, points_per_decade) for every sensor row. A necessary condition: intervals
-/// that change from step to step, a command delay, periodic execution and saturation are not
-/// modelled (docs/results.md, "Design certificate", has an interval pattern that diverges
-/// although every frozen loop is stable). @throws std::invalid_argument for
-/// an invalid config (as ControllerUnit) or points_per_decade < 1.
+/// max_interval_s, points_per_decade) for every sensor channel alone, or, when some channel
+/// sees only part of the state (Eso::channels_full() false), for the fusion cycle. A necessary
+/// condition: intervals that change from step to step, a command delay, periodic execution and
+/// saturation are not modelled (docs/results.md, "Design certificate", has an interval pattern that
+/// diverges although every frozen loop is stable). @throws std::invalid_argument for an invalid
+/// config (as ControllerUnit) or points_per_decade < 1.
 CertificateReport CertifyDesign(const ControllerConfig& config, int points_per_decade = 8);
 
 }  // namespace aemc::control

@@ -33,6 +33,9 @@ struct ControllerConfig {
   IntervalLimits interval;
   /// Row of C measured by each sensor channel (multi-rate plants have several).
   std::vector<int> channel_rows = {0};
+  /// Noise density sigma^2 / f_nominal of each channel [y unit^2 s] for the observer design
+  /// (EsoConfig::channels); empty: not given (equal). Finite and > 0, one per channel.
+  std::vector<double> channel_noise_density;
   std::size_t history_capacity = 64;
   std::size_t command_capacity = 256;
   /// Predict the estimate from the measurement stamp to the command's apply time through the
@@ -54,6 +57,10 @@ struct ControllerConfig {
   EndOfHorizon end_of_horizon = EndOfHorizon::kRamp;
   std::int64_t end_ramp_us = 200000;
 };
+
+/// The ESO configuration of a unit: config.eso with its channels (EsoConfig::channels) from
+/// channel_rows and channel_noise_density. What ControllerUnit and the certificate build.
+EsoConfig EsoConfigFor(const ControllerConfig& config);
 
 /// Counters; every rejection leaves the state untouched and increments exactly one counter.
 struct Counters {
@@ -293,14 +300,14 @@ class ControllerUnit {
   CommandHistory commands_;
   Counters counters_;
   EsoGains eso_gains_;
-  int eso_gains_row_ = -1;  // channel row eso_gains_ was designed for
+  int eso_gains_channel_ = -1;  // sensor channel eso_gains_ was designed for
   ControlGains control_gains_;
   double last_T_s_ = 0.0;
   double eq14_limit_s_ = 0.0;
   int consecutive_time_rejects_ = 0;
   std::int64_t dirty_from_us_ = INT64_MAX;
   mutable DiscCache disc_cache_;
-  TCache<EsoGains, 16> eso_cache_;   // key: channel row of the pending innovation
+  TCache<EsoGains, 16> eso_cache_;  // key: sensor channel of the pending innovation
   TCache<ControlGains, 8> law_cache_;
 };
 

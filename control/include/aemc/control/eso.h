@@ -15,6 +15,15 @@ enum class EsoKind : std::uint8_t {
   kDynamic,  ///< 4-state (position, rate, disturbance, p) with noise-estimator state p
 };
 
+/// One sensor channel of the observer design (ControllerUnit fills them from
+/// ControllerConfig::channel_rows and channel_noise_density).
+struct EsoChannel {
+  int row = 0;  ///< row of C the channel measures
+  /// Measurement noise density sigma^2 / f_nominal [y unit^2 s], > 0; 0: not given (all
+  /// channels then count as equally good).
+  double noise_density = 0.0;
+};
+
 struct EsoConfig {
   EsoKind kind = EsoKind::kStatic;
   Discretization discretization = Discretization::kZoh;
@@ -38,6 +47,17 @@ struct EsoConfig {
   /// while bursts of two or more are what over-weights one noisy sample. No effect while
   /// gain_interval_max_s is 0 (off).
   double gain_gap_min_s = 0.0;
+  /// Sensor channels (static ESO). Empty: one channel per row of C, each placing all n
+  /// eigenvalues alone (the paper's one-sensor design per row). Given: one design for all of
+  /// them (docs/config.md, "Sensor channels"): a channel that sees the whole state places all
+  /// n eigenvalues (the paper's design, the special case of one channel); channels that see
+  /// only part of it (a rate sensor: the position is not observable from it) each place the
+  /// block of eigenvalues of the part they are the first to see, in the order of the list:
+  /// the first eigenvalues go to the channels that see the fewest states. Channels that see
+  /// the same part share its eigenvalues, each scaled by (R_best / R)^(1 / 2k) with R its
+  /// noise density and k the block size (the bandwidth of a steady-state Kalman filter of a
+  /// k-integrator chain). @see Eso::channel_block
+  std::vector<EsoChannel> channels;
 };
 
 /// Gains for one interval.
@@ -57,7 +77,7 @@ struct EsoState {
   VecX x;      ///< n, estimate at the last measurement stamp (a priori wrt that measurement)
   double p = 0.0;
   double e = 0.0;
-  int e_channel_row = 0;  ///< row of C that produced e
+  int e_channel = 0;  ///< sensor channel that produced e (its row: Eso::channel_row)
 };
 
 /// The ESO as a pure function of (config, model): state lives in EsoState so the history can
@@ -74,9 +94,22 @@ class Eso {
   int order() const { return order_; }
   const EsoConfig& config() const { return config_; }
 
-  /// Gains for interval T_s and the sensor row `c_row` that produced the pending innovation.
-  /// No heap allocation. @pre T_s > 0.
-  void ComputeGains(double T_s, int c_row, EsoGains* g) const;
+  /// Gains for interval T_s and the sensor channel that produced the pending innovation
+  /// (without EsoConfig::channels: channel r is row r of C). No heap allocation.
+  /// @pre T_s > 0, 0 <= channel < channels().
+  void ComputeGains(double T_s, int channel, EsoGains* g) const;
+
+  /// Number of sensor channels and the row of C of each.
+  int channels() const { return static_cast<int>(ch_.size()); }
+  int channel_row(int channel) const { return ch_[static_cast<std::size_t>(channel)].row; }
+  /// Size of the block of eigenvalues the channel places (n: the whole state) and the index
+  /// of its first eigenvalue in eso.eigenvalues_rad_s.
+  int channel_block(int channel) const { return ch_[static_cast<std::size_t>(channel)].k; }
+  int channel_first_eigenvalue(int channel) const {
+    return ch_[static_cast<std::size_t>(channel)].first;
+  }
+  /// True when every channel sees the whole state (each places all n eigenvalues alone).
+  bool channels_full() const;
 
   /// Propagates `s` over one interval: x = Phi x + du + L e + Lp p; p = (1-beta) p + e, where
   /// du is the (already integrated) command contribution over the interval.
@@ -93,16 +126,28 @@ class Eso {
 
   /// Closed-loop error matrix of one interval in the observer's own coordinates (x, p):
   /// what Propagate does to the error when the measurement is exact. For reports and tests.
-  MatX ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int c_row) const;
+  MatX ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int channel) const;
 
  private:
   // S(T) of the placement for sensor row `row`: the model's own (chain factories) or the
   // output scaling of that row, chosen at construction.
   VecX ScalingAt(double T_s, int row) const;
   // The gains placed for T (no cap).
-  void PlaceGains(double T_s, int c_row, EsoGains* g) const;
+  void PlaceGains(double T_s, int channel, EsoGains* g) const;
   // The gains placed for T with the eigenvalues mapped at T_map (T_map = T: the paper's).
-  void PlaceGainsWith(double T_s, double T_map, int c_row, EsoGains* g) const;
+  void PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) const;
+  // The channels of config.channels: their blocks (constructor only).
+  void DesignChannels();
+
+  struct ChannelDesign {
+    int row = 0;
+    int k = 0;            // eigenvalues placed (n: the whole state)
+    int first = 0;        // index of the first in eso.eigenvalues_rad_s
+    bool full = true;     // the whole state: the paper's placement with row `row`
+    CVecX s;              // k continuous eigenvalues (noise-scaled)
+    MatX U;               // partial: n x k orthonormal basis of the block
+    TimeScaling scaling;  // partial: output scaling of the restricted pair (U' A U, c U)
+  };
 
   EmbeddedModel model_;
   EsoConfig config_;
@@ -110,6 +155,7 @@ class Eso {
   int order_ = 0;
   bool own_scaling_ = false;  // the model carries no S(T): row_scaling_ is used
   TimeScaling row_scaling_[kMaxOutputs];
+  std::vector<ChannelDesign> ch_;
 };
 
 }  // namespace aemc::control

@@ -1,0 +1,259 @@
+// Several sensor channels in one observer design (EsoConfig::channels): the paper's one-sensor
+// gains as the special case, the blocks of channels that see part of the state, fusion in
+// stamp order and replay across channels, and bad input per channel.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <stdexcept>
+#include <string>
+
+#include "aemc/control/certificate.h"
+#include "aemc/control/controller_unit.h"
+#include "aemc/control/eso.h"
+#include "test_util.h"
+
+namespace aemc::control {
+namespace {
+
+using testing::EigenSetDistance;
+
+// The 50 kg mass of Table II with a position row and a second row measuring state
+// `second` (1: velocity; 0: a second position sensor).
+EmbeddedModel PosVelMass(int second = 1) {
+  EmbeddedModel m = MakeMassModel(50.0);
+  m.ny = 2;
+  m.C.setZero(2, 3);
+  m.C(0, 0) = 1.0;
+  m.C(1, second) = 1.0;
+  return m;
+}
+
+std::string Message(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// One channel through EsoConfig::channels gives bit for bit the gains of the legacy design
+// (no channels: every row places all n eigenvalues alone), which is the paper's: so the
+// one-sensor approach is the special case of the multi-channel design, whatever noise is given.
+TEST(MultiRate, OneChannelDesignEqualsThePapersGains) {
+  const EmbeddedModel m = MakeMassModel(50.0);
+  EsoConfig legacy;
+  legacy.eigenvalues_rad_s = {{-1.0, 0.0}, {-1.0, 0.0}, {-1.0, 0.0}};  // config/cil.json
+  legacy.gain_interval_max_s = 0.04;
+  legacy.gain_gap_min_s = 0.1;
+  EsoConfig one = legacy;
+  one.channels = {EsoChannel{0, 0.5 * 0.5 / 5.0}};
+  const Eso a(m, legacy), b(m, one);
+  ASSERT_EQ(b.channels(), 1);
+  EXPECT_EQ(b.channel_block(0), 3);
+  EXPECT_TRUE(b.channels_full());
+  for (double T : {1e-5, 0.001, 0.04, 0.2, 0.35, 1.0, 5.0}) {
+    EsoGains ga, gb;
+    a.ComputeGains(T, 0, &ga);
+    b.ComputeGains(T, 0, &gb);
+    ASSERT_TRUE(ga.ok && gb.ok) << T;
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(ga.L(i), gb.L(i)) << "T = " << T << ", L(" << i << ")";
+  }
+  // And through the unit: the same stream gives the same estimates with and without noise.
+  ControllerConfig ca;
+  ca.eso = legacy;
+  ca.law.eigenvalues_rad_s = {{-0.8, 0.0}, {-0.8, 0.0}};
+  ca.law.u_min = VecU::Constant(1, -500.0);
+  ca.law.u_max = VecU::Constant(1, 500.0);
+  ControllerConfig cb = ca;
+  cb.channel_noise_density = {0.05};
+  ControllerUnit ua(ca), ub(cb);
+  for (int k = 0; k < 50; ++k) {
+    const MeasurementIn in = testing::Meas(40000 * k, 0.01 * k * k + std::sin(k));
+    ua.Feed(in);
+    ub.Feed(in);
+  }
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(ua.estimate()(i), ub.estimate()(i));
+}
+
+// Position and velocity channels: the velocity channel (it does not see the position) places
+// the first two eigenvalues on (v, d); the position channel the third, on p alone, with a gain
+// that leaves the velocity channel's block untouched. Expected eigenvalues: exp(s T) of the
+// requested ones (exact mapping) and 1 for what a channel does not correct.
+TEST(MultiRate, PartialChannelsPlaceTheirBlocks) {
+  const EmbeddedModel m = PosVelMass();
+  EsoConfig cfg;
+  cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
+  cfg.channels = {EsoChannel{0, 0.05}, EsoChannel{1, 5e-5}};
+  const Eso eso(m, cfg);
+  EXPECT_FALSE(eso.channels_full());
+  EXPECT_EQ(eso.channel_block(1), 2);
+  EXPECT_EQ(eso.channel_first_eigenvalue(1), 0);
+  EXPECT_EQ(eso.channel_block(0), 1);
+  EXPECT_EQ(eso.channel_first_eigenvalue(0), 2);
+  for (double T : {0.001, 0.02, 0.2}) {
+    DiscreteModel dm;
+    Discretize(m, T, Discretization::kZoh, &dm);
+    EsoGains gp, gv;
+    eso.ComputeGains(T, 0, &gp);
+    eso.ComputeGains(T, 1, &gv);
+    ASSERT_TRUE(gp.ok && gv.ok);
+    EXPECT_EQ(gp.L(1), 0.0);
+    EXPECT_EQ(gp.L(2), 0.0);
+    EXPECT_EQ(gv.L(0), 0.0);
+    CVecX want_v(3), want_p(3);
+    want_v << std::exp(-8.0 * T), std::exp(-6.0 * T), 1.0;
+    want_p << std::exp(-1.5 * T), 1.0, 1.0;
+    EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, gv, 1)), want_v), 1e-6) << T;
+    EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, gp, 0)), want_p), 1e-6) << T;
+  }
+}
+
+TEST(MultiRate, DesignRefusals) {
+  const EmbeddedModel m = PosVelMass();
+  EsoConfig cfg;
+  cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
+  cfg.channels = {EsoChannel{1, 0.0}};
+  EXPECT_NE(Message([&] { Eso(m, cfg); }).find("do not observe the state"), std::string::npos);
+  cfg.channels = {EsoChannel{0, 0.0}, EsoChannel{1, 0.0}};
+  cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-2.0, 1.0}, {-2.0, -1.0}};  // a pair split by the blocks
+  EXPECT_NE(Message([&] { Eso(m, cfg); }).find("eso.eigenvalues_rad_s[0..1]"), std::string::npos);
+  cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
+  cfg.channels = {EsoChannel{0, 0.0}, EsoChannel{2, 0.0}};
+  EXPECT_NE(Message([&] { Eso(m, cfg); }).find("eso.channels[1].row = 2"), std::string::npos);
+  ControllerConfig c;
+  c.model = m;
+  c.eso.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
+  c.law.eigenvalues_rad_s = {{-0.8, 0.0}, {-0.8, 0.0}};
+  c.law.u_min = VecU::Constant(1, -500.0);
+  c.law.u_max = VecU::Constant(1, 500.0);
+  c.channel_rows = {0, 1};
+  c.channel_noise_density = {0.05, -1.0};
+  EXPECT_NE(Message([&] { ControllerUnit u(c); }).find("channel_noise_density[1] = -1"),
+            std::string::npos);
+}
+
+// Two position sensors (the same part of the state): both place all eigenvalues, the noisier
+// one scaled by (R_best / R)^(1 / 2n), the Kalman bandwidth of an n-integrator chain.
+TEST(MultiRate, EqualChannelsShareTheBlockScaledByNoise) {
+  const EmbeddedModel m = PosVelMass(0);
+  EsoConfig cfg;
+  cfg.eigenvalues_rad_s = {{-2.0, 0.0}, {-2.0, 0.0}, {-2.0, 0.0}};
+  cfg.channels = {EsoChannel{0, 0.01}, EsoChannel{1, 0.01 * 64.0}};
+  const Eso eso(m, cfg);
+  EXPECT_TRUE(eso.channels_full());
+  const double T = 0.05;
+  DiscreteModel dm;
+  Discretize(m, T, Discretization::kZoh, &dm);
+  EsoGains g0, g1;
+  eso.ComputeGains(T, 0, &g0);
+  eso.ComputeGains(T, 1, &g1);
+  const double s1 = -2.0 * std::pow(1.0 / 64.0, 1.0 / 6.0);  // = -1 rad/s
+  CVecX w0 = CVecX::Constant(3, std::exp(-2.0 * T)), w1 = CVecX::Constant(3, std::exp(s1 * T));
+  EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, g0, 0)), w0), 1e-4);
+  EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, g1, 1)), w1), 1e-4);
+}
+
+ControllerConfig FusedUnitConfig() {
+  ControllerConfig c;
+  c.model = PosVelMass();
+  c.eso.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
+  c.law.eigenvalues_rad_s = {{-0.8, 0.0}, {-0.8, 0.0}};
+  c.law.u_min = VecU::Constant(1, -500.0);
+  c.law.u_max = VecU::Constant(1, 500.0);
+  c.channel_rows = {0, 1};
+  c.channel_noise_density = {0.05, 5e-5};
+  return c;
+}
+
+MeasurementIn On(int ch, std::int64_t t_us, double y) {
+  MeasurementIn m = testing::Meas(t_us, y);
+  m.channel = ch;
+  return m;
+}
+
+// Position every 200 ms, velocity every 20 ms offset by 7 ms: the unit steps through the
+// merged stamps, each interval since the previous measurement of any channel; a velocity
+// sample delivered after the next position sample is replayed into its place, and the end
+// state equals the in-order run's.
+TEST(MultiRate, FusionInStampOrderAndReplayAcrossChannels) {
+  std::vector<MeasurementIn> stream;
+  for (int k = 0; k < 10; ++k) {
+    const std::int64_t t = 200000 * k;
+    stream.push_back(On(0, t, 0.3 * k));
+    for (int j = 0; j < 10; ++j) {
+      const std::int64_t tv = t + 7000 + 20000 * j;
+      stream.push_back(On(1, tv, 1.5 + 0.01 * j));
+    }
+  }
+  ControllerUnit in_order(FusedUnitConfig()), late(FusedUnitConfig());
+  std::int64_t prev = -1;
+  for (const MeasurementIn& m : stream) {
+    ASSERT_EQ(in_order.Feed(m).status, Status::kOk);
+    if (prev >= 0) {
+      EXPECT_NEAR(in_order.last_interval_s(), static_cast<double>(m.t_us - prev) * 1e-6, 1e-12);
+    }
+    prev = m.t_us;
+  }
+  // The velocity sample at 1 807 000 us (channel 1) arrives after the position sample of
+  // 2 000 000 us... that is after its successors up to the end of the stream.
+  std::vector<MeasurementIn> shuffled = stream;
+  const auto it = std::find_if(shuffled.begin(), shuffled.end(), [](const MeasurementIn& m) {
+    return m.channel == 1 && m.t_us == 1807000;
+  });
+  ASSERT_NE(it, shuffled.end());
+  const MeasurementIn held = *it;
+  shuffled.erase(it);
+  for (const MeasurementIn& m : shuffled) ASSERT_EQ(late.Feed(m).status, Status::kOk);
+  const FeedResult r = late.Feed(held);
+  EXPECT_EQ(r.status, Status::kOk);
+  EXPECT_TRUE(r.replayed);
+  EXPECT_GT(r.replay_steps, 1);
+  EXPECT_EQ(late.counters().late_replayed, 1u);
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(late.estimate()(i), in_order.estimate()(i), 1e-9) << i;
+  // The velocity channel corrected the rate: the estimate follows the measured 1.5..1.59 m/s.
+  EXPECT_NEAR(in_order.estimate()(1), 1.59, 0.1);
+}
+
+// Bad input per channel: refused with its reason, counted once, state untouched.
+TEST(MultiRate, BadInputPerChannelLeavesStateUntouched) {
+  ControllerUnit u(FusedUnitConfig());
+  ASSERT_EQ(u.Feed(On(0, 0, 1.0)).status, Status::kOk);
+  ASSERT_EQ(u.Feed(On(1, 20000, 0.5)).status, Status::kOk);
+  const VecX before = u.estimate();
+  const std::int64_t stamp = u.last_stamp_us();
+  EXPECT_EQ(u.Feed(On(2, 40000, 0.5)).status, Status::kUnknownChannel);
+  MeasurementIn two = On(1, 40000, 0.5);
+  two.y = VecY::Constant(2, 0.5);
+  EXPECT_EQ(u.Feed(two).status, Status::kWrongSize);
+  EXPECT_EQ(u.Feed(On(1, 40000, NAN)).status, Status::kNonFinite);
+  EXPECT_EQ(u.Feed(On(1, 20000, 0.5)).status, Status::kDuplicate);
+  EXPECT_EQ(u.counters().rejected_unknown_channel, 1u);
+  EXPECT_EQ(u.counters().rejected_wrong_size, 1u);
+  EXPECT_EQ(u.counters().rejected_non_finite, 1u);
+  EXPECT_EQ(u.counters().duplicates, 1u);
+  EXPECT_EQ(u.counters().accepted, 2u);
+  EXPECT_EQ(u.last_stamp_us(), stamp);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(u.estimate()(i), before(i));
+}
+
+// The fused design cannot be certified channel by channel (the velocity channel alone leaves
+// the position open loop: a mode at 1); the certificate checks the fusion cycle instead.
+TEST(MultiRate, CertificateChecksTheFusionCycle) {
+  ControllerConfig c = FusedUnitConfig();
+  c.interval.max_interval_s = 0.5;
+  const CertificateReport rep = CertifyDesign(c, 4);
+  EXPECT_TRUE(rep.certified) << rep.message;
+  ASSERT_FALSE(rep.points.empty());
+  for (const FrozenLoop& p : rep.points) EXPECT_EQ(p.channel, -1);
+  const FrozenLoop cyc = AnalyzeFrozenLoop(c, 0.02, -1);
+  EXPECT_TRUE(cyc.stable);
+  EXPECT_LT(cyc.radius, 1.0);
+  // One channel alone is the paper's frozen loop (and still reachable by index).
+  EXPECT_EQ(AnalyzeFrozenLoop(c, 0.02, 0).channel, 0);
+}
+
+}  // namespace
+}  // namespace aemc::control
