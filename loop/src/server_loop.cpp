@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <stdexcept>
+#include <string>
 
 namespace aemc::loop {
 
@@ -36,6 +38,28 @@ ServerLoop::ServerLoop(const LoopConfig& config, std::uint64_t first_seq)
       window_(WindowFor(config.controller)),
       next_seq_(std::max<std::uint64_t>(1, first_seq)) {
   first_stamps_.fill(INT64_MIN);
+  const std::size_t nch = config_.controller.channel_rows.size();
+  if (nch > static_cast<std::size_t>(kMaxChannels)) {
+    throw std::invalid_argument("sensors: " + std::to_string(nch) + " channels, at most " +
+                                std::to_string(kMaxChannels));
+  }
+  if (!config_.channel_timing.empty()) {
+    if (config_.channel_timing.size() != nch) {
+      throw std::invalid_argument(
+          "channel_timing: " + std::to_string(config_.channel_timing.size()) + " entries for " +
+          std::to_string(nch) + " channels");
+    }
+    if (nch == 1) config_.timing = config_.channel_timing[0];
+    for (std::size_t i = 0; i < nch && nch > 1; ++i) {
+      if (config_.channel_timing[i].mode == TimingConfig::Mode::kCounter) {
+        throw std::invalid_argument(
+            "sensors[" + std::to_string(i) +
+            "].timing.mode = counter: not supported in a plant with several sensor channels "
+            "yet (a counter needs a time base common with the other channels); use t_us");
+      }
+    }
+  }
+  channel_mode_.fill(config_.timing.mode);
   if (config_.timing.mode == TimingConfig::Mode::kCounter) {
     unwrapper_.emplace(config_.timing.counter_bits, config_.timing.tick_s);
   }
@@ -123,12 +147,52 @@ void ServerLoop::AddUplink(std::int64_t lag_us) {
                                   uplink_.begin() + static_cast<std::ptrdiff_t>(uplink_count_));
 }
 
+std::uint64_t ChannelCounters::rejected() const {
+  std::uint64_t n = 0;
+  for (std::uint64_t v : rejected_loop) n += v;
+  for (std::uint64_t v : rejected_controller) n += v;
+  return n;
+}
+
 MeasResult ServerLoop::OnMeasurement(const Measurement& m, std::int64_t recv_us,
                                      std::int64_t now_us, Command* cmd) {
+  const MeasResult r = Process(m, recv_us, now_us, cmd);
+  Count(m, r);
+  return r;
+}
+
+void ServerLoop::Count(const Measurement& m, const MeasResult& r) {
+  if (m.channel < 0 || m.channel >= channels()) {
+    ++counters_.unknown_channel;
+    return;
+  }
+  ChannelCounters& c = channel_counters_[static_cast<std::size_t>(m.channel)];
+  ++c.received;
+  if (r.accepted()) {
+    ++c.processed;
+    if (r.replayed) ++c.late_replayed;
+  } else if (r.outcome == MeasOutcome::kController) {
+    const auto i = static_cast<std::size_t>(r.status);
+    if (i < c.rejected_controller.size()) ++c.rejected_controller[i];
+  } else {
+    const auto i = static_cast<std::size_t>(r.outcome);
+    if (i < c.rejected_loop.size()) ++c.rejected_loop[i];
+  }
+}
+
+MeasResult ServerLoop::Process(const Measurement& m, std::int64_t recv_us, std::int64_t now_us,
+                               Command* cmd) {
   MeasResult r;
+  // A channel the plant does not declare: before anything else (its timing is unknown).
+  if (m.channel < 0 || m.channel >= channels()) {
+    r.outcome = MeasOutcome::kController;
+    r.status = control::Status::kUnknownChannel;
+    return r;
+  }
   // Sample instant on the loop's time axis. The unwrapper is advanced on a copy, kept only if
   // the controller accepts the measurement; so is a clock step.
-  if (m.has_ticks != unwrapper_.has_value()) {
+  if (m.has_ticks !=
+      (channel_mode_[static_cast<std::size_t>(m.channel)] == TimingConfig::Mode::kCounter)) {
     r.outcome = MeasOutcome::kTimingMode;
     return r;
   }

@@ -5,6 +5,9 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <optional>
+#include <stdexcept>
+#include <string>
 
 #include "loop_test_util.h"
 
@@ -207,6 +210,110 @@ TEST(ServerLoop, ALateCounterSampleIsReplayedInItsPlace) {
   EXPECT_TRUE(r.replayed);
   EXPECT_EQ(r.t_us, newest - 2 * 40'000);
   EXPECT_EQ(loop.unit().last_stamp_us(), newest);
+}
+
+}  // namespace
+}  // namespace aemc::loop
+
+namespace aemc::loop {
+namespace {
+
+// A position channel and a velocity channel, both stamping t_us (the fused design of
+// tests/control/multirate_test.cpp).
+LoopConfig TwoChannelConfig() {
+  LoopConfig c = testing::MassLoopConfig();
+  control::EmbeddedModel& m = c.controller.model;
+  m.ny = 2;
+  m.C.setZero(2, 3);
+  m.C(0, 0) = 1.0;
+  m.C(1, 1) = 1.0;
+  c.controller.eso.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
+  c.controller.channel_rows = {0, 1};
+  c.controller.channel_noise_density = {0.05, 5e-5};
+  c.channel_timing = {TimingConfig{}, TimingConfig{}};
+  return c;
+}
+
+Measurement Sample(std::uint64_t seq, int ch, std::int64_t t_us, double y) {
+  Measurement m;
+  m.seq = seq;
+  m.channel = ch;
+  m.t_us = t_us;
+  m.y = control::VecY::Constant(1, y);
+  return m;
+}
+
+// Every measurement of every channel is accounted for under its channel: processed (late ones
+// also counted late) or rejected for one reason; bad ones leave the estimate untouched.
+TEST(ServerLoop, CountsEveryMeasurementUnderItsChannel) {
+  ServerLoop loop(TwoChannelConfig());
+  Command c;
+  std::uint64_t seq = 1;
+  const std::int64_t t0 = 5'000'000;
+  // Seqs in sampling (stamp) order, as one plant station gives them; the position sample of
+  // k = 19 is held back and delivered after the velocity sample that followed it: replayed.
+  std::optional<Measurement> held;
+  for (int k = 0; k < 20; ++k) {
+    const std::int64_t t = t0 + 20000 * k;
+    if (k % 10 == 0 || k == 19) {
+      const Measurement p = Sample(seq++, 0, t, 0.0);
+      if (k == 19) {
+        held = p;
+      } else {
+        ASSERT_TRUE(loop.OnMeasurement(p, t + 9000, t + 9000, &c).accepted());
+      }
+    }
+    ASSERT_TRUE(
+        loop.OnMeasurement(Sample(seq++, 1, t + 7000, 0.2), t + 9500, t + 9500, &c).accepted());
+  }
+  const std::int64_t recv = t0 + 20000 * 19 + 30000;
+  MeasResult r = loop.OnMeasurement(*held, recv, recv, &c);
+  ASSERT_TRUE(r.accepted());
+  EXPECT_TRUE(r.replayed);
+  const control::VecX before = loop.unit().estimate();
+  const std::int64_t stamp = loop.unit().last_stamp_us();
+  // Bad input per channel.
+  Measurement ticks = Sample(seq++, 1, 0, 0.2);  // a counter stamp on a t_us channel
+  ticks.has_ticks = true;
+  ticks.ticks = 1234;
+  EXPECT_EQ(loop.OnMeasurement(ticks, recv, recv, &c).outcome, MeasOutcome::kTimingMode);
+  Measurement wide = Sample(seq++, 1, stamp + 20000, 0.2);  // y of the wrong size
+  wide.y = control::VecY::Constant(2, 0.2);
+  r = loop.OnMeasurement(wide, recv + 20000, recv + 20000, &c);
+  EXPECT_EQ(r.status, control::Status::kWrongSize);
+  r = loop.OnMeasurement(Sample(seq++, 3, stamp + 20000, 0.2), recv + 20000, recv + 20000, &c);
+  EXPECT_EQ(r.status, control::Status::kUnknownChannel);
+  EXPECT_EQ(loop.unit().last_stamp_us(), stamp);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(loop.unit().estimate()(i), before(i));
+
+  const ChannelCounters& pos = loop.channel_counters(0);
+  const ChannelCounters& vel = loop.channel_counters(1);
+  EXPECT_EQ(pos.received, 3u);
+  EXPECT_EQ(pos.processed, 3u);
+  EXPECT_EQ(pos.late_replayed, 1u);
+  EXPECT_EQ(pos.rejected(), 0u);
+  EXPECT_EQ(vel.received, 22u);
+  EXPECT_EQ(vel.processed, 20u);
+  EXPECT_EQ(vel.rejected_loop[static_cast<std::size_t>(MeasOutcome::kTimingMode)], 1u);
+  EXPECT_EQ(vel.rejected_controller[static_cast<std::size_t>(control::Status::kWrongSize)], 1u);
+  EXPECT_EQ(vel.received, vel.processed + vel.rejected());
+  EXPECT_EQ(loop.counters().unknown_channel, 1u);
+  std::uint64_t named = 0;
+  vel.ForEach([&](const char* n, std::uint64_t v) {
+    if (std::string(n).rfind("rejected_", 0) == 0) named += v;
+  });
+  EXPECT_EQ(named, 2u);
+}
+
+TEST(ServerLoop, SeveralChannelsRefuseACounterChannel) {
+  LoopConfig c = TwoChannelConfig();
+  c.channel_timing[1].mode = TimingConfig::Mode::kCounter;
+  try {
+    ServerLoop loop(c);
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("sensors[1].timing.mode = counter"), std::string::npos);
+  }
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 #include <array>
 #include <cstdint>
 #include <optional>
+#include <vector>
 
 #include "aemc/control/controller_unit.h"
 #include "aemc/control/delay.h"
@@ -59,11 +60,18 @@ struct CommandConfig {
   std::int64_t stale_after_us = 400000;
 };
 
+/// Sensor channels a loop counts separately (protocol v1: `ch` in [0, 15]).
+inline constexpr int kMaxChannels = 16;
+
 struct LoopConfig {
   /// safe_command, end_of_horizon and end_ramp_us must equal the plant's
   /// command_buffer.safe_u, end_of_horizon and ramp_us.
   control::ControllerConfig controller;
   TimingConfig timing;
+  /// Timing of each sensor channel (one per controller.channel_rows); empty: every channel
+  /// uses `timing`. With one channel it replaces `timing`. Several channels must all stamp
+  /// `t_us` for now: a counter channel needs a time base common with the others.
+  std::vector<TimingConfig> channel_timing;
   ExecutionConfig execution;
   CommandConfig command;
   /// The plant echoes as protocol v1 says: `applied` names the command in force at the sample,
@@ -112,6 +120,23 @@ struct MeasResult {
   bool accepted() const { return outcome == MeasOutcome::kAccepted; }
 };
 
+/// What became of the measurements of one sensor channel: every one received is processed or
+/// rejected for exactly one reason (a late one is processed and also counted late).
+struct ChannelCounters {
+  std::uint64_t received = 0;
+  std::uint64_t processed = 0;
+  std::uint64_t late_replayed = 0;  ///< processed out of stamp order (history replayed)
+  /// Rejections by the loop (index: MeasOutcome; kAccepted and kController stay 0) and by the
+  /// controller (index: control::Status; kOk stays 0).
+  std::array<std::uint64_t, 9> rejected_loop{};
+  std::array<std::uint64_t, 10> rejected_controller{};
+  std::uint64_t rejected() const;
+  /// Calls f(name, value) for every counter: received, processed, late_replayed,
+  /// rejected_<to_string(MeasOutcome)>, rejected_<control::to_string(Status)>.
+  template <typename F>
+  void ForEach(F&& f) const;
+};
+
 /// Loop-level counts (the controller's own are in unit().counters()).
 struct LoopCounters {
   std::uint64_t resyncs = 0;           ///< plant restarts detected
@@ -119,6 +144,8 @@ struct LoopCounters {
   std::uint64_t commands = 0;          ///< commands produced
   std::uint64_t not_sent = 0;          ///< of which the host could not send (OnCommandNotSent)
   std::uint64_t targets_applied = 0;
+  /// Measurements with a `ch` the plant does not declare (no channel to count them under).
+  std::uint64_t unknown_channel = 0;
 };
 
 class ServerLoop {
@@ -156,6 +183,11 @@ class ServerLoop {
   const control::ControllerUnit& unit() const { return unit_; }
   const control::DelayEstimator& delay() const { return delay_; }
   const LoopCounters& counters() const { return counters_; }
+  /// Counters of sensor channel ch (0 <= ch < channels()).
+  const ChannelCounters& channel_counters(int ch) const {
+    return channel_counters_[static_cast<std::size_t>(ch)];
+  }
+  int channels() const { return static_cast<int>(config_.controller.channel_rows.size()); }
   std::uint64_t last_command_seq() const { return last_seq_; }
   std::uint64_t next_command_seq() const { return next_seq_; }
   /// Seq and arrival of the measurement with the newest stamp.
@@ -167,6 +199,8 @@ class ServerLoop {
   std::int64_t uplink_min_us() const { return uplink_min_; }
 
  private:
+  MeasResult Process(const Measurement& m, std::int64_t recv_us, std::int64_t now_us, Command* cmd);
+  void Count(const Measurement& m, const MeasResult& r);
   bool MakeCommand(std::int64_t now_us, std::uint64_t in_reply_to, std::int64_t reply_stamp_us,
                    Command* cmd);
   void ApplyTarget(std::int64_t plant_t_us);
@@ -184,6 +218,8 @@ class ServerLoop {
   SeqWindow window_;
   control::DelayEstimator delay_;
   LoopCounters counters_;
+  std::array<ChannelCounters, kMaxChannels> channel_counters_{};
+  std::array<TimingConfig::Mode, kMaxChannels> channel_mode_{};
   std::optional<Target> target_;
 
   std::uint64_t next_seq_ = 1;
@@ -214,5 +250,37 @@ class ServerLoop {
   std::int64_t period_us_ = 0;
   std::int64_t next_command_us_ = 0;
 };
+
+template <typename F>
+void ChannelCounters::ForEach(F&& f) const {
+  f("received", received);
+  f("processed", processed);
+  f("late_replayed", late_replayed);
+  static constexpr const char* kLoop[9] = {nullptr,
+                                           "rejected_timing_mode",
+                                           "rejected_ticks_out_of_range",
+                                           "rejected_duplicate_seq",
+                                           "rejected_too_old_seq",
+                                           "rejected_stamp_backwards",
+                                           "rejected_stamp_ahead",
+                                           "rejected_stamp_behind",
+                                           nullptr};
+  static constexpr const char* kCtl[10] = {nullptr,
+                                           "rejected_non_finite",
+                                           "rejected_wrong_size",
+                                           nullptr,  // unknown channel: LoopCounters
+                                           "rejected_stamp_not_increasing",
+                                           "rejected_interval_too_long",
+                                           "rejected_too_old",
+                                           "rejected_duplicate",
+                                           "rejected_not_initialized",
+                                           "rejected_no_gains"};
+  for (std::size_t i = 0; i < rejected_loop.size(); ++i) {
+    if (kLoop[i] != nullptr) f(kLoop[i], rejected_loop[i]);
+  }
+  for (std::size_t i = 0; i < rejected_controller.size(); ++i) {
+    if (kCtl[i] != nullptr) f(kCtl[i], rejected_controller[i]);
+  }
+}
 
 }  // namespace aemc::loop
