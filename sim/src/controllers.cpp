@@ -100,6 +100,18 @@ class EmcController final : public SimController {
     return out;
   }
 
+  std::vector<std::vector<std::pair<std::string, std::uint64_t>>> channel_counters()
+      const override {
+    std::vector<std::vector<std::pair<std::string, std::uint64_t>>> out(
+        static_cast<std::size_t>(loop_.channels()));
+    for (int ch = 0; ch < loop_.channels(); ++ch) {
+      loop_.channel_counters(ch).ForEach([&](const char* n, std::uint64_t v) {
+        out[static_cast<std::size_t>(ch)].emplace_back(n, v);
+      });
+    }
+    return out;
+  }
+
  private:
   static loop::LoopConfig Config(const Scenario& s, Variant v) {
     loop::LoopConfig c;
@@ -300,6 +312,11 @@ const std::vector<std::string>& ControllerNames() {
 }
 
 std::unique_ptr<SimController> MakeController(const std::string& name, const Scenario& s) {
+  if (!s.sensors.empty() && name != "async-emc" && name != "async-emc-nocomp") {
+    throw std::invalid_argument("--controller: \"" + name +
+                                "\" takes one sensor; a scenario with \"sensors\" runs "
+                                "async-emc or async-emc-nocomp");
+  }
   if (name == "async-emc") return std::make_unique<EmcController>(s, EmcController::Variant::kFull);
   if (name == "async-emc-nocomp") {
     return std::make_unique<EmcController>(s, EmcController::Variant::kNoComp);

@@ -99,6 +99,16 @@ nlohmann::json Summary::ToJson() const {
   nlohmann::json c = nlohmann::json::object();
   for (const auto& [k, v] : controller_counters) c[k] = v;
   j["controller_counters"] = c;
+  if (multi_sensor) {
+    j["rate_estimation_rms"] = num(rate_estimation_rms);
+    nlohmann::json chs = nlohmann::json::array();
+    for (const auto& cc : channel_counters) {
+      nlohmann::json o = nlohmann::json::object();
+      for (const auto& [k, v] : cc) o[k] = v;
+      chs.push_back(o);
+    }
+    j["channel_counters"] = chs;
+  }
   return j;
 }
 
@@ -126,6 +136,29 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   plant::Rng sampling_rng(plant::run_component_seed(opt.seed, plant::RunComponent::kSampling) ^
                           s.sampling_seed);
 
+  // Several sensors: each its own noise, sampling jitter and uplink, seeded from the run's
+  // components and the sensor's index (derive_seed), so one seed gives one realisation.
+  struct SensorRun {
+    plant::Rng noise;
+    plant::Rng sampling;
+    plant::Link link;
+  };
+  std::vector<SensorRun> sensors;
+  for (std::size_t i = 0; i < s.sensors.size(); ++i) {
+    const SensorSpec& sp = s.sensors[i];
+    plant::LinkConfig lc = sp.uplink;
+    lc.seed = plant::derive_seed(
+        plant::run_component_seed(opt.seed, plant::RunComponent::kUplink) ^ sp.uplink.seed, i + 1);
+    lc.trace = false;
+    sensors.push_back(SensorRun{
+        plant::Rng(plant::derive_seed(
+            plant::run_component_seed(opt.seed, plant::RunComponent::kMass) ^ sp.seed, i + 1)),
+        plant::Rng(plant::derive_seed(
+            plant::run_component_seed(opt.seed, plant::RunComponent::kSampling) ^ sp.seed, i + 1)),
+        plant::Link(lc)});
+  }
+  std::vector<std::size_t> meas_link;  // per stored packet: its sensor's link (multi-sensor)
+
   const std::int64_t off = s.plant_clock_offset_us;  // plant clock = sim clock + off
   MassModel mass_model(mass_plant);
   RotaryModel rotary_model(rotary_plant);
@@ -151,13 +184,17 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   for (std::size_t i = 0; i < s.targets.size(); ++i) {
     push(static_cast<std::int64_t>(std::llround(s.targets[i].t_s * 1e6)), EvKind::kTarget, i);
   }
-  if (mass) push(0, EvKind::kSample, 0);
+  if (mass && s.sensors.empty()) push(0, EvKind::kSample, 0);
+  for (std::size_t i = 0; i < s.sensors.size(); ++i)
+    push(s.sensors[i].phase_us, EvKind::kSample, i);
   const std::int64_t period_us =
       static_cast<std::int64_t>(std::llround(s.server.period_s * 1e6));
   if (s.server.periodic) push(period_us, EvKind::kTick, 0);
 
   // Truth at each sample, for the estimation error at the estimate's stamp.
   std::map<std::uint64_t, double> truth_at_seq;
+  std::map<std::uint64_t, double> rate_at_seq;  // multi-sensor: the velocity estimate too
+  Stats est_rate;
   std::vector<std::int64_t> delivered_stamps;
   std::vector<bool> delivered_seen;
   double last_change_s = 0.0;
@@ -222,6 +259,12 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
       if (settled_window && std::isfinite(row.est_error) && controller_name != "fixed-emc") {
         est.Add(row.est_error);
       }
+      if (!s.sensors.empty()) {
+        auto rt = rate_at_seq.find(b.meas_seq);
+        if (settled_window && rt != rate_at_seq.end() && controller_name != "fixed-emc") {
+          est_rate.Add(b.rate - rt->second);
+        }
+      }
     }
     if (!b.eso_eigs.empty()) {
       row.eso_eig_re = b.eso_eigs[0].real();
@@ -279,6 +322,30 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
     now = e.t_us;
     switch (e.kind) {
       case EvKind::kSample: {
+        if (!s.sensors.empty()) {
+          const SensorSpec& sp = s.sensors[e.index];
+          SensorRun& sr = sensors[e.index];
+          station.Advance(now);
+          const double u = station.input()[0];
+          mass_plant.advance_to(now);
+          const plant::MassState st = mass_plant.true_state();
+          const double y = sp.c[0] * st.p_m + sp.c[1] * st.v_m_s + sp.noise_sd * sr.noise.normal();
+          const MeasPacket m =
+              station.Sample(now, control::VecY::Constant(1, y), static_cast<int>(e.index));
+          const std::size_t i = meas_store.size();
+          meas_store.push_back(m);
+          delivered_seen.push_back(false);
+          rate_at_seq[m.seq] = st.v_m_s;
+          for (std::int64_t t : sr.link.submit(now, m.seq)) push(t, EvKind::kMeasArrive, i);
+          record(now, m.seq, y, st.p_m, st.v_m_s, u, station.applied().fallback);
+          std::int64_t dt = sp.period_us;
+          if (sp.jitter_us > 0) {
+            dt += static_cast<std::int64_t>(sr.sampling.uniform01() *
+                                            static_cast<double>(sp.jitter_us));
+          }
+          push(now + dt, EvKind::kSample, e.index);
+          break;
+        }
         station.Advance(now);  // the force in force at the sample, then the sensor
         const double u = station.input()[0];
         const double y = mass_plant.sample(now);
@@ -346,6 +413,15 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
                sum.tracking_max < s.metrics.divergence_limit;
   sum.uplink_submitted = uplink.counters().submitted;
   sum.uplink_dropped = uplink.counters().dropped;
+  for (const SensorRun& sr : sensors) {
+    sum.uplink_submitted += sr.link.counters().submitted;
+    sum.uplink_dropped += sr.link.counters().dropped;
+  }
+  if (!s.sensors.empty()) {
+    sum.multi_sensor = true;
+    sum.rate_estimation_rms = est_rate.Rms();
+    sum.channel_counters = ctl->channel_counters();
+  }
   sum.downlink_submitted = downlink.counters().submitted;
   sum.downlink_dropped = downlink.counters().dropped;
   sum.commands_sent = cmds_sent;

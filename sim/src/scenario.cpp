@@ -37,6 +37,46 @@ Scenario ParseScenario(const json& j, const std::string& path) {
   }
   s.mass.sample_period_us = s.sample_period_us;
   if (f.Has("uplink")) s.uplink = plant::link_config_from_json(f.Raw("uplink"), f.Path("uplink"));
+  if (f.Has("sensors")) {
+    const json& v = f.Raw("sensors");
+    if (!v.is_array() || v.empty() || v.size() > static_cast<std::size_t>(control::kMaxOutputs)) {
+      f.Fail("sensors", "must be an array of 1 to " + std::to_string(control::kMaxOutputs) +
+                            " sensor objects (got " + std::to_string(v.is_array() ? v.size() : 0) +
+                            ")");
+    }
+    if (s.plant != PlantKind::kMass) f.Fail("sensors", "only for plant.kind = \"mass\"");
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      JsonFields e(v[i], f.Path("sensors") + "[" + std::to_string(i) + "]");
+      SensorSpec sp;
+      if (e.Has("c")) {
+        const json& c = e.Raw("c");
+        bool ok = c.is_array() && c.size() == 3;
+        for (std::size_t k = 0; ok && k < 3; ++k)
+          ok = c[k].is_number() && std::isfinite(c[k].get<double>());
+        if (!ok)
+          e.Fail("c", "must be 3 finite numbers over (position, velocity, disturbance) (got " +
+                          c.dump() + ")");
+        sp.c = c.get<std::vector<double>>();
+        if (sp.c[2] != 0.0)
+          e.Fail("c", "the simulated sensors measure position and velocity: c[2] must be 0");
+        if (sp.c[0] == 0.0 && sp.c[1] == 0.0) e.Fail("c", "must not be all zero");
+      }
+      const double rate = e.RequiredNumber("rate_hz", 0.0, 1e6, true);
+      sp.period_us = static_cast<std::int64_t>(std::llround(1e6 / rate));
+      if (sp.period_us < 100) e.Fail("rate_hz", "must give a period of at least 100 us");
+      sp.jitter_us = e.Integer("jitter_us", 0, 0, 3'600'000'000);
+      sp.phase_us = e.Integer("phase_us", 0, 0, 3'600'000'000);
+      sp.noise_sd = e.Number("noise_sd", 0.0, 0.0, 1e9);
+      sp.design_noise_sd = e.Number("design_noise_sd", sp.noise_sd, 0.0, 1e9, true);
+      sp.seed = static_cast<std::uint64_t>(
+          e.Integer("seed", static_cast<std::int64_t>(i + 1), 0, INT64_MAX));
+      sp.uplink = e.Has("uplink") ? plant::link_config_from_json(e.Raw("uplink"), e.Path("uplink"))
+                                  : s.uplink;
+      sp.uplink.validate(e.path() + ".uplink");
+      e.RejectUnknown();
+      s.sensors.push_back(sp);
+    }
+  }
   if (f.Has("downlink")) {
     s.downlink = plant::link_config_from_json(f.Raw("downlink"), f.Path("downlink"));
   }
@@ -74,6 +114,18 @@ Scenario ParseScenario(const json& j, const std::string& path) {
     s.design.a_max = d.Number("a_max", 1.0, 0.0, 1e9, true);
     s.design.max_interval_s = d.Number("max_interval_s", 5.0, 0.0, 3600.0, true);
     s.design.allow_uncertified = d.Boolean("allow_uncertified", false);
+    if (d.Has("observer_eigenvalues_rad_s")) {
+      const json& v = d.Raw("observer_eigenvalues_rad_s");
+      bool ok = v.is_array() && !v.empty();
+      for (std::size_t k = 0; ok && k < v.size(); ++k) {
+        ok = v[k].is_number() && std::isfinite(v[k].get<double>()) && v[k].get<double>() < 0.0;
+      }
+      if (!ok) {
+        d.Fail("observer_eigenvalues_rad_s",
+               "must be a non-empty array of negative numbers (got " + v.dump() + ")");
+      }
+      s.design.observer_eigenvalues_rad_s = v.get<std::vector<double>>();
+    }
     d.RejectUnknown();
   }
   {
@@ -149,6 +201,25 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
   c.estimate_for_command = d.estimate_for_command;
   const int no = d.eso == control::EsoKind::kStatic ? 3 : 4;
   c.eso.eigenvalues_rad_s.assign(static_cast<std::size_t>(no), {-d.observer_bandwidth_rad_s, 0.0});
+  if (!d.observer_eigenvalues_rad_s.empty()) {
+    c.eso.eigenvalues_rad_s.clear();
+    for (double v : d.observer_eigenvalues_rad_s) c.eso.eigenvalues_rad_s.emplace_back(v, 0.0);
+  }
+  if (!s.sensors.empty()) {
+    // The sensors' rows are the model's C; channel i measures row i.
+    c.model.ny = static_cast<int>(s.sensors.size());
+    c.model.C.setZero(c.model.ny, c.model.n());
+    c.channel_rows.clear();
+    for (std::size_t i = 0; i < s.sensors.size(); ++i) {
+      const SensorSpec& sp = s.sensors[i];
+      for (int k = 0; k < 3; ++k)
+        c.model.C(static_cast<int>(i), k) = sp.c[static_cast<std::size_t>(k)];
+      c.channel_rows.push_back(static_cast<int>(i));
+      const double rate_hz = 1e6 / static_cast<double>(sp.period_us);
+      const double sd = sp.design_noise_sd > 0.0 ? sp.design_noise_sd : 1e-9;
+      c.channel_noise_density.push_back(sd * sd / rate_hz);
+    }
+  }
   c.law.discretization = d.discretization;
   c.law.mapping.kind = d.mapping;
   c.law.mapping.gamma_max = d.gamma_max;

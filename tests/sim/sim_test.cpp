@@ -6,7 +6,10 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <sstream>
+#include <stdexcept>
+#include <string>
 
 #include "aemc/plant/link.h"
 #include "aemc/proto/controller_config.h"
@@ -384,6 +387,96 @@ TEST(Sim, PlantConfigRunsTheSimulatedPlantAndNetwork) {
   }
   EXPECT_EQ(plant.at("command_buffer").at("max_pending"), sim.at("command_buffer").at("max_pending"));
   EXPECT_EQ(plant.at("metrics").at("settle_after_s"), sim.at("metrics").at("settle_after_s"));
+}
+
+}  // namespace
+}  // namespace aemc::sim
+
+namespace aemc::sim {
+namespace {
+
+// Case study 3 (docs/results.md): the 50 kg mass over the Table II link with a 5 Hz position
+// sensor (sigma 0.5 m) and a 50 Hz velocity sensor (sigma 0.05 m/s), the plant starting 1 m
+// from where an estimator without a position fix would put it. The bounds are comparisons
+// between the runs (same seeds, same plant, link and targets), no stored figures:
+//  - fused beats position-only on position estimation, tracking and velocity estimation;
+//  - velocity-only cannot observe the position: its estimate keeps the 1 m initial error
+//    (config p0_m = 1, so more than 0.8 m RMS), and fused beats it on position and tracking;
+//  - on the velocity the design gives the velocity channel the (v, d) block and the position
+//    channel none of it (docs/config.md, "Sensor channels"), so fused equals velocity-only up to
+//    the interleaved position steps: within 5 %.
+TEST(Sim, CaseStudyThreeFusedBeatsEitherSensorAlone) {
+  const Scenario fused = Load("cil-fused.json");
+  const Scenario pos = Load("cil-fused-position-only.json");
+  const Scenario vel = Load("cil-fused-velocity-only.json");
+  for (std::uint64_t seed : {1u, 2u, 3u}) {
+    RunOptions opt;
+    opt.seed = seed;
+    const Summary f = sim::Run(fused, "async-emc", opt).summary;
+    const Summary p = sim::Run(pos, "async-emc", opt).summary;
+    const Summary v = sim::Run(vel, "async-emc", opt).summary;
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    ASSERT_TRUE(f.stable && p.stable);
+    EXPECT_LT(f.estimation_rms, p.estimation_rms);
+    EXPECT_LT(f.tracking_rms, p.tracking_rms);
+    EXPECT_LT(f.rate_estimation_rms, p.rate_estimation_rms);
+    EXPECT_GT(v.estimation_rms, 0.8);
+    EXPECT_LT(f.estimation_rms, v.estimation_rms);
+    EXPECT_LT(f.tracking_rms, v.tracking_rms);
+    EXPECT_LT(f.rate_estimation_rms, 1.05 * v.rate_estimation_rms);
+    // Every measurement of every channel is accounted for.
+    ASSERT_EQ(f.channel_counters.size(), 2u);
+    for (const auto& ch : f.channel_counters) {
+      std::uint64_t received = 0, processed = 0;
+      for (const auto& [k, n] : ch) {
+        if (k == "received") received = n;
+        if (k == "processed") processed = n;
+      }
+      EXPECT_GT(received, 0u);
+      EXPECT_EQ(processed, received);
+    }
+    for (const auto& [k, n] : v.channel_counters.at(0)) {
+      if (k == "received") {
+        EXPECT_EQ(n, 0u);  // every position sample lost on its uplink
+      }
+    }
+  }
+}
+
+TEST(Sim, SensorsAreSeededAndTheirFieldsChecked) {
+  const Scenario s = Load("cil-fused.json");
+  RunOptions opt;
+  opt.seed = 5;
+  const std::string a = sim::Run(s, "async-emc", opt).summary.ToJson().dump();
+  EXPECT_EQ(a, sim::Run(s, "async-emc", opt).summary.ToJson().dump());
+  opt.seed = 6;
+  EXPECT_NE(a, sim::Run(s, "async-emc", opt).summary.ToJson().dump());
+  const nlohmann::json base = proto::ReadJsonFile(kConfigDir + "/cil-fused.json");
+  auto error = [&](const std::function<void(nlohmann::json&)>& edit) {
+    nlohmann::json j = base;
+    edit(j);
+    try {
+      ParseScenario(j, "scenario");
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_NE(error([](nlohmann::json& j) {
+              j["sensors"][1]["rate_hz"] = -5;
+            }).find("scenario.sensors[1].rate_hz"),
+            std::string::npos);
+  EXPECT_NE(error([](nlohmann::json& j) {
+              j["sensors"][0]["c"] = {1, 0};
+            }).find("scenario.sensors[0].c: must be 3 finite numbers"),
+            std::string::npos);
+  EXPECT_NE(error([](nlohmann::json& j) { j["sensors"].erase(0); }).find("is not observable"),
+            std::string::npos);
+  EXPECT_NE(error([](nlohmann::json& j) {
+              j["sensors"][1]["nosie_sd"] = 1;
+            }).find("scenario.sensors[1].nosie_sd: unknown field"),
+            std::string::npos);
+  EXPECT_THROW(MakeController("pid", s), std::invalid_argument);
 }
 
 }  // namespace

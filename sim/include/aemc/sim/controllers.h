@@ -44,6 +44,10 @@ class SimController {
   virtual Belief belief() const = 0;
   /// Counters worth reporting (name, value).
   virtual std::vector<std::pair<std::string, std::uint64_t>> counters() const { return {}; }
+  /// Per sensor channel (loop::ChannelCounters names), for multi-sensor scenarios.
+  virtual std::vector<std::vector<std::pair<std::string, std::uint64_t>>> channel_counters() const {
+    return {};
+  }
 };
 
 /// "async-emc", "async-emc-nocomp", "fixed-emc", "ladrc", "pid".

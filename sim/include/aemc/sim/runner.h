@@ -54,6 +54,11 @@ struct Summary {
   // T_i the controller sees: intervals between consecutive delivered stamps.
   double Ti_mean_s = 0, Ti_std_s = 0, Ti_min_s = 0, Ti_max_s = 0, Ti_p99_s = 0;
   std::vector<std::pair<std::string, std::uint64_t>> controller_counters;
+  /// Several sensors (scenario "sensors"): the velocity estimate's error after settling, and
+  /// the counters of each sensor channel (name -> value), in the JSON only then.
+  bool multi_sensor = false;
+  double rate_estimation_rms = 0;
+  std::vector<std::vector<std::pair<std::string, std::uint64_t>>> channel_counters;
 
   nlohmann::json ToJson() const;
 };

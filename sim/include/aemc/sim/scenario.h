@@ -37,6 +37,10 @@ struct Design {
   double v_max = 1.0;                ///< reference limits
   double a_max = 1.0;
   double max_interval_s = 5.0;
+  /// Observer eigenvalues [rad/s] (real), overriding observer_bandwidth_rad_s when given: n
+  /// of them, in the order of EsoConfig::channels (with several sensors, the first go to the
+  /// channels that see the fewest states).
+  std::vector<double> observer_eigenvalues_rad_s;
   /// Run a design the certificate (control/certificate.h) refuses, with a warning: for study
   /// of the paper's Euler design only.
   bool allow_uncertified = false;
@@ -66,6 +70,22 @@ struct Metrics {
   double divergence_limit = 100.0;
 };
 
+/// One sensor of a multi-sensor mass plant (scenario "sensors"): y = c . (p, v) + noise,
+/// sampled every period_us (+ uniform jitter), from phase_us on, stamped t_us on the plant
+/// clock, sent over its own uplink (delay, loss, jitter: its own impairments).
+struct SensorSpec {
+  std::vector<double> c = {1.0, 0.0, 0.0};  ///< row of C over (position, velocity, disturbance)
+  std::int64_t period_us = 40'000;
+  std::int64_t jitter_us = 0;
+  std::int64_t phase_us = 0;  ///< first sample at this time
+  double noise_sd = 0.0;      ///< white Gaussian noise per sample [y unit]
+  /// Noise the observer design assumes (default noise_sd); its density noise_sd^2 / rate
+  /// goes to ControllerConfig::channel_noise_density.
+  double design_noise_sd = 0.0;
+  std::uint64_t seed = 0;    ///< xored into the sensor's noise and sampling seeds
+  plant::LinkConfig uplink;  ///< default: the scenario's uplink
+};
+
 struct Scenario {
   std::string name;
   PlantKind plant = PlantKind::kMass;
@@ -74,6 +94,9 @@ struct Scenario {
   std::int64_t sample_period_us = 40'000;  ///< mass only: nominal sampling period
   std::int64_t sample_jitter_us = 0;       ///< mass only: uniform extra in [0, jitter]
   std::uint64_t sampling_seed = 1;
+  /// Mass only: several sensors (channel i = sensors[i]); empty: the one position sensor of
+  /// `sampling` and plant.mass (the paper's case studies, unchanged).
+  std::vector<SensorSpec> sensors;
   plant::LinkConfig uplink;
   plant::LinkConfig downlink;
   plant::CommandBufferConfig command_buffer;
