@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include "aemc/control/certificate.h"
+#include "aemc/control/controller_unit.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/controller_config.h"
 #include "aemc/proto/topics.h"
@@ -136,6 +137,74 @@ CommandConfig ParseCommand(JsonFields c, control::ControllerConfig* controller) 
   return out;
 }
 
+// "sensors": [{"c": [...], "rate_hz", "noise", "timing": {...}}]: channel i measures row
+// c of sensors[i]; the rows become the model's C. Each field is checked with its path.
+void ParseSensors(JsonFields* f, PlantConfig* p) {
+  const json& v = f->Raw("sensors");
+  const int n = p->controller.model.n();
+  if (!v.is_array() || v.empty() || v.size() > static_cast<std::size_t>(control::kMaxOutputs)) {
+    f->Fail("sensors", "must be an array of 1 to " + std::to_string(control::kMaxOutputs) +
+                           " sensor objects (got " + v.dump().substr(0, 60) + ")");
+  }
+  control::MatYX C(static_cast<int>(v.size()), n);
+  control::ControllerConfig& ctl = p->controller;
+  ctl.channel_rows.clear();
+  ctl.channel_noise_density.clear();
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    JsonFields e(v[i], f->Path("sensors") + "[" + std::to_string(i) + "]");
+    const int r = static_cast<int>(i);
+    if (e.Has("c")) {
+      const json& c = e.Raw("c");
+      bool ok = c.is_array() && c.size() == static_cast<std::size_t>(n);
+      for (std::size_t k = 0; ok && k < c.size(); ++k) {
+        ok = c[k].is_number() && std::isfinite(c[k].get<double>());
+      }
+      if (ok && c.size() > 0 && c[0].is_array()) ok = false;
+      if (!ok) {
+        std::string got = c.dump();
+        if (got.size() > 60) got = got.substr(0, 57) + "...";
+        e.Fail("c", "must be one row of C: " + std::to_string(n) +
+                        " finite numbers over the model's states (got " + got +
+                        "; several rows per channel come with MIMO plants)");
+      }
+      for (int k = 0; k < n; ++k) C(r, k) = c[static_cast<std::size_t>(k)].get<double>();
+      if (C.row(r).cwiseAbs().maxCoeff() == 0.0) e.Fail("c", "must not be all zero");
+    } else {
+      if (ctl.model.ny != 1) e.Fail("c", "required: the model has more than one output row");
+      C.row(r) = ctl.model.C.row(0);
+    }
+    const double rate = e.RequiredNumber("rate_hz", 0.0, 1e6, true);
+    const double noise = e.RequiredNumber("noise", 0.0, 1e12, true);
+    TimingConfig t = p->timing;
+    if (e.Has("timing")) t = ParseTiming(e.Object("timing"));
+    e.RejectUnknown();
+    ctl.channel_rows.push_back(r);
+    ctl.channel_noise_density.push_back(noise * noise / rate);
+    p->channel_timing.push_back(t);
+    p->sensor_rate_hz.push_back(rate);
+    p->sensor_noise.push_back(noise);
+  }
+  if (p->channel_timing.size() > 1) {
+    for (std::size_t i = 0; i < p->channel_timing.size(); ++i) {
+      if (p->channel_timing[i].mode == TimingConfig::Mode::kCounter) {
+        f->Fail("sensors",
+                "[" + std::to_string(i) +
+                    "].timing.mode = counter: not supported with several sensors yet (a "
+                    "counter needs a time base common with the other channels); use stamp");
+      }
+    }
+  }
+  if (p->channel_timing.size() == 1) p->timing = p->channel_timing[0];
+  ctl.model.C = C;
+  ctl.model.ny = static_cast<int>(v.size());
+  try {
+    const control::ControllerUnit probe(ctl);
+    (void)probe;
+  } catch (const std::invalid_argument& ex) {
+    f->Fail("sensors", std::string("the observer design refuses them: ") + ex.what());
+  }
+}
+
 PlantConfig ParsePlant(const json& j, const std::string& path) {
   JsonFields f(j, path);
   PlantConfig p;
@@ -144,17 +213,26 @@ PlantConfig ParsePlant(const json& j, const std::string& path) {
     f.Fail("id", "must be 1 to 64 characters from [A-Za-z0-9_-] (got " + Quote(p.id) + ")");
   }
   if (!f.Has("controller")) f.Fail("controller", "required object is missing");
-  p.controller = proto::ParseControllerConfig(f.Raw("controller"), f.Path("controller"));
-  if (p.controller.model.ny != 1 || p.controller.model.nu != 1 ||
-      p.controller.channel_rows.size() != 1) {
+  const json& cj = f.Raw("controller");
+  // Sensors replace the model's C (one row per channel) and so must be known before the
+  // controller is validated: parse it first with its own C, then again with the sensors'.
+  p.controller = proto::ParseControllerConfig(cj, f.Path("controller"));
+  p.timing = ParseTiming(f.Object("timing"));
+  if (f.Has("sensors")) {
+    if (cj.is_object() && cj.contains("channel_rows")) {
+      f.Fail("sensors", "and controller.channel_rows both given: the sensors define the channels");
+    }
+    ParseSensors(&f, &p);
+  }
+  if (p.controller.model.nu != 1 ||
+      p.controller.model.ny != static_cast<int>(p.controller.channel_rows.size())) {
     f.Fail("controller",
-           "the server supports one output, one input and one sensor channel "
-           "for now (got ny = " +
+           "the server supports one input and one output per sensor channel for now (got "
+           "ny = " +
                std::to_string(p.controller.model.ny) +
                ", nu = " + std::to_string(p.controller.model.nu) + ", " +
                std::to_string(p.controller.channel_rows.size()) + " channels)");
   }
-  p.timing = ParseTiming(f.Object("timing"));
   p.execution = ParseExecution(f.Object("execution"));
   p.command = ParseCommand(f.Object("command"), &p.controller);
   p.max_payload_bytes = static_cast<std::size_t>(f.Integer("max_payload_bytes", 4096, 64, 1 << 20));

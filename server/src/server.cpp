@@ -537,6 +537,8 @@ std::string Server::CountersJson(std::int64_t now_us) const {
       nlohmann::json pc = nlohmann::json::object();
       // Atomic counters: safe to read while the worker updates them.
       e.session(i).counters().ForEach([&](const char* name, std::uint64_t v) { pc[name] = v; });
+      e.session(i).ForEachChannelCounter(
+          [&](const std::string& name, std::uint64_t v) { pc[name] = v; });
       plants[e.session(i).id()] = std::move(pc);
     }
   }

@@ -23,6 +23,7 @@ loop::LoopConfig LoopConfigOf(const PlantConfig& p) {
   loop::LoopConfig c;
   c.controller = p.controller;
   c.timing = p.timing;
+  c.channel_timing = p.channel_timing;
   c.execution = p.execution;
   c.command = p.command;
   return c;
@@ -85,9 +86,13 @@ void PlantSession::RejectLoop(const loop::MeasResult& r, std::int64_t now_us) {
       return;
     case loop::MeasOutcome::kTimingMode:
       Reject(Counter::kRejectedTimingMode, now_us, [this] {
-        return config_.timing.mode == TimingConfig::Mode::kStamp
-                   ? "ticks given, the plant is declared with timing mode \"stamp\" (t_us)"
-                   : "t_us given, the plant is declared with timing mode \"counter\" (ticks)";
+        const std::string ch = "channel " + std::to_string(meas_.channel);
+        const auto i = static_cast<std::size_t>(meas_.channel);
+        const TimingConfig& t =
+            i < config_.channel_timing.size() ? config_.channel_timing[i] : config_.timing;
+        return t.mode == TimingConfig::Mode::kStamp
+                   ? "ticks given, " + ch + " is declared with timing mode \"stamp\" (t_us)"
+                   : "t_us given, " + ch + " is declared with timing mode \"counter\" (ticks)";
       });
       return;
     case loop::MeasOutcome::kTicksOutOfRange:
@@ -132,6 +137,31 @@ void PlantSession::RejectLoop(const loop::MeasResult& r, std::int64_t now_us) {
   }
 }
 
+void PlantSession::MirrorChannel(int ch) {
+  if (ch < 0 || ch >= loop_.channels()) return;
+  std::size_t k = static_cast<std::size_t>(ch) * kChannelCounterNames;
+  loop_.channel_counters(ch).ForEach([&](const char*, std::uint64_t v) {
+    if (k < channel_mirror_.size()) channel_mirror_[k++].store(v, std::memory_order_relaxed);
+  });
+}
+
+void PlantSession::ForEachChannelCounter(
+    const std::function<void(const std::string&, std::uint64_t)>& f) const {
+  // Names from a zero ChannelCounters (the same order as MirrorChannel stores them).
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> n;
+    loop::ChannelCounters{}.ForEach([&](const char* name, std::uint64_t) { n.emplace_back(name); });
+    return n;
+  }();
+  for (int ch = 0; ch < loop_.channels(); ++ch) {
+    const std::string prefix = "ch" + std::to_string(ch) + "_";
+    for (std::size_t i = 0; i < names.size() && i < kChannelCounterNames; ++i) {
+      const std::size_t k = static_cast<std::size_t>(ch) * kChannelCounterNames + i;
+      f(prefix + names[i], channel_mirror_[k].load(std::memory_order_relaxed));
+    }
+  }
+}
+
 void PlantSession::SyncCounters() {
   const loop::LoopCounters& c = loop_.counters();
   if (c.resyncs != mirrored_.resyncs) {
@@ -171,6 +201,7 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
 
   const loop::MeasResult r = loop_.OnMeasurement(meas_, recv_us, now_us, &cmd_);
   SyncCounters();
+  MirrorChannel(meas_.channel);
   if (!r.accepted()) {
     RejectLoop(r, now_us);
     return;
@@ -325,6 +356,7 @@ proto::State PlantSession::MakeState(std::int64_t now_us) const {
   if (loop_.delay().learned()) s.delay_s = loop_.delay().loop_delay_s();
   if (const std::optional<double> ref = ReferenceAtNewest()) s.r_ref = std::vector<double>{*ref};
   counters_.ForEach([&](const char* name, std::uint64_t v) { s.counters[name] = v; });
+  ForEachChannelCounter([&](const std::string& name, std::uint64_t v) { s.counters[name] = v; });
   unit.counters().ForEach(
       [&](const char* name, std::uint64_t v) { s.counters[std::string("ctl_") + name] = v; });
   return s;

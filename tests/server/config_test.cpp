@@ -278,6 +278,112 @@ const ErrorCase kErrors[] = {
      "plants[0].controller"},
 };
 
+// Two sensors: position (channel 0) and velocity (channel 1), with the fused design's
+// eigenvalues (docs/config.md, "Sensor channels").
+void TwoSensors(json& j) {
+  j["plants"][0]["controller"]["eso"]["eigenvalues_rad_s"] = {-6.0, -6.0, -0.3};
+  j["plants"][0]["sensors"] = {{{"c", {1.0, 0.0, 0.0}}, {"rate_hz", 5.0}, {"noise", 0.5}},
+                               {{"c", {0.0, 1.0, 0.0}}, {"rate_hz", 50.0}, {"noise", 0.05}}};
+}
+
+const ErrorCase kSensorErrors[] = {
+    {"sensor_rate_negative",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][1]["rate_hz"] = -5;
+     },
+     "plants[0].sensors[1].rate_hz: must be in (0, 1e+06] (got -5)"},
+    {"sensor_noise_missing",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][0].erase("noise");
+     },
+     "plants[0].sensors[0].noise: required"},
+    {"sensor_row_size",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][1]["c"] = {0.0, 1.0};
+     },
+     "plants[0].sensors[1].c: must be one row of C: 3 finite numbers"},
+    {"sensor_unknown_field",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][1]["rate"] = 50;
+     },
+     "plants[0].sensors[1].rate: unknown field"},
+    {"sensors_and_channel_rows",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["controller"]["channel_rows"] = {0};
+     },
+     "plants[0].sensors: and controller.channel_rows both given"},
+    {"sensor_counter_with_others",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][1]["timing"] = {{"mode", "counter"}};
+     },
+     "plants[0].sensors: [1].timing.mode = counter: not supported with several sensors"},
+    {"sensor_bad_timing",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][0]["timing"] = {{"mode", "gps"}};
+     },
+     "plants[0].sensors[0].timing.mode"},
+    {"velocity_sensor_alone",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"].erase(0);
+     },
+     "plants[0].sensors: the observer design refuses them: eso: the model's (A, C) is not "
+     "observable"},
+    {"too_many_sensors",
+     [](json& j) {
+       TwoSensors(j);
+       for (int k = 0; k < 3; ++k)
+         j["plants"][0]["sensors"].push_back(j["plants"][0]["sensors"][0]);
+     },
+     "plants[0].sensors: must be an array of 1 to 4 sensor objects"},
+};
+
+// config/server-fused.json: case study 3's design, the same as config/cil-fused.json's (read
+// here as JSON: the channels, their rows, rates, noise and the eigenvalues).
+TEST(ServerConfig, FusedExampleDeclaresTwoSensors) {
+  const ServerConfig c = LoadServerConfig(AEMC_SOURCE_DIR "/config/server-fused.json");
+  const PlantConfig& p = c.plants.at(0);
+  ASSERT_EQ(p.controller.channel_rows, (std::vector<int>{0, 1}));
+  ASSERT_EQ(p.controller.model.ny, 2);
+  EXPECT_EQ(p.controller.model.C(0, 0), 1.0);
+  EXPECT_EQ(p.controller.model.C(1, 1), 1.0);
+  EXPECT_EQ(p.controller.model.C(1, 0), 0.0);
+  ASSERT_EQ(p.channel_timing.size(), 2u);
+  EXPECT_EQ(p.channel_timing[1].mode, TimingConfig::Mode::kStamp);
+  const json sim = proto::ReadJsonFile(AEMC_SOURCE_DIR "/config/cil-fused.json");
+  ASSERT_EQ(sim.at("sensors").size(), 2u);
+  for (std::size_t i = 0; i < 2; ++i) {
+    const json& s = sim.at("sensors")[i];
+    const double sd = s.at("noise_sd").get<double>(), rate = s.at("rate_hz").get<double>();
+    EXPECT_DOUBLE_EQ(p.sensor_rate_hz[i], rate);
+    EXPECT_DOUBLE_EQ(p.sensor_noise[i], sd);
+    EXPECT_DOUBLE_EQ(p.controller.channel_noise_density[i], sd * sd / rate);
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_EQ(p.controller.model.C(static_cast<int>(i), k),
+                s.at("c")[static_cast<std::size_t>(k)].get<double>());
+    }
+  }
+  const json& eig = sim.at("design").at("observer_eigenvalues_rad_s");
+  ASSERT_EQ(p.controller.eso.eigenvalues_rad_s.size(), eig.size());
+  for (std::size_t i = 0; i < eig.size(); ++i) {
+    EXPECT_EQ(p.controller.eso.eigenvalues_rad_s[i].real(), eig[i].get<double>());
+  }
+  // One sensor declared through "sensors" is today's plant: the same controller as without.
+  json one = ConfigJson();
+  one["plants"][0]["sensors"] = {{{"rate_hz", 25.0}, {"noise", 0.3}}};
+  const ServerConfig a = ParseServerConfig(ConfigJson()), b = ParseServerConfig(one);
+  EXPECT_EQ(b.plants[0].controller.channel_rows, a.plants[0].controller.channel_rows);
+  EXPECT_EQ(b.plants[0].controller.model.C, a.plants[0].controller.model.C);
+  EXPECT_EQ(b.plants[0].timing.mode, a.plants[0].timing.mode);
+}
+
 void PrintTo(const ErrorCase& c, std::ostream* os) { *os << c.name; }
 
 class ServerConfigError : public ::testing::TestWithParam<ErrorCase> {};
@@ -290,6 +396,8 @@ TEST_P(ServerConfigError, NamesTheFieldAndValue) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Fields, ServerConfigError, ::testing::ValuesIn(kErrors),
+                         [](const ::testing::TestParamInfo<ErrorCase>& i) { return i.param.name; });
+INSTANTIATE_TEST_SUITE_P(Sensors, ServerConfigError, ::testing::ValuesIn(kSensorErrors),
                          [](const ::testing::TestParamInfo<ErrorCase>& i) { return i.param.name; });
 
 TEST(ServerConfig, EndOfHorizonRuleAndItsDefault) {

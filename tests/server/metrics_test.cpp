@@ -215,8 +215,13 @@ TEST(ServerMetrics, PageAgreesWithTheCountersTopic) {
   EXPECT_EQ(Sample(page, "aemc_publish_failures_total{plant=\"p1\"}"), 0.0);
   // Every plant counter of the counters topic is on the page, each exactly once: the sum of
   // aemc_ series labelled plant="p1" that are counters equals the sum of the topic's counters.
+  // The per-sensor-channel ones (ch<i>_*) break the same measurements down by channel and are
+  // not on the page (yet).
   double topic_sum = 0;
-  for (const auto& kv : p1.items()) topic_sum += kv.value().get<double>();
+  for (const auto& kv : p1.items()) {
+    if (kv.key().rfind("ch", 0) != 0) topic_sum += kv.value().get<double>();
+  }
+  EXPECT_EQ(p1["ch0_processed"], p1["processed"]);
   double page_sum = 0;
   const std::regex series("\\n(aemc_[a-z_]+_total)\\{plant=\"p1\"[^}]*\\} ([0-9.e+]+)");
   for (std::sregex_iterator it(page.begin(), page.end(), series), end; it != end; ++it) {

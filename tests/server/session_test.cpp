@@ -944,3 +944,49 @@ TEST(ServerSession, PublishFailuresAreCounted) {
 
 }  // namespace
 }  // namespace aemc::server
+
+namespace aemc::server {
+namespace {
+
+// Two sensors (position ch 0, velocity ch 1): the state's counters carry every channel's
+// (ch<i>_*) and a bad measurement of a channel counts under it, the plant's reason counter
+// too, with the estimate untouched; an undeclared ch has no channel and counts in the plant's.
+TEST(ServerSession, CountsPerSensorChannelInTheState) {
+  nlohmann::json j = testing::ConfigJson();
+  j["plants"][0]["sensors"] = {{{"c", {1.0, 0.0, 0.0}}, {"rate_hz", 5.0}, {"noise", 0.5}},
+                               {{"c", {0.0, 1.0, 0.0}}, {"rate_hz", 50.0}, {"noise", 0.05}}};
+  Loop loop(Config(j));
+  auto meas = [](std::uint64_t seq, std::uint32_t ch, std::int64_t t_us, double y) {
+    proto::Meas m;
+    m.seq = seq;
+    m.ch = ch;
+    m.t_us = t_us;
+    m.y = {y};
+    return m;
+  };
+  loop.Inject(kMeasTopic, proto::encode(meas(1, 0, 1000000, 0.5)), 1000000);
+  loop.Inject(kMeasTopic, proto::encode(meas(2, 1, 1020000, 0.1)), 1020000);
+  const control::VecX before = loop.session().loop().unit().estimate();
+  proto::Meas ticks = meas(3, 1, 0, 0.1);
+  ticks.t_us.reset();
+  ticks.ticks = 77;
+  loop.Inject(kMeasTopic, proto::encode(ticks), 1040000);
+  loop.Inject(kMeasTopic, proto::encode(meas(4, 5, 1060000, 0.1)), 1060000);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(loop.session().loop().unit().estimate()(i), before(i));
+  const proto::State st = loop.session().MakeState(2000000);
+  EXPECT_EQ(st.counters.at("ch0_received"), 1u);
+  EXPECT_EQ(st.counters.at("ch0_processed"), 1u);
+  EXPECT_EQ(st.counters.at("ch1_received"), 2u);
+  EXPECT_EQ(st.counters.at("ch1_processed"), 1u);
+  EXPECT_EQ(st.counters.at("ch1_rejected_timing_mode"), 1u);
+  EXPECT_EQ(st.counters.at("ch1_rejected_wrong_size"), 0u);
+  EXPECT_EQ(st.counters.at("rejected_timing_mode"), 1u);
+  EXPECT_EQ(st.counters.at("rejected_unknown_channel"), 1u);
+  EXPECT_EQ(st.counters.at("received"), 4u);
+  EXPECT_EQ(st.counters.count("ch2_received"), 0u);
+  // The state with the new names still decodes (they are counter names, not new fields).
+  EXPECT_TRUE(proto::decode_state(proto::encode(st), proto::Limits{}).ok());
+}
+
+}  // namespace
+}  // namespace aemc::server

@@ -31,6 +31,12 @@ struct PlantConfig {
   /// safe_command is always set: command.safe_u of the file, zeros if absent.
   control::ControllerConfig controller;
   TimingConfig timing;
+  /// "sensors": one per sensor channel (loop::LoopConfig::channel_timing); empty without.
+  std::vector<TimingConfig> channel_timing;
+  /// "sensors": nominal rate [Hz] and noise sigma [y unit] of each channel (the design's
+  /// noise density sigma^2 / rate is in controller.channel_noise_density).
+  std::vector<double> sensor_rate_hz;
+  std::vector<double> sensor_noise;
   ExecutionConfig execution;
   CommandConfig command;
   std::size_t max_payload_bytes = 4096;  ///< [64, 1048576]

@@ -3,7 +3,10 @@
 // passed in, so it is deterministic.
 #pragma once
 
+#include <array>
+#include <atomic>
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -101,6 +104,10 @@ class PlantSession {
   const PlantConfig& config() const { return config_; }
   const std::string& id() const { return config_.id; }
   const PlantCounters& counters() const { return counters_; }
+  /// Calls f("ch<i>_<name>", value) for every counter of every sensor channel
+  /// (loop::ChannelCounters): received, processed, late_replayed, rejected_<reason>. Safe
+  /// from any thread (relaxed atomic mirrors, updated after each measurement).
+  void ForEachChannelCounter(const std::function<void(const std::string&, std::uint64_t)>& f) const;
   /// Updated by the session and (control_step) by its worker; read by scrapes.
   PlantHistograms& histograms() { return histograms_; }
   const PlantHistograms& histograms() const { return histograms_; }
@@ -132,6 +139,11 @@ class PlantSession {
   proto::Limits limits_;
   loop::ServerLoop loop_;
   PlantCounters counters_;
+  // Mirrors of loop_.channel_counters(), readable from the counters topic's thread.
+  static constexpr std::size_t kChannelCounterNames = 18;
+  std::array<std::atomic<std::uint64_t>, loop::kMaxChannels * kChannelCounterNames>
+      channel_mirror_{};
+  void MirrorChannel(int ch);
   PlantHistograms histograms_;
   // The newest accepted sample echoed no command in force (the plant is on its safe command).
   bool echoed_none_ = false;
