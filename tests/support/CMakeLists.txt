@@ -1,6 +1,8 @@
 # aemc_test_support: integration-test fixtures: a private mosquitto on a free loopback port
-# (MosquittoBroker), child processes (Subprocess, TempDir) and a plain Paho MQTT 5 client.
+# (MosquittoBroker), a private etcd (EtcdServer), child processes (Subprocess, TempDir) and a
+# plain Paho MQTT 5 client.
 add_library(aemc_test_support STATIC
+  src/etcd_server.cpp
   src/mosquitto_broker.cpp
   src/mqtt_client.cpp
   src/subprocess.cpp)

@@ -3,9 +3,6 @@
 
 #include <signal.h>
 
-#include <stdexcept>
-#include <thread>
-
 namespace aemc::test {
 
 MosquittoBroker::MosquittoBroker(MosquittoOptions options)
@@ -31,19 +28,9 @@ void MosquittoBroker::Start(std::chrono::milliseconds timeout) {
   ++starts_;
   process_ = Subprocess({options_.exe, "-c", config_file_},
                         dir_.path() + "/mosquitto-" + std::to_string(starts_) + ".log");
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  while (std::chrono::steady_clock::now() < deadline) {
-    if (!process_.running()) {
-      throw std::runtime_error("mosquitto exited at start-up on port " + std::to_string(port_) +
-                               ":\n" + process_.ReadLog());
-    }
-    if (CanConnect(port_)) return;
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  const std::string log = process_.ReadLog();
-  process_.Kill();
-  throw std::runtime_error("mosquitto does not listen on port " + std::to_string(port_) +
-                           " after " + std::to_string(timeout.count()) + " ms:\n" + log);
+  WaitReady(
+      process_, [this] { return CanConnect(port_); }, timeout,
+      "mosquitto on port " + std::to_string(port_));
 }
 
 void MosquittoBroker::Stop() {

@@ -113,6 +113,22 @@ std::string Subprocess::ReadLog() const {
   return os.str();
 }
 
+void WaitReady(Subprocess& process, const std::function<bool()>& ready,
+               std::chrono::milliseconds timeout, const std::string& what) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (!process.running()) {
+      throw std::runtime_error(what + " exited at start-up:\n" + process.ReadLog());
+    }
+    if (ready()) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  const std::string log = process.ReadLog();
+  process.Kill();
+  throw std::runtime_error(what + " not ready after " + std::to_string(timeout.count()) + " ms:\n" +
+                           log);
+}
+
 TempDir::TempDir() {
   const char* base = std::getenv("TMPDIR");
   std::string tmpl = std::string(base && *base ? base : "/tmp") + "/aemc-test-XXXXXX";

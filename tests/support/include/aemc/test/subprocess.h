@@ -5,6 +5,7 @@
 #include <sys/types.h>
 
 #include <chrono>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -41,6 +42,12 @@ class Subprocess {
   std::optional<int> exit_code_;
   std::string log_file_;
 };
+
+/// Polls `ready` every 10 ms until it returns true. @throws std::runtime_error with the
+/// process's log if `process` exits first ("<what> exited at start-up") or `timeout` passes
+/// ("<what> not ready after <timeout> ms"; the process is killed then).
+void WaitReady(Subprocess& process, const std::function<bool()>& ready,
+               std::chrono::milliseconds timeout, const std::string& what);
 
 /// A fresh directory under $TMPDIR (or /tmp), removed with its files by the destructor.
 class TempDir {
