@@ -38,7 +38,7 @@ if(BUILD_TESTING)
 endif()
 
 # Parts to build (all by default); a subset speeds up work on one part.
-set(AEMC_PARTS "control;proto;plant;loop;plant_client;server;sim" CACHE STRING "Parts to build")
+set(AEMC_PARTS "control;proto;plant;loop;plant_client;server;sim;cluster" CACHE STRING "Parts to build")
 foreach(part ${AEMC_PARTS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})

@@ -4,7 +4,7 @@
 if(NOT TARGET aemc_test_support AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/support/CMakeLists.txt)
   add_subdirectory(support)
 endif()
-foreach(part control proto plant plant_client loop server sim e2e chaos docker)
+foreach(part control proto plant plant_client loop server sim cluster e2e chaos docker)
   if(NOT part IN_LIST AEMC_PARTS AND NOT part MATCHES "^(e2e|chaos|docker)$")
     continue()
   endif()

@@ -1,0 +1,16 @@
+# aemc::cluster: the pure parts (hash, fair share, base64, config checks; label unit), and the
+# etcd client and shard ownership against a real etcd on loopback ports (label cluster).
+aemc_add_test(NAME cluster_unit_test LABEL unit
+  SOURCES base64_test.cpp config_test.cpp shards_test.cpp
+  LIBS aemc::cluster)
+if(NOT TARGET aemc_test_support)
+  add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../support ${CMAKE_BINARY_DIR}/tests/support)
+endif()
+find_program(AEMC_ETCD_EXE etcd PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT AEMC_ETCD_EXE)
+  set(AEMC_ETCD_EXE /usr/bin/etcd)  # scripts/setup installs Debian's etcd-server
+endif()
+aemc_add_test(NAME cluster_etcd_test LABEL cluster TIMEOUT 60
+  SOURCES etcd_client_test.cpp ownership_test.cpp
+  LIBS aemc::cluster aemc::test_support spdlog::spdlog)
+target_compile_definitions(cluster_etcd_test PRIVATE AEMC_ETCD_EXE="${AEMC_ETCD_EXE}")
