@@ -11,6 +11,14 @@ if(NOT AEMC_ETCD_EXE)
   set(AEMC_ETCD_EXE /usr/bin/etcd)  # scripts/setup installs Debian's etcd-server
 endif()
 aemc_add_test(NAME cluster_etcd_test LABEL cluster TIMEOUT 60
-  SOURCES etcd_client_test.cpp ownership_test.cpp
+  SOURCES etcd_client_test.cpp ownership_test.cpp sigstop_test.cpp
   LIBS aemc::cluster aemc::test_support spdlog::spdlog)
 target_compile_definitions(cluster_etcd_test PRIVATE AEMC_ETCD_EXE="${AEMC_ETCD_EXE}")
+# One ownership instance per process, for the SIGSTOP/SIGCONT test.
+add_executable(cluster_member member_main.cpp)
+aemc_target_settings(cluster_member)
+target_link_libraries(cluster_member PRIVATE aemc::cluster spdlog::spdlog)
+set_target_properties(cluster_member PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+add_dependencies(cluster_etcd_test cluster_member)
+target_compile_definitions(cluster_etcd_test PRIVATE
+  AEMC_CLUSTER_MEMBER_EXE="$<TARGET_FILE:cluster_member>")
