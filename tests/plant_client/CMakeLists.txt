@@ -11,3 +11,6 @@ aemc_add_test(NAME plant_app_integration_test LABEL integration TIMEOUT 60
 target_compile_definitions(plant_app_integration_test PRIVATE
   AEMC_PLANT_EXE="$<TARGET_FILE:aemc-plant>" AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(plant_app_integration_test aemc-plant)
+
+# The C++ plant SDK (aemc::plant_sdk) with the same fake transport (unit).
+aemc_add_test(NAME plant_sdk_test LABEL unit SOURCES sdk_test.cpp LIBS aemc::plant_sdk)

@@ -20,6 +20,8 @@
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rng.h"
 #include "aemc/plant/rotary.h"
+#include "aemc/plant_sdk/command_intake.h"
+#include "aemc/plant_sdk/rate_limiter.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/loop_messages.h"
 #include "aemc/proto/topics.h"
@@ -73,58 +75,8 @@ struct DownItem {
 template <typename T>
 using MinQueue = std::priority_queue<T, std::vector<T>, std::greater<T>>;
 
-// At most one log line per key and interval; the next one says how many were held back.
-class RateLimiter {
- public:
-  explicit RateLimiter(double interval_s)
-      : interval_(std::chrono::duration_cast<Clock::duration>(
-            std::chrono::duration<double>(interval_s))) {}
-  // True if a line may be written now; *suppressed is the count held back since the last one.
-  bool Allow(const std::string& key, Clock::time_point now, std::uint64_t* suppressed) {
-    Entry& e = entries_[key];
-    if (e.logged && now - e.last < interval_) {
-      ++e.suppressed;
-      return false;
-    }
-    *suppressed = e.suppressed;
-    e = Entry{true, now, 0};
-    return true;
-  }
-
- private:
-  struct Entry {
-    bool logged = false;
-    Clock::time_point last;
-    std::uint64_t suppressed = 0;
-  };
-  Clock::duration interval_;
-  std::map<std::string, Entry> entries_;
-};
-
-std::string Suffix(std::uint64_t suppressed) {
-  return suppressed ? " (" + std::to_string(suppressed) + " more since the last report)" : "";
-}
-
-// Printable ASCII only, cut at 120 characters: topics come from the network.
-std::string Printable(const std::string& s) {
-  std::string out;
-  for (char ch : s) {
-    if (out.size() >= 120) {
-      out += "...";
-      break;
-    }
-    const auto c = static_cast<unsigned char>(ch);
-    if (c >= 0x20 && c < 0x7f) {
-      out += ch;
-    } else {
-      static const char kHex[] = "0123456789abcdef";
-      out += "\\x";
-      out += kHex[c >> 4];
-      out += kHex[c & 15];
-    }
-  }
-  return out;
-}
+using plant_sdk::RateLimiter;
+std::string Suffix(std::uint64_t suppressed) { return RateLimiter::Suffix(suppressed); }
 
 std::ofstream OpenTrace(const std::string& file) {
   std::ofstream f(file, std::ios::out | std::ios::trunc);
@@ -214,6 +166,7 @@ struct PlantApp::Impl {
   proto::Topics topics;
   std::string meas_topic, cmd_topic, target_topic;
   proto::Limits limits;
+  plant_sdk::CommandIntake intake;  // decodes and counts every message taken as a command
   std::int64_t off;  // plant clock - plant time
 
   std::optional<plant::MassPlant> mass;
@@ -287,6 +240,14 @@ plant::LinkConfig Seeded(plant::LinkConfig l, std::uint64_t seed, plant::RunComp
   return l;
 }
 
+proto::Limits PlantLimits(const PlantAppConfig& c) {
+  proto::Limits l;
+  l.ny = 1;
+  l.nu = 1;
+  l.max_horizon = std::max<std::size_t>(1, c.command_buffer.max_horizon);
+  return l;
+}
+
 loop::StationConfig Checked(const PlantAppConfig& c) {
   c.Validate();
   loop::StationConfig s;
@@ -305,6 +266,8 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
       meas_topic(topics.meas(c.plant_id)),
       cmd_topic(topics.cmd(c.plant_id)),
       target_topic(topics.target(c.plant_id)),
+      limits(PlantLimits(c)),
+      intake(cmd_topic, limits),
       off(c.plant_clock_offset_us),
       uplink(Seeded(c.uplink, c.seed, plant::RunComponent::kUplink)),
       downlink(Seeded(c.downlink, c.seed, plant::RunComponent::kDownlink)),
@@ -313,9 +276,6 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
                    c.sampling.seed),
       late_hist(kLateBins + 1, 0),
       limiter(c.reject_log_interval_s) {
-  limits.ny = 1;
-  limits.nu = 1;
-  limits.max_horizon = std::max<std::size_t>(1, c.command_buffer.max_horizon);
   if (c.kind == PlantKind::kMass) {
     plant::MassPlantConfig m = c.mass;
     m.seed = plant::run_component_seed(c.seed, plant::RunComponent::kMass) ^ m.seed;
@@ -357,9 +317,7 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
                                 mqtt::PublishResult::kBackpressure, mqtt::PublishResult::kError}) {
     sum.uplink.dropped[mqtt::to_string(r)] = 0;
   }
-  for (proto::Reject r : proto::kAllRejects) sum.commands.rejected[proto::to_string(r)] = 0;
-  sum.commands.rejected["retained"] = 0;
-  sum.commands.rejected["wrong_topic"] = 0;
+  sum.commands.rejected = intake.rejected();
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -736,16 +694,15 @@ void PlantApp::Impl::HandleInbound(const Inbound& in, std::int64_t t) {
   } else if (pt && pt->plant_id == config.plant_id && pt->kind == proto::TopicKind::kTarget) {
     HandleTarget(in.message, t);
   } else {
-    // Cannot happen with the two subscriptions made; counted if a broker delivers it anyway.
-    ++sum.commands.received;
-    RejectCommand("wrong_topic", "message on topic \"" + Printable(in.message.topic) +
-                                     "\", expected \"" + cmd_topic + "\"");
+    // Cannot happen with the two subscriptions made; the intake counts it as wrong_topic if a
+    // broker delivers it anyway.
+    HandleCommand(in.message, t);
   }
 }
 
 void PlantApp::Impl::RejectCommand(const std::string& reason, const std::string& detail) {
-  ++sum.commands.rejected[reason];
-  ++sum.commands.rejected_total;
+  sum.commands.rejected = intake.rejected();
+  sum.commands.rejected_total = intake.rejected_total();
   std::uint64_t suppressed = 0;
   if (limiter.Allow("reject_" + reason, Clock::now(), &suppressed)) {
     spdlog::warn("command rejected ({}): {}{}", reason, detail, Suffix(suppressed));
@@ -753,24 +710,19 @@ void PlantApp::Impl::RejectCommand(const std::string& reason, const std::string&
 }
 
 void PlantApp::Impl::HandleCommand(const mqtt::Message& msg, std::int64_t t) {
-  ++sum.commands.received;
-  if (!server_heard && !msg.retained) {
+  if (!server_heard && !msg.retained && msg.topic == cmd_topic) {
     server_heard = true;  // its subscriptions are in place again (one connection, in order)
     if (!offline.empty()) FlushOffline();
   }
-  if (msg.retained) {
-    RejectCommand("retained", "a retained command is stale by construction");
+  plant_sdk::CommandIntake::Verdict v = intake.Take(msg);
+  sum.commands.received = intake.received();
+  if (!v.command) {
+    RejectCommand(v.reason, v.detail);
     return;
   }
-  proto::DecodeResult<proto::Cmd> r = proto::decode_cmd(msg.payload, limits);
-  if (!r.ok()) {
-    RejectCommand(proto::to_string(r.error().reason), proto::to_string(r.error()));
-    return;
-  }
-  ++sum.commands.decoded;
-  const proto::Cmd& c = r.value();
-  const loop::Command pc = proto::ToLoop(c);
-  const plant::Deliveries d = downlink.submit(t, c.seq);
+  sum.commands.decoded = intake.decoded();
+  const loop::Command& pc = *v.command;
+  const plant::Deliveries d = downlink.submit(t, pc.seq);
   HarvestLink(downlink, sum.downlink, tracing ? &trace_down : nullptr);
   for (std::size_t i = 0; i < d.size(); ++i) down_q.push(DownItem{d[i], order++, pc});
 }

@@ -12,6 +12,7 @@
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rotary.h"
+#include "aemc/plant_sdk/broker.h"
 #include "aemc/proto/messages.h"
 
 namespace aemc::plant_app {
@@ -24,36 +25,10 @@ enum class PlantKind { kMass, kRotary };
 /// "mass" or "rotary".
 const char* to_string(PlantKind kind) noexcept;
 
-struct TlsConfig {
-  std::string ca_file;
-  std::string cert_file;
-  std::string key_file;
-  bool verify = true;
-};
-
-struct BrokerConfig {
-  std::string uri = "tcp://127.0.0.1:1883";
-  /// Empty in the file means "aemc-plant-<plant_id>" (filled in by the parser).
-  std::string client_id;
-  std::string username;
-  /// File holding the password, read when the client options are made.
-  std::string password_file;
-  std::optional<TlsConfig> tls;
-  int keepalive_s = 10;
-  int connect_timeout_s = 5;
-  double reconnect_min_s = 0.05;   ///< [s], see mqtt::ClientOptions
-  double reconnect_max_s = 0.2;
-  /// How long start-up waits for the first connection before the clock starts anyway [s].
-  double connect_wait_s = 5.0;
-  /// Measurements kept while the broker is unreachable and published, in stamp order, once
-  /// it is back (the server replays or propagates through them instead of starting over);
-  /// beyond it the oldest are dropped (not_connected). 0 = none kept. Commands are never kept:
-  /// a stale command is worse than none.
-  std::size_t offline_buffer = 256;
-  /// After a reconnect the kept measurements wait for the first command (the server is
-  /// subscribed again), at most this long [s]; 0 = published at once.
-  double offline_flush_wait_s = 0.5;
-};
+using TlsConfig = plant_sdk::TlsConfig;
+/// The broker settings (aemc/plant_sdk/broker.h); the client id defaults to
+/// "aemc-plant-<plant_id>".
+using BrokerConfig = plant_sdk::BrokerConfig;
 
 /// Periodic sampling of the mass: sample k + 1 follows sample k after period_us + U[0, jitter_us).
 struct SamplingConfig {

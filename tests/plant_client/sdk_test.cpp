@@ -1,0 +1,324 @@
+// The C++ plant SDK with the in-process fake transport: config and its errors, the pacer's
+// arithmetic, the actuator writes at apply time and on expiry, the echo and seq on the wire,
+// every bad command counted by reason with the state untouched, the offline buffer, the
+// retained status.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <thread>
+
+#include "aemc/plant_sdk/pacer.h"
+#include "aemc/plant_sdk/plant_client.h"
+#include "aemc/proto/codec.h"
+#include "fake_transport.h"
+
+namespace aemc::plant_sdk {
+namespace {
+
+using nlohmann::json;
+using plant_app::testing::FakeTransport;
+using std::chrono::microseconds;
+using std::chrono::milliseconds;
+using Clock = std::chrono::steady_clock;
+
+const char kMeas[] = "aemc/v1/plant/lab1/meas";
+const char kCmd[] = "aemc/v1/plant/lab1/cmd";
+const char kStatus[] = "aemc/v1/plant/lab1/status";
+
+PlantClientConfig Config() {
+  PlantClientConfig c;
+  c.plant_id = "lab1";
+  c.broker.client_id = "sdk-test";
+  c.broker.offline_flush_wait_s = 0.0;
+  c.command_buffer.safe_u = {-1.5};
+  c.period_us = 5'000;
+  return c;
+}
+
+std::string Cmd(std::uint64_t seq, std::int64_t apply_at_us, double u, std::int64_t valid_us) {
+  proto::Cmd c;
+  c.seq = seq;
+  c.in_reply_to = 1;
+  c.t_us = 1;
+  c.apply_at_us = apply_at_us;
+  c.u = {u};
+  c.valid_us = valid_us;
+  return proto::encode(c);
+}
+
+std::vector<proto::Meas> Measurements(const FakeTransport& t) {
+  std::vector<proto::Meas> out;
+  for (const auto& p : t.On(kMeas)) {
+    auto r = proto::decode_meas(p.message.payload, proto::Limits{});
+    EXPECT_TRUE(r.ok()) << p.message.payload;
+    if (r.ok()) out.push_back(r.value());
+  }
+  return out;
+}
+
+// Polls until pred() or 5 s (a bound for a loaded machine, not a speed requirement).
+template <typename Pred>
+bool PollUntil(PlantClient& c, Pred pred) {
+  const auto end = Clock::now() + std::chrono::seconds(5);
+  while (Clock::now() < end) {
+    c.Poll();
+    if (pred()) return true;
+    std::this_thread::sleep_for(microseconds(200));
+  }
+  return false;
+}
+
+void ExpectError(const json& j, const std::string& text) {
+  try {
+    ParsePlantClientConfig(j);
+    ADD_FAILURE() << "accepted " << j.dump();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+  }
+}
+
+TEST(PlantSdkConfig, ParsesTheJsonForm) {
+  const json j = {{"plant_id", "lab1"},
+                  {"broker", {{"uri", "tcp://127.0.0.1:1999"}}},
+                  {"ny", 2},
+                  {"command_buffer", {{"nu", 1}, {"safe_u", {0.25}}, {"max_horizon", 8}}},
+                  {"period_us", 20000},
+                  {"plant_clock_offset_us", 5000}};
+  const PlantClientConfig c = ParsePlantClientConfig(j);
+  EXPECT_EQ(c.broker.client_id, "aemc-plant-lab1");
+  EXPECT_EQ(c.broker.uri, "tcp://127.0.0.1:1999");
+  EXPECT_EQ(c.ny, 2u);
+  EXPECT_EQ(c.command_buffer.safe_u, std::vector<double>{0.25});
+  EXPECT_EQ(c.command_buffer.max_horizon, 8u);
+  EXPECT_EQ(c.period_us, 20000);
+  EXPECT_EQ(c.plant_clock_offset_us, 5000);
+}
+
+TEST(PlantSdkConfig, BadFieldsAreNamedWithTheirValue) {
+  ExpectError({{"ny", 0}}, "ny");
+  ExpectError({{"ny", 9}}, "9");
+  ExpectError({{"period_us", 5}}, "period_us");
+  ExpectError({{"plant_id", "a b"}}, "plant_id: must be 1 to 64 characters");
+  ExpectError({{"topic_prefix", "a//b"}}, "topic_prefix");
+  ExpectError({{"broker", {{"uri", "http://x"}}}}, "broker.uri: must be");
+  ExpectError({{"broker", {{"keepalive_s", 0}}}}, "broker.keepalive_s");
+  ExpectError({{"command_buffer", {{"nu", 4}}}}, "command_buffer.nu: must be at most 3 (got 4)");
+  ExpectError({{"command_buffer", {{"max_horizon", 40}}}}, "command_buffer.max_horizon");
+  ExpectError({{"command_buffer", {{"safe_u", {1.0, 2.0}}}}}, "command_buffer.safe_u");
+  ExpectError({{"logging", {{"reject_log_interval_s", -1}}}}, "logging.reject_log_interval_s");
+  ExpectError({{"torque", 1}}, "torque");
+
+  PlantClientConfig c = Config();
+  c.ny = 5;
+  EXPECT_THROW(c.Validate(), std::invalid_argument);
+  c = Config();
+  c.broker.client_id.clear();
+  try {
+    c.Validate();
+    ADD_FAILURE() << "empty client id accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("broker.client_id"), std::string::npos) << e.what();
+  }
+}
+
+TEST(PlantSdkPacer, DeadlinesOnTheGridOverrunsAndSkips) {
+  const Clock::time_point t0{};
+  Pacer p(microseconds(1000), microseconds(100), t0);
+  EXPECT_EQ(p.next(), t0);
+  p.Done(t0 + microseconds(50));  // 50 us late: within the tolerance
+  EXPECT_EQ(p.next(), t0 + microseconds(1000));
+  EXPECT_EQ(p.overruns(), 0u);
+  p.Done(t0 + microseconds(1200));  // 200 us late: an overrun
+  EXPECT_EQ(p.overruns(), 1u);
+  EXPECT_EQ(p.next(), t0 + microseconds(2000));  // still on the grid, no drift
+  p.Done(t0 + microseconds(4500));               // deadlines 3000 and 4000 passed entirely
+  EXPECT_EQ(p.skipped(), 2u);
+  EXPECT_EQ(p.next(), t0 + microseconds(5000));
+  EXPECT_EQ(p.periods(), 3u);
+  EXPECT_EQ(p.overruns(), 2u);
+  EXPECT_THROW(Pacer(microseconds(0), microseconds(0)), std::invalid_argument);
+}
+
+TEST(PlantSdkClient, SafeCommandThenApplyAtThenFallbackWithEcho) {
+  FakeTransport t;
+  std::vector<std::pair<std::int64_t, double>> writes;  // (plant clock, u)
+  PlantClient* self = nullptr;
+  PlantClient c(
+      Config(), [&](const std::vector<double>& u) { writes.emplace_back(self->NowUs(), u[0]); },
+      &t);
+  self = &c;
+  c.Start();
+  ASSERT_EQ(writes.size(), 1u);
+  EXPECT_EQ(writes[0].second, -1.5);  // the safe command first
+  ASSERT_EQ(t.Subscriptions().size(), 1u);
+  EXPECT_EQ(t.Subscriptions()[0].first, kCmd);
+  ASSERT_TRUE(t.online());
+  EXPECT_TRUE(t.online()->retained);
+  EXPECT_EQ(t.online()->topic, kStatus);
+
+  ASSERT_TRUE(c.Publish({{0.5}, std::nullopt}));  // seq 1, no echo: the safe command
+  const std::int64_t apply = c.NowUs() + 30'000;
+  const std::int64_t valid = 60'000;
+  t.Inject(kCmd, Cmd(1, apply, 2.0, valid));
+  c.Poll();
+  EXPECT_EQ(c.input()[0], -1.5) << "applied before its apply time";
+  EXPECT_EQ(c.NextChangeUs(), apply);
+  ASSERT_TRUE(PollUntil(c, [&] { return c.input()[0] == 2.0; }));
+  ASSERT_EQ(writes.size(), 2u);
+  EXPECT_GE(writes[1].first, apply);
+  ASSERT_TRUE(c.Publish({{0.6}, std::nullopt}));                    // seq 2, echoes seq 1
+  ASSERT_TRUE(PollUntil(c, [&] { return c.input()[0] == -1.5; }));  // validity over
+  ASSERT_EQ(writes.size(), 3u);
+  EXPECT_GE(writes[2].first, apply + valid);
+  ASSERT_TRUE(c.Publish({{0.7}, std::nullopt}));  // seq 3, no echo: fallback
+
+  const std::vector<proto::Meas> m = Measurements(t);
+  ASSERT_EQ(m.size(), 3u);
+  for (std::size_t i = 0; i < m.size(); ++i) EXPECT_EQ(m[i].seq, i + 1);
+  EXPECT_FALSE(m[0].applied);
+  ASSERT_TRUE(m[1].applied);
+  EXPECT_EQ(m[1].applied->seq, 1u);
+  EXPECT_GE(m[1].applied->t_us, apply);
+  EXPECT_LT(*m[1].t_us, apply + valid);
+  EXPECT_FALSE(m[2].applied);
+  EXPECT_GE(*m[0].t_us, 0);
+  EXPECT_LT(*m[0].t_us, *m[1].t_us);  // monotonic stamps
+  const ClientCounters k = c.counters();
+  EXPECT_EQ(k.samples, 3u);
+  EXPECT_EQ(k.published, 3u);
+  EXPECT_EQ(k.buffer.accepted, 1u);
+  EXPECT_EQ(k.buffer.fallbacks, 1u);
+  EXPECT_EQ(k.actuator_writes, 3u);
+
+  c.Stop();
+  ASSERT_TRUE(t.final_message());
+  EXPECT_EQ(t.final_message()->topic, kStatus);
+  EXPECT_TRUE(t.final_message()->retained);
+  EXPECT_NE(t.final_message()->payload.find("offline"), std::string::npos);
+}
+
+TEST(PlantSdkClient, EveryBadCommandIsCountedByReasonAndChangesNothing) {
+  FakeTransport t;
+  int writes = 0;
+  PlantClient c(
+      Config(), [&](const std::vector<double>&) { ++writes; }, &t);
+  c.Start();
+  t.Inject(kCmd, Cmd(1, 0, 1.0, 10'000'000));  // a good one, in force at once
+  c.Poll();
+  ASSERT_EQ(c.input()[0], 1.0);
+  const plant::CommandBufferCounters before = c.counters().buffer;
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"malformed_json", "{\"v\":1,\"seq\":"},
+      {"wrong_version", "{\"v\":2,\"seq\":5}"},
+      {"too_large", "{\"v\":1,\"pad\":\"" + std::string(5000, 'x') + "\"}"},
+      {"wrong_size",
+       "{\"v\":1,\"seq\":5,\"in_reply_to\":1,\"t_us\":0,\"apply_at_us\":0,\"u\":[1.0,2.0],"
+       "\"valid_us\":1000000}"},
+      {"unknown_field",
+       "{\"v\":1,\"seq\":5,\"in_reply_to\":1,\"t_us\":0,\"apply_at_us\":0,\"u\":[1.0],"
+       "\"valid_us\":1000000,\"torque\":1}"},
+  };
+  for (const auto& [reason, payload] : bad) t.Inject(kCmd, payload);
+  t.Inject(kCmd, Cmd(9, 0, 7.0, 1'000'000), /*retained=*/true);
+  t.Inject("aemc/v1/plant/other/cmd", Cmd(10, 0, 7.0, 1'000'000));
+  c.Poll();
+  const ClientCounters k = c.counters();
+  for (const auto& [reason, payload] : bad) EXPECT_EQ(k.commands.rejected.at(reason), 1u) << reason;
+  EXPECT_EQ(k.commands.rejected.at("retained"), 1u);
+  EXPECT_EQ(k.commands.rejected.at("wrong_topic"), 1u);
+  EXPECT_EQ(k.commands.rejected_total, bad.size() + 2);
+  EXPECT_EQ(k.commands.received, k.commands.decoded + k.commands.rejected_total);
+  EXPECT_EQ(k.commands.decoded, 1u);
+  EXPECT_EQ(k.buffer.accepted, before.accepted);
+  EXPECT_EQ(k.buffer.invalid, before.invalid);
+  EXPECT_EQ(c.input()[0], 1.0);  // untouched
+  EXPECT_EQ(writes, 2);          // the safe command and the good one only
+  // A decoded command the buffer refuses (stale seq) is the buffer's verdict, counted there.
+  t.Inject(kCmd, Cmd(1, 0, 3.0, 1'000'000));
+  c.Poll();
+  EXPECT_EQ(c.counters().buffer.stale, 1u);
+  EXPECT_EQ(c.input()[0], 1.0);
+}
+
+TEST(PlantSdkClient, NonFiniteReadingIsCountedAndUsesNoSeq) {
+  FakeTransport t;
+  PlantClient c(Config(), nullptr, &t);
+  c.Start();
+  EXPECT_FALSE(c.Publish({{std::nan("")}, std::nullopt}));
+  EXPECT_THROW(c.Publish({{1.0, 2.0}, std::nullopt}), std::invalid_argument);
+  const auto m = c.Publish({{1.0}, std::uint64_t{12345}});
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->seq, 1u);
+  const ClientCounters k = c.counters();
+  EXPECT_EQ(k.dropped.at("non_finite_reading"), 1u);
+  EXPECT_EQ(k.samples, 2u);
+  EXPECT_EQ(k.samples, k.published + k.kept_offline + k.dropped.at("non_finite_reading"));
+  const auto w = Measurements(t);
+  ASSERT_EQ(w.size(), 1u);
+  ASSERT_TRUE(w[0].ticks);
+  EXPECT_EQ(*w[0].ticks, 12345u);
+  EXPECT_FALSE(w[0].t_us);  // the counter is the only stamp
+}
+
+TEST(PlantSdkClient, KeepsMeasurementsOfflineAndSendsThemInOrderAfterTheReconnect) {
+  FakeTransport t;
+  PlantClientConfig cfg = Config();
+  cfg.broker.offline_buffer = 3;
+  cfg.broker.offline_flush_wait_s = 60.0;  // only the first command releases them
+  PlantClient c(cfg, nullptr, &t);
+  c.Start();
+  c.Poll();
+  ASSERT_TRUE(c.Publish({{0.0}, std::nullopt}));  // seq 1, sent
+  t.SetConnected(false);
+  for (int i = 0; i < 5; ++i) c.Publish({{0.0}, std::nullopt});  // seqs 2..6: 4, 5, 6 kept
+  t.SetConnected(true);
+  c.Publish({{0.0}, std::nullopt});  // seq 7: kept behind them (the oldest, 4, dropped)
+  EXPECT_EQ(Measurements(t).size(), 1u) << "published before the server listens again";
+  t.Inject(kCmd, Cmd(1, 0, 1.0, 1'000'000));
+  c.Poll();
+  const auto m = Measurements(t);
+  std::vector<std::uint64_t> seqs;
+  for (const auto& x : m) seqs.push_back(x.seq);
+  EXPECT_EQ(seqs, (std::vector<std::uint64_t>{1, 5, 6, 7}));
+  const ClientCounters k = c.counters();
+  EXPECT_EQ(k.dropped.at("not_connected"), 3u);
+  EXPECT_EQ(k.offline_sent, 3u);
+  EXPECT_EQ(k.connects, 2u);
+  EXPECT_EQ(k.connection_losses, 1u);
+  EXPECT_EQ(k.samples, k.published + k.kept_offline + k.dropped.at("not_connected"));
+}
+
+TEST(PlantSdkClient, RunSamplesAtThePeriodAndWritesOnChange) {
+  FakeTransport t;
+  std::vector<double> written;
+  PlantClient c(
+      Config(), [&](const std::vector<double>& u) { written.push_back(u[0]); }, &t);
+  int reads = 0;
+  std::thread stopper([&] {
+    // A command while Run() runs: applied 20 ms after it arrives.
+    std::this_thread::sleep_for(milliseconds(30));
+    t.Inject(kCmd, Cmd(1, c.NowUs() + 20'000, 4.0, 10'000'000));
+  });
+  c.Run(
+      [&] {
+        ++reads;
+        return Reading{{0.1 * reads}, std::nullopt};
+      },
+      0.2);
+  stopper.join();
+  const ClientCounters k = c.counters();
+  EXPECT_EQ(k.samples, static_cast<std::uint64_t>(reads));
+  EXPECT_EQ(k.periods, k.samples);
+  // 0.2 s at 5 ms: 40 deadlines (41 if the one at 0.2 s falls just before the end), each
+  // sampled once or skipped.
+  EXPECT_GE(k.periods + k.skipped, 40u) << "periods " << k.periods << " skipped " << k.skipped;
+  EXPECT_LE(k.periods + k.skipped, 41u) << "periods " << k.periods << " skipped " << k.skipped;
+  EXPECT_EQ(written, (std::vector<double>{-1.5, 4.0}));
+  const auto m = Measurements(t);
+  ASSERT_FALSE(m.empty());
+  ASSERT_TRUE(m.back().applied);
+  EXPECT_EQ(m.back().applied->seq, 1u);
+}
+
+}  // namespace
+}  // namespace aemc::plant_sdk
