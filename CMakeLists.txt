@@ -50,6 +50,10 @@ if(TARGET aemc_proto AND TARGET aemc_loop)
   # The C API of the plant station and codec (aemc/plant_c.h), above proto_loop.
   add_subdirectory(plant_c)
 endif()
+# Examples built with the project (a C++ plant on the SDK; run by tests/examples).
+if(TARGET aemc_plant_sdk)
+  add_subdirectory(examples/cpp_plant)
+endif()
 # cmake --install, the exported CMake package and CPack (the Debian package of the daemon).
 include(AemcInstall)
 if(AEMC_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)

@@ -14,6 +14,8 @@ foreach(part control proto plant plant_client loop server sim e2e chaos docker)
 endforeach()
 # python/aemc_plant (needs /usr/bin/python3; the closed loop also the server and the simulator).
 add_subdirectory(python)
+# The examples built and run (examples/cpp_plant on the C++ SDK).
+add_subdirectory(examples)
 # The C API and the install (consumer projects, the .deb), once the C API is there.
 if(TARGET aemc_plant_c)
   add_subdirectory(plant_c)

@@ -84,37 +84,27 @@ class Wire:
                 self.meas.append(j)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--bin-dir", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--seed", type=int, default=1, help="the Python mass's noise seed")
-    args = ap.parse_args()
-    os.makedirs(args.out, exist_ok=True)
-    check = Check()
-
-    sims = [sim_summary(args.bin_dir, args.out, seed) for seed in range(1, SIM_SEEDS + 1)]
-    bound = max(s["tracking_rms"] for s in sims)
-    sim_delay = sims[0]["loop_delay_s"]
-
-    broker = loop.Broker(args.out).start()
+def run_closed_loop(check, bin_dir, out, plant_argv, plant_name, server_id, summary_path,
+                    trace_path, seed, wire):
+    """mosquitto, aemc-server (config/server.json) and the plant `plant_argv` (given --broker,
+    --duration, --summary, --trace and --seed) on loopback; the target 0, then 10 m at 2 s;
+    the BAD payloads, BAD_EACH times each, 5 s after the step; every message on the plant's
+    topics to `wire`. Returns the monotonic time of the step and the server's last state."""
+    broker = loop.Broker(out).start()
     procs = []
     obs = None
-    wire = Wire()
     try:
         obs = loop.Observer(broker.port, on_message=wire)
-        server = loop.start([os.path.join(args.bin_dir, "aemc-server"), "--config",
+        server = loop.start([os.path.join(bin_dir, "aemc-server"), "--config",
                              os.path.join(CONFIG, "server.json"), "--broker", broker.uri,
-                             "--client-id", "py-server", "--log-level", "info"],
-                            os.path.join(args.out, "server.log"))
+                             "--client-id", server_id, "--log-level", "info"],
+                            os.path.join(out, "server.log"))
         procs.append(server)
         time.sleep(0.5)
-        summary_path = os.path.join(args.out, "plant.json")
-        trace_path = os.path.join(args.out, "plant.csv")
-        plant = loop.start(["/usr/bin/python3", EXAMPLE,
-                            "--broker", broker.uri, "--duration", str(DURATION_S), "--summary",
-                            summary_path, "--trace", trace_path, "--seed", str(args.seed)],
-                           os.path.join(args.out, "plant.log"))
+        plant = loop.start(plant_argv + ["--broker", broker.uri, "--duration", str(DURATION_S),
+                                         "--summary", summary_path, "--trace", trace_path,
+                                         "--seed", str(seed)],
+                           os.path.join(out, "plant.log"))
         procs.append(plant)
         t0 = time.monotonic()
         obs.publish_target("cil1", 0.0)
@@ -131,7 +121,7 @@ def main():
             rc = plant.wait(DURATION_S + 30 - (time.monotonic() - t0))
         except subprocess.TimeoutExpired:
             rc = None
-        check(rc == 0, "python_plant.py exited 0 (got %s)" % rc)
+        check(rc == 0, "%s exited 0 (got %s)" % (plant_name, rc))
         time.sleep(1.0)  # a last state publication after the final measurements
         state = obs.get("aemc/v1/plant/cil1/state") or {}
         status = loop.retained_status(broker.port, "aemc/v1/plant/cil1/status")
@@ -144,55 +134,41 @@ def main():
         if obs:
             obs.stop()
         broker.stop()
+    return t_target, state
 
-    with open(summary_path) as f:
-        ps = json.load(f)
-    print("  plant summary: %s" % json.dumps(ps, sort_keys=True))
 
+def tracking_error(trace_path, t_target):
+    """The errors (true position - 10 m) of the trace's rows from SETTLE_AFTER_S after the step
+    (t_monotonic_s,x_true,...) and their RMS (None if there are none)."""
     rows = []
     with open(trace_path) as f:
         next(f)
         for line in f:
-            t, x, _, _ = map(float, line.split(","))
+            t, x = map(float, line.split(",")[:2])
             rows.append((t, x))
     window = [x - TARGET_M for t, x in rows if t >= t_target + SETTLE_AFTER_S]
     rms = (sum(e * e for e in window) / len(window)) ** 0.5 if window else None
-    check(len(window) > 100, "%d samples in the tracking window (from 15 s after the step)" %
-          len(window))
-    check(rms is not None and rms < bound,
-          "tracking rms %s m < worst aemc-sim rms over seeds 1-%d = %.3f m (sims: %s)" %
-          (rms and round(rms, 4), SIM_SEEDS, bound,
-           sorted(round(s["tracking_rms"], 3) for s in sims)))
-    delay = state.get("delay_s")
-    check(delay is not None and LINK_DELAY_S <= delay <= sim_delay + 0.1 * LINK_DELAY_S,
-          "learned delay %s s in [%.2f, aemc-sim's %.3f + 0.083] s" % (delay, LINK_DELAY_S,
-                                                                        sim_delay))
+    return window, rms
+
+
+def check_server_counters(check, state, published):
+    """Every measurement accounted for by the server: received = the plant's published, and
+    processed + rejected + duplicates = received."""
     c = state.get("counters", {})
     received = c.get("received")
-    check(received == ps["published"] and received > 0,
-          "server received %s = plant published %s" % (received, ps["published"]))
+    check(received == published and received > 0,
+          "server received %s = plant published %s" % (received, published))
     rejected = sum(v for k, v in c.items() if k.startswith("rejected_"))
     check(c.get("processed", 0) + rejected + c.get("duplicates", 0) == received,
           "processed %s + rejected %s + duplicates %s = received %s" %
           (c.get("processed"), rejected, c.get("duplicates", 0), received))
-    lost = ps["not_connected"] + ps["publish_failed"]
-    check(ps["samples"] == ps["published"] + ps["kept_offline"] + ps["in_flight"] + lost and
-          lost == 0 and ps["in_flight"] <= 11,
-          "samples %d = published %d + kept offline %d + %d in the simulated 0.415 s uplink at "
-          "the end (<= 11) + %d lost" % (ps["samples"], ps["published"], ps["kept_offline"],
-                                         ps["in_flight"], lost))
-    check(ps["connects"] == 1 and ps["connection_losses"] == 0,
-          "one connection, no losses (%d, %d)" % (ps["connects"], ps["connection_losses"]))
-    for reason in BAD:
-        check(ps["rejected_" + reason] == BAD_EACH,
-              "bad command counted as %s: %d of %d" % (reason, ps["rejected_" + reason],
-                                                       BAD_EACH))
-    others = {k: v for k, v in ps.items()
-              if k.startswith("rejected_") and k[9:] not in BAD and v}
-    check(not others, "no other rejections (%s)" % others)
-    check(ps["buffer_accepted"] > 100 and ps["buffer_invalid"] == 0,
-          "commands accepted %d, invalid %d" % (ps["buffer_accepted"], ps["buffer_invalid"]))
 
+
+def check_wire(check, wire):
+    """No command applied after its validity or before its apply time, from the wire: every
+    echo {seq, t_us} names a command seen on the cmd topic, took effect at or after its apply
+    time and at or before the sample, and the sample is before apply (or effect) + valid_us;
+    the measurement seqs run 1, 2, ... without gaps."""
     bad_echo = []
     echoed = 0
     for m in wire.meas:
@@ -215,6 +191,63 @@ def main():
           (echoed, bad_echo[:3]))
     seqs = [m["seq"] for m in wire.meas]
     check(seqs == list(range(1, len(seqs) + 1)), "measurement seqs 1, 2, ... without gaps")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bin-dir", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--seed", type=int, default=1, help="the Python mass's noise seed")
+    args = ap.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    check = Check()
+
+    sims = [sim_summary(args.bin_dir, args.out, seed) for seed in range(1, SIM_SEEDS + 1)]
+    bound = max(s["tracking_rms"] for s in sims)
+    sim_delay = sims[0]["loop_delay_s"]
+
+    summary_path = os.path.join(args.out, "plant.json")
+    trace_path = os.path.join(args.out, "plant.csv")
+    wire = Wire()
+    t_target, state = run_closed_loop(check, args.bin_dir, args.out,
+                                      ["/usr/bin/python3", EXAMPLE], "python_plant.py",
+                                      "py-server", summary_path, trace_path, args.seed, wire)
+
+    with open(summary_path) as f:
+        ps = json.load(f)
+    print("  plant summary: %s" % json.dumps(ps, sort_keys=True))
+
+    window, rms = tracking_error(trace_path, t_target)
+    check(len(window) > 100, "%d samples in the tracking window (from 15 s after the step)" %
+          len(window))
+    check(rms is not None and rms < bound,
+          "tracking rms %s m < worst aemc-sim rms over seeds 1-%d = %.3f m (sims: %s)" %
+          (rms and round(rms, 4), SIM_SEEDS, bound,
+           sorted(round(s["tracking_rms"], 3) for s in sims)))
+    delay = state.get("delay_s")
+    check(delay is not None and LINK_DELAY_S <= delay <= sim_delay + 0.1 * LINK_DELAY_S,
+          "learned delay %s s in [%.2f, aemc-sim's %.3f + 0.083] s" % (delay, LINK_DELAY_S,
+                                                                        sim_delay))
+    check_server_counters(check, state, ps["published"])
+    lost = ps["not_connected"] + ps["publish_failed"]
+    check(ps["samples"] == ps["published"] + ps["kept_offline"] + ps["in_flight"] + lost and
+          lost == 0 and ps["in_flight"] <= 11,
+          "samples %d = published %d + kept offline %d + %d in the simulated 0.415 s uplink at "
+          "the end (<= 11) + %d lost" % (ps["samples"], ps["published"], ps["kept_offline"],
+                                         ps["in_flight"], lost))
+    check(ps["connects"] == 1 and ps["connection_losses"] == 0,
+          "one connection, no losses (%d, %d)" % (ps["connects"], ps["connection_losses"]))
+    for reason in BAD:
+        check(ps["rejected_" + reason] == BAD_EACH,
+              "bad command counted as %s: %d of %d" % (reason, ps["rejected_" + reason],
+                                                       BAD_EACH))
+    others = {k: v for k, v in ps.items()
+              if k.startswith("rejected_") and k[9:] not in BAD and v}
+    check(not others, "no other rejections (%s)" % others)
+    check(ps["buffer_accepted"] > 100 and ps["buffer_invalid"] == 0,
+          "commands accepted %d, invalid %d" % (ps["buffer_accepted"], ps["buffer_invalid"]))
+
+    check_wire(check, wire)
     return verdict(check)
 
 
