@@ -1,7 +1,6 @@
 // PlantMain: CLI11 options, config loading and overrides, signals, summary output, exit codes.
 #include "aemc/plant_app/cli.h"
 
-#include <pthread.h>
 #include <signal.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
@@ -9,15 +8,14 @@
 
 #include <CLI/CLI.hpp>
 #include <atomic>
-#include <ctime>
 #include <fstream>
 #include <iostream>
 #include <memory>
-#include <thread>
 
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/plant_app/app.h"
 #include "aemc/plant_app/config.h"
+#include "aemc/plant_sdk/signals.h"
 
 namespace aemc::plant_app {
 
@@ -138,14 +136,16 @@ int PlantMain(const std::vector<std::string>& args, std::ostream& out, std::ostr
   }
   SetUpLogging(log_level);
 
-  // Signals are taken by a dedicated thread with sigtimedwait(); every other thread (Paho's)
-  // inherits the blocked mask.
-  sigset_t signals;
-  sigemptyset(&signals);
-  sigaddset(&signals, SIGINT);
-  sigaddset(&signals, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
-  ::signal(SIGPIPE, SIG_IGN);
+  // Signals are taken by a dedicated thread (plant_sdk::SignalStop), made before the transport
+  // so that every other thread (Paho's) inherits the blocked mask. One before the plant exists
+  // stops it as soon as it does (both flags seq_cst: one side sees the other's write).
+  std::atomic<bool> signalled{false};
+  std::atomic<PlantApp*> running{nullptr};
+  plant_sdk::SignalStop signal_stop([&](int sig) {
+    spdlog::info("{}: stopping", sig == SIGINT ? "SIGINT" : "SIGTERM");
+    signalled = true;
+    if (PlantApp* p = running.load()) p->RequestStop();
+  });
 
   Summary summary;
   try {
@@ -161,28 +161,13 @@ int PlantMain(const std::vector<std::string>& args, std::ostream& out, std::ostr
       err << "aemc-plant: " << (StartsWith(what, "--") ? "" : "configuration: ") << what << "\n";
       return StartsWith(what, "--") ? kExitUsage : kExitConfig;
     }
-    std::atomic<bool> done{false};
-    std::thread waiter([&] {
-      const timespec tick{0, 200 * 1000 * 1000};
-      while (!done.load()) {
-        siginfo_t info;
-        const int sig = sigtimedwait(&signals, &info, &tick);
-        if (sig == SIGINT || sig == SIGTERM) {
-          spdlog::info("{}: stopping", sig == SIGINT ? "SIGINT" : "SIGTERM");
-          plant->RequestStop();
-          return;
-        }
-      }
-    });
-    // Joins the signal thread on every way out of this block, exceptions included.
+    // The signal thread is joined before the plant goes, on every way out of this block.
     struct Joiner {
-      std::atomic<bool>& flag;
-      std::thread& signal_thread;
-      ~Joiner() {
-        flag = true;
-        signal_thread.join();
-      }
-    } joiner{done, waiter};
+      plant_sdk::SignalStop& signals;
+      ~Joiner() { signals.Stop(); }
+    } joiner{signal_stop};
+    running = plant.get();
+    if (signalled) plant->RequestStop();
     summary = plant->Run();
   } catch (const std::invalid_argument& e) {
     err << "aemc-plant: configuration: " << e.what() << "\n";

@@ -38,9 +38,11 @@ SignalStop::SignalStop(std::function<void(int)> on_signal) {
   });
 }
 
-SignalStop::~SignalStop() {
+SignalStop::~SignalStop() { Stop(); }
+
+void SignalStop::Stop() {
   done_ = true;
-  thread_.join();
+  if (thread_.joinable()) thread_.join();
 }
 
 }  // namespace aemc::plant_sdk
