@@ -16,6 +16,7 @@ target_include_directories(aemc_plant_sdk PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/sdk/include>)
 target_link_libraries(aemc_plant_sdk
   PUBLIC aemc::loop aemc::proto_loop aemc::plant aemc::proto aemc::controller_config aemc::mqtt
+         aemc::mqtt_config
          nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE spdlog::spdlog)
 target_compile_definitions(aemc_plant_sdk PRIVATE AEMC_VERSION="${PROJECT_VERSION}")

@@ -9,3 +9,12 @@ target_link_libraries(aemc_mqtt PRIVATE PahoMqttCpp::paho-mqttpp3-static spdlog:
                                 PUBLIC Threads::Threads)
 target_compile_features(aemc_mqtt PUBLIC cxx_std_17)
 aemc_target_settings(aemc_mqtt)
+
+# aemc_mqtt_config: the "broker" object both config files share (BrokerConfig, its JSON
+# parser, the secret and TLS file checks, ClientOptions from it). Apart from aemc_mqtt so the
+# transport stays free of the config parser (aemc::controller_config, which brings Eigen).
+add_library(aemc_mqtt_config src/broker_config.cpp)
+add_library(aemc::mqtt_config ALIAS aemc_mqtt_config)
+target_link_libraries(aemc_mqtt_config PUBLIC aemc::mqtt
+                                       PRIVATE aemc::controller_config nlohmann_json::nlohmann_json)
+aemc_target_settings(aemc_mqtt_config)

@@ -6,9 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
-#include <fstream>
 #include <set>
-#include <sstream>
 #include <stdexcept>
 
 #include "aemc/control/certificate.h"
@@ -264,45 +262,7 @@ ServerConfig Parse(const json& j) {
   }
   {
     JsonFields b = f.Object("broker");
-    BrokerConfig& br = c.broker;
-    br.uri = b.String("uri", br.uri);
-    if (!mqtt::IsValidBrokerUri(br.uri)) {
-      b.Fail("uri", "must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// and a host (got " +
-                        Quote(br.uri) + ")");
-    }
-    br.client_id = b.String("client_id", "aemc-server-" + c.server_id);
-    if (br.client_id.empty() || br.client_id.size() > 256) {
-      b.Fail("client_id", "must be 1 to 256 characters (got " + Quote(br.client_id) + ")");
-    }
-    br.username = b.String("username", "");
-    br.password_file = b.String("password_file", "");
-    if (!br.password_file.empty() && br.username.empty()) {
-      b.Fail("password_file", "needs a username");
-    }
-    if (b.Has("tls")) {
-      JsonFields t = b.Object("tls");
-      TlsConfig tls;
-      tls.ca_file = t.String("ca_file", "");
-      tls.cert_file = t.String("cert_file", "");
-      tls.key_file = t.String("key_file", "");
-      tls.verify = t.Boolean("verify", true);
-      if (!tls.key_file.empty() && tls.cert_file.empty()) t.Fail("key_file", "needs cert_file");
-      t.RejectUnknown();
-      br.tls = tls;
-    }
-    const bool tls_uri = mqtt::IsTlsUri(br.uri);
-    if (br.tls && !tls_uri) {
-      b.Fail("tls", "needs an ssl://, mqtts:// or wss:// uri (got " + Quote(br.uri) + ")");
-    }
-    if (tls_uri && !br.tls) br.tls = TlsConfig{};  // system trust store, verification on
-    br.keepalive_s = static_cast<int>(b.Integer("keepalive_s", br.keepalive_s, 1, 65535));
-    // Fractions of a second: the longest backoff bounds how long after the broker's return
-    // the loop is back (mqtt::ClientOptions).
-    br.reconnect_min_s =
-        b.Number("reconnect_min_s", br.reconnect_min_s, mqtt::kMinReconnectS, 3600.0);
-    br.reconnect_max_s =
-        b.Number("reconnect_max_s", std::max(br.reconnect_max_s, br.reconnect_min_s),
-                 br.reconnect_min_s, 3600.0);
+    mqtt::ParseBrokerFields(b, "aemc-server-" + c.server_id, &c.broker);
     b.RejectUnknown();
   }
   c.workers = static_cast<int>(f.Integer("workers", c.workers, 1, 64));
@@ -337,23 +297,6 @@ ServerConfig Parse(const json& j) {
   return c;
 }
 
-std::string ReadSecret(const std::string& file, const char* field) {
-  std::ifstream in(file);
-  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
-  std::ostringstream os;
-  os << in.rdbuf();
-  std::string s = os.str();
-  while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
-  if (s.empty()) throw std::invalid_argument(std::string(field) + ": " + Quote(file) + " is empty");
-  return s;
-}
-
-void CheckReadable(const std::string& file, const char* field) {
-  if (file.empty()) return;
-  std::ifstream in(file);
-  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
-}
-
 }  // namespace
 
 ServerConfig ParseServerConfig(const json& j) {
@@ -377,33 +320,13 @@ ServerConfig LoadServerConfig(const std::string& file) {
 }
 
 mqtt::ClientOptions MakeClientOptions(const ServerConfig& config) {
-  const BrokerConfig& b = config.broker;
-  mqtt::ClientOptions o;
-  o.uri = b.uri;
-  o.client_id = b.client_id;
-  o.username = b.username;
-  if (!b.password_file.empty()) o.password = ReadSecret(b.password_file, "broker.password_file");
-  if (b.tls) {
-    CheckReadable(b.tls->ca_file, "broker.tls.ca_file");
-    CheckReadable(b.tls->cert_file, "broker.tls.cert_file");
-    CheckReadable(b.tls->key_file, "broker.tls.key_file");
-    o.tls = mqtt::TlsOptions{b.tls->ca_file, b.tls->cert_file, b.tls->key_file, b.tls->verify};
-  }
-  o.keepalive_s = b.keepalive_s;
-  o.reconnect_min_s = b.reconnect_min_s;
-  o.reconnect_max_s = b.reconnect_max_s;
   proto::Status offline;
   offline.state = proto::Status::State::kOffline;
   offline.version = Version();
   const proto::Topics topics(config.topic_prefix);
-  o.will =
-      mqtt::Message{topics.server_status(config.server_id), proto::encode(offline), 1, true, 0};
-  try {
-    o.Validate();
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(std::string("broker.") + e.what());
-  }
-  return o;
+  return mqtt::MakeClientOptions(
+      config.broker,
+      mqtt::Message{topics.server_status(config.server_id), proto::encode(offline), 1, true, 0});
 }
 
 }  // namespace aemc::server

@@ -192,6 +192,11 @@ const ErrorCase kErrors[] = {
      "broker.reconnect_min_s: must be in [0.01, 3600] (got 0)"},
     {"keepalive_float", [](json& j) { j["broker"]["keepalive_s"] = 1.5; },
      "broker.keepalive_s: must be an integer (got 1.5)"},
+    // The plant's broker members are not the server's (the parser is shared, mqtt/broker_config.h).
+    {"plant_only_broker_field", [](json& j) { j["broker"]["connect_timeout_s"] = 5; },
+     "broker.connect_timeout_s: unknown field"},
+    {"plant_only_offline_buffer", [](json& j) { j["broker"]["offline_buffer"] = 8; },
+     "broker.offline_buffer: unknown field"},
     {"no_plants", [](json& j) { j["plants"] = json::array(); },
      "plants: must be a non-empty array"},
     {"plant_without_id", [](json& j) { j["plants"][0].erase("id"); }, "plants[0].id: required"},

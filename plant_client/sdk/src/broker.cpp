@@ -1,98 +1,24 @@
-// BrokerConfig from JSON, the Paho client options and the plant's status messages.
+// The plant's BrokerConfig from JSON and its status messages.
 #include "aemc/plant_sdk/broker.h"
 
-#include <algorithm>
-#include <fstream>
-#include <nlohmann/json.hpp>
-#include <sstream>
-#include <stdexcept>
+#include <cstdint>
 
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
 
 namespace aemc::plant_sdk {
 
-namespace {
-
-std::string Quote(const std::string& s) { return nlohmann::json(s).dump(); }
-
-std::string ReadSecret(const std::string& file, const char* field) {
-  std::ifstream in(file);
-  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
-  std::ostringstream os;
-  os << in.rdbuf();
-  std::string s = os.str();
-  while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
-  if (s.empty()) throw std::invalid_argument(std::string(field) + ": " + Quote(file) + " is empty");
-  return s;
-}
-
-void CheckReadable(const std::string& file, const char* field) {
-  if (file.empty()) return;
-  std::ifstream in(file);
-  if (!in) throw std::invalid_argument(std::string(field) + ": cannot read " + Quote(file));
-}
-
-}  // namespace
-
 BrokerConfig ParseBrokerConfig(proto::JsonFields b, const std::string& default_client_id) {
   BrokerConfig br;
-  br.uri = b.String("uri", br.uri);
-  if (!mqtt::IsValidBrokerUri(br.uri)) {
-    b.Fail("uri", "must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// and a host (got " +
-                      Quote(br.uri) + ")");
-  }
-  br.client_id = b.String("client_id", default_client_id);
-  if (br.client_id.empty() || br.client_id.size() > 256) {
-    b.Fail("client_id", "must be 1 to 256 characters (got " + Quote(br.client_id) + ")");
-  }
-  br.username = b.String("username", "");
-  br.password_file = b.String("password_file", "");
-  if (!br.password_file.empty() && br.username.empty()) b.Fail("password_file", "needs a username");
-  if (b.Has("tls")) {
-    proto::JsonFields t = b.Object("tls");
-    TlsConfig tls;
-    tls.ca_file = t.String("ca_file", "");
-    tls.cert_file = t.String("cert_file", "");
-    tls.key_file = t.String("key_file", "");
-    tls.verify = t.Boolean("verify", true);
-    if (!tls.key_file.empty() && tls.cert_file.empty()) t.Fail("key_file", "needs cert_file");
-    t.RejectUnknown();
-    br.tls = tls;
-  }
-  const bool tls_uri = mqtt::IsTlsUri(br.uri);
-  if (br.tls && !tls_uri) {
-    b.Fail("tls", "needs an ssl://, mqtts:// or wss:// uri (got " + Quote(br.uri) + ")");
-  }
-  if (tls_uri && !br.tls) br.tls = TlsConfig{};
-  br.keepalive_s = static_cast<int>(b.Integer("keepalive_s", br.keepalive_s, 1, 65535));
+  mqtt::ParseBrokerFields(b, default_client_id, &br);
   br.connect_timeout_s =
       static_cast<int>(b.Integer("connect_timeout_s", br.connect_timeout_s, 1, 3600));
-  // Fractions of a second: the longest backoff bounds how long after the broker's return
-  // the loop is back (mqtt::ClientOptions).
-  br.reconnect_min_s =
-      b.Number("reconnect_min_s", br.reconnect_min_s, mqtt::kMinReconnectS, 3600.0);
-  br.reconnect_max_s = b.Number("reconnect_max_s", std::max(br.reconnect_max_s, br.reconnect_min_s),
-                                br.reconnect_min_s, 3600.0);
   br.connect_wait_s = b.Number("connect_wait_s", br.connect_wait_s, 0.0, 3600.0);
   br.offline_buffer = static_cast<std::size_t>(
       b.Integer("offline_buffer", static_cast<std::int64_t>(br.offline_buffer), 0, 100000));
   br.offline_flush_wait_s = b.Number("offline_flush_wait_s", br.offline_flush_wait_s, 0.0, 60.0);
   b.RejectUnknown();
   return br;
-}
-
-void ValidateBrokerConfig(const BrokerConfig& b) {
-  if (!mqtt::IsValidBrokerUri(b.uri)) {
-    throw std::invalid_argument(
-        "broker.uri: must be tcp://, mqtt://, ssl://, mqtts://, ws:// or wss:// and a host "
-        "(got " +
-        Quote(b.uri) + ")");
-  }
-  if (b.client_id.empty() || b.client_id.size() > 256) {
-    throw std::invalid_argument("broker.client_id: must be 1 to 256 characters (got " +
-                                Quote(b.client_id) + ")");
-  }
 }
 
 mqtt::Message StatusMessage(const std::string& topic_prefix, const std::string& plant_id,
@@ -102,31 +28,6 @@ mqtt::Message StatusMessage(const std::string& topic_prefix, const std::string& 
   s.version = version;
   const proto::Topics topics(topic_prefix);
   return mqtt::Message{topics.status(plant_id), proto::encode(s), 1, true, 0};
-}
-
-mqtt::ClientOptions MakeClientOptions(const BrokerConfig& b, const mqtt::Message& will) {
-  mqtt::ClientOptions o;
-  o.uri = b.uri;
-  o.client_id = b.client_id;
-  o.username = b.username;
-  if (!b.password_file.empty()) o.password = ReadSecret(b.password_file, "broker.password_file");
-  if (b.tls) {
-    CheckReadable(b.tls->ca_file, "broker.tls.ca_file");
-    CheckReadable(b.tls->cert_file, "broker.tls.cert_file");
-    CheckReadable(b.tls->key_file, "broker.tls.key_file");
-    o.tls = mqtt::TlsOptions{b.tls->ca_file, b.tls->cert_file, b.tls->key_file, b.tls->verify};
-  }
-  o.keepalive_s = b.keepalive_s;
-  o.connect_timeout_s = b.connect_timeout_s;
-  o.reconnect_min_s = b.reconnect_min_s;
-  o.reconnect_max_s = b.reconnect_max_s;
-  o.will = will;
-  try {
-    o.Validate();
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(std::string("broker.") + e.what());
-  }
-  return o;
 }
 
 }  // namespace aemc::plant_sdk

@@ -11,6 +11,7 @@
 
 #include "aemc/control/controller_unit.h"
 #include "aemc/loop/server_loop.h"
+#include "aemc/mqtt/broker_config.h"
 #include "aemc/mqtt/paho_transport.h"
 
 namespace aemc::server {
@@ -46,23 +47,11 @@ struct PlantConfig {
   std::string uncertified_warning;
 };
 
-struct TlsConfig {
-  std::string ca_file;
-  std::string cert_file;
-  std::string key_file;
-  bool verify = true;
-};
-
-struct BrokerConfig {
-  std::string uri = "tcp://127.0.0.1:1883";
-  std::string client_id;      ///< default "aemc-server-<server_id>"
-  std::string username;       ///< empty = anonymous
-  std::string password_file;  ///< file holding the password (trailing newline ignored)
-  std::optional<TlsConfig> tls;
-  int keepalive_s = 10;
-  double reconnect_min_s = 0.05;   ///< [s], see mqtt::ClientOptions
-  double reconnect_max_s = 0.2;
-};
+/// The "broker" object, shared with the plant side (aemc/mqtt/broker_config.h); the server's
+/// client id defaults to "aemc-server-<server_id>" and connect_timeout_s is not a member of its
+/// file (ClientOptions' 5 s).
+using TlsConfig = mqtt::TlsConfig;
+using BrokerConfig = mqtt::BrokerConfig;
 
 /// An HTTP listen address: an IPv4 address, [IPv6 address] or localhost, and a port.
 struct ListenAddress {

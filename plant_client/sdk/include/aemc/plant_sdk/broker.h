@@ -3,9 +3,9 @@
 #pragma once
 
 #include <cstddef>
-#include <optional>
 #include <string>
 
+#include "aemc/mqtt/broker_config.h"
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/mqtt/transport.h"
 #include "aemc/proto/controller_config.h"
@@ -13,25 +13,11 @@
 
 namespace aemc::plant_sdk {
 
-struct TlsConfig {
-  std::string ca_file;
-  std::string cert_file;
-  std::string key_file;
-  bool verify = true;
-};
+using TlsConfig = mqtt::TlsConfig;
 
-struct BrokerConfig {
-  std::string uri = "tcp://127.0.0.1:1883";
-  /// Unique on the broker; the parser fills in its default when the file has none.
-  std::string client_id;
-  std::string username;
-  /// File holding the password, read when the client options are made.
-  std::string password_file;
-  std::optional<TlsConfig> tls;
-  int keepalive_s = 10;
-  int connect_timeout_s = 5;
-  double reconnect_min_s = 0.05;  ///< [s], see mqtt::ClientOptions
-  double reconnect_max_s = 0.2;
+/// The broker settings aemc-server shares (mqtt::BrokerConfig: uri, client id, credentials,
+/// TLS, keepalive, connect timeout, backoff) and the plant's own.
+struct BrokerConfig : mqtt::BrokerConfig {
   /// How long start-up waits for the first connection before the clock starts anyway [s].
   double connect_wait_s = 5.0;
   /// Measurements kept while the broker is unreachable and published, in stamp order, once
@@ -44,18 +30,16 @@ struct BrokerConfig {
   double offline_flush_wait_s = 0.5;
 };
 
-/// Reads the object `b` (a JsonFields on the "broker" member). Every member is range-checked,
-/// unknown ones are rejected. @throws std::invalid_argument "<path>.<member>: <problem> (got
+/// Reads the object `b` (a JsonFields on the "broker" member): mqtt::ParseBrokerFields, then
+/// connect_timeout_s and the plant's own members. Every member is range-checked, unknown ones
+/// are rejected. @throws std::invalid_argument "<path>.<member>: <problem> (got
 /// <value>)".
 BrokerConfig ParseBrokerConfig(proto::JsonFields b, const std::string& default_client_id);
 
-/// The checks of the parser that a struct built in code can miss: the uri and the client id.
-/// @throws std::invalid_argument "broker.<member>: ...".
-void ValidateBrokerConfig(const BrokerConfig& b);
-
-/// Paho client options with `will` as the last will. @throws std::invalid_argument naming
-/// broker.<member> (unreadable password or TLS file, options the client refuses).
-mqtt::ClientOptions MakeClientOptions(const BrokerConfig& b, const mqtt::Message& will);
+/// The checks of the parser a struct built in code can miss, and the Paho client options with
+/// a last will (mqtt/broker_config.h).
+using mqtt::MakeClientOptions;
+using mqtt::ValidateBrokerConfig;
 
 /// The plant's retained status (QoS 1) on {prefix}/plant/{plant_id}/status.
 mqtt::Message StatusMessage(const std::string& topic_prefix, const std::string& plant_id,
