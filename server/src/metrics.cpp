@@ -138,7 +138,7 @@ class Families {
 // Where a plant counter goes: family, help and the extra label (name empty: none).
 struct CounterSpec {
   std::string family;
-  const char* help;
+  const char* help = "";
   const char* label = "";
   std::string value;
 };
@@ -208,6 +208,35 @@ CounterSpec SpecOf(Counter c) {
   return Plain((std::string("aemc_") + name + "_total").c_str(), "aemc plant counter");
 }
 
+// A per-channel counter "ch<i>_<counter>" (PlantSession::ForEachChannelCounter): the channel's
+// share of the plant families, *channel = "<i>". False for a name of another form.
+bool ChannelSpecOf(const std::string& name, std::string* channel, CounterSpec* spec) {
+  if (name.rfind("ch", 0) != 0) return false;
+  std::size_t i = 2;
+  while (i < name.size() && name[i] >= '0' && name[i] <= '9') ++i;
+  if (i == 2 || i >= name.size() || name[i] != '_') return false;
+  *channel = name.substr(2, i - 2);
+  const std::string counter = name.substr(i + 1);
+  const char* rest = nullptr;
+  static const char* const kMeasHelp =
+      "Measurements of the sensor channel by result: processed, or the reason the loop or the "
+      "controller rejected them";
+  if (counter == "processed") {
+    *spec = {"aemc_channel_measurements_total", kMeasHelp, "result", "processed"};
+  } else if (StartsWith(counter.c_str(), "rejected_", &rest)) {
+    *spec = {"aemc_channel_measurements_total", kMeasHelp, "result", rest};
+  } else if (counter == "received") {
+    *spec = Plain("aemc_channel_measurements_received_total",
+                  "Decoded measurements of the sensor channel that reached the loop");
+  } else if (counter == "late_replayed") {
+    *spec = Plain("aemc_channel_measurements_late_replayed_total",
+                  "Measurements of the sensor channel accepted out of order (history replayed)");
+  } else {
+    *spec = Plain(("aemc_channel_" + counter + "_total").c_str(), "aemc channel counter");
+  }
+  return true;
+}
+
 }  // namespace
 
 std::string RenderMetrics(const Server& server, std::int64_t now_us) {
@@ -266,6 +295,15 @@ std::string RenderMetrics(const Server& server, std::int64_t now_us) {
       f.Add(spec.family, spec.help, MetricType::Counter, std::move(labels),
             static_cast<double>(s.counters().Get(counter)));
     }
+    s.ForEachChannelCounter([&](const std::string& name, std::uint64_t v) {
+      std::string channel;
+      CounterSpec spec;
+      if (!ChannelSpecOf(name, &channel, &spec)) return;
+      std::vector<ClientMetric::Label> labels = plant;
+      labels.push_back({"channel", channel});
+      if (*spec.label != '\0') labels.push_back({spec.label, spec.value});
+      f.Add(spec.family, spec.help, MetricType::Counter, std::move(labels), static_cast<double>(v));
+    });
     const PlantHistograms& h = s.histograms();
     f.AddHistogram("aemc_measurement_age_seconds",
                    "Arrival - stamp of accepted samples less the least of the last 64 (stamp "

@@ -177,6 +177,38 @@ TEST(ServerHealth, WatchdogPingsFromTheMainLoopWhenSystemdAsksForThem) {
   EXPECT_EQ(n.Count("READY=1"), 1u);
 }
 
+// Each ch<i>_<counter> of a plant's counters-topic object `pc` against its series on the page:
+// received and late_replayed as aemc_channel_measurements_{received,late_replayed}_total,
+// processed and rejected_<reason> as aemc_channel_measurements_total{result=...}, all labelled
+// plant and channel. Returns how many ch* counters there were.
+std::size_t ExpectChannelCountersOnThePage(const std::string& page, const json& pc,
+                                           const std::string& plant) {
+  const std::regex name("ch([0-9]+)_(.+)");
+  std::size_t count = 0;
+  for (const auto& kv : pc.items()) {
+    std::smatch m;
+    const std::string key = kv.key();
+    if (!std::regex_match(key, m, name)) continue;
+    ++count;
+    const std::string labels = "{plant=\"" + plant + "\",channel=\"" + m[1].str() + "\"";
+    const std::string counter = m[2].str();
+    std::string sample;
+    if (counter == "received" || counter == "late_replayed") {
+      sample = "aemc_channel_measurements_" + counter + "_total" + labels + "}";
+    } else if (counter == "processed") {
+      sample = "aemc_channel_measurements_total" + labels + ",result=\"processed\"}";
+    } else if (counter.rfind("rejected_", 0) == 0) {
+      sample =
+          "aemc_channel_measurements_total" + labels + ",result=\"" + counter.substr(9) + "\"}";
+    } else {
+      ADD_FAILURE() << "a channel counter of no known form: " << key;
+      continue;
+    }
+    EXPECT_EQ(Sample(page, sample), kv.value().get<double>()) << key << " as " << sample;
+  }
+  return count;
+}
+
 TEST(ServerMetrics, PageAgreesWithTheCountersTopic) {
   FakeBroker t;
   ServerOptions o;
@@ -214,20 +246,26 @@ TEST(ServerMetrics, PageAgreesWithTheCountersTopic) {
   EXPECT_EQ(p1["commands_sent"], n);
   EXPECT_EQ(Sample(page, "aemc_publish_failures_total{plant=\"p1\"}"), 0.0);
   // Every plant counter of the counters topic is on the page, each exactly once: the sum of
-  // aemc_ series labelled plant="p1" that are counters equals the sum of the topic's counters.
-  // The per-sensor-channel ones (ch<i>_*) break the same measurements down by channel and are
-  // not on the page (yet).
+  // aemc_ series labelled plant="p1" that are counters equals the sum of the topic's counters,
+  // the per-sensor-channel ones (ch<i>_*) included.
   double topic_sum = 0;
-  for (const auto& kv : p1.items()) {
-    if (kv.key().rfind("ch", 0) != 0) topic_sum += kv.value().get<double>();
-  }
-  EXPECT_EQ(p1["ch0_processed"], p1["processed"]);
+  for (const auto& kv : p1.items()) topic_sum += kv.value().get<double>();
   double page_sum = 0;
   const std::regex series("\\n(aemc_[a-z_]+_total)\\{plant=\"p1\"[^}]*\\} ([0-9.e+]+)");
   for (std::sregex_iterator it(page.begin(), page.end(), series), end; it != end; ++it) {
     page_sum += std::stod((*it)[2]);
   }
   EXPECT_EQ(page_sum, topic_sum);
+  // One channel: its 18 counters, each on the page as the topic has it. The 20 samples and the
+  // repeated seq reached channel 0 (the two malformed payloads never reach a channel).
+  EXPECT_EQ(ExpectChannelCountersOnThePage(page, p1, "p1"), 18u);
+  EXPECT_EQ(Sample(page, "aemc_channel_measurements_received_total{plant=\"p1\",channel=\"0\"}"),
+            n + 1);
+  EXPECT_EQ(Sample(page,
+                   "aemc_channel_measurements_total{plant=\"p1\",channel=\"0\",result="
+                   "\"processed\"}"),
+            n);
+  EXPECT_NE(page.find("# TYPE aemc_channel_measurements_total counter"), std::string::npos);
   // The histograms: one control step per command; T_i for every sample after the first, all
   // 20 ms (the stamps' spacing) so in the (0.01, 0.02] bucket and below.
   EXPECT_EQ(Sample(page, "aemc_control_step_seconds_count{plant=\"p1\"}"), n);
@@ -254,6 +292,58 @@ TEST(ServerMetrics, PageAgreesWithTheCountersTopic) {
   // Seen 10 s later (beyond command.valid_us): silent.
   const std::string later = RenderMetrics(s, SteadyNowUs() + 10 * 1000000);
   EXPECT_EQ(Sample(later, "aemc_plant_fallback_state{plant=\"p1\",state=\"silent\"}"), 1.0);
+  s.Stop();
+}
+
+// Two sensors (position ch 0, velocity ch 1; the injections of session_test's
+// CountsPerSensorChannelInTheState): each channel's counts are on the page under its own
+// channel label, as the counters topic has them; an undeclared ch is the plant's alone.
+TEST(ServerMetrics, ChannelCountersAreLabelledByChannel) {
+  json j = ConfigJson();
+  j["plants"][0]["sensors"] = {{{"c", {1.0, 0.0, 0.0}}, {"rate_hz", 5.0}, {"noise", 0.5}},
+                               {{"c", {0.0, 1.0, 0.0}}, {"rate_hz", 50.0}, {"noise", 0.05}}};
+  FakeBroker t;
+  ServerOptions o;
+  o.notify = [](const std::string&) {};
+  Server s(Config(j), t.Factory(), o);
+  ASSERT_TRUE(s.Start());
+  const auto meas = [](std::uint64_t seq, std::uint32_t ch, std::int64_t t_us) {
+    proto::Meas m;
+    m.seq = seq;
+    m.ch = ch;
+    m.t_us = t_us;
+    m.y = {0.1};
+    return proto::encode(m);
+  };
+  t.Inject("aemc/v1/plant/p1/meas", meas(1, 0, 1000000));
+  t.Inject("aemc/v1/plant/p1/meas", meas(2, 1, 1020000));
+  proto::Meas ticks;
+  ticks.seq = 3;
+  ticks.ch = 1;
+  ticks.ticks = 77;
+  ticks.y = {0.1};
+  t.Inject("aemc/v1/plant/p1/meas", proto::encode(ticks));  // stamp-mode channel: timing_mode
+  t.Inject("aemc/v1/plant/p1/meas", meas(4, 5, 1060000));   // no channel 5
+  const std::string page = RenderMetrics(s, SteadyNowUs());
+  const json p1 = json::parse(s.CountersJson(0))["plants"]["p1"];
+  EXPECT_EQ(ExpectChannelCountersOnThePage(page, p1, "p1"), 2u * 18u);
+  const auto received = [&](const std::string& ch) {
+    return Sample(page,
+                  "aemc_channel_measurements_received_total{plant=\"p1\",channel=\"" + ch + "\"}");
+  };
+  const auto result = [&](const std::string& ch, const std::string& r) {
+    return Sample(page, "aemc_channel_measurements_total{plant=\"p1\",channel=\"" + ch +
+                            "\",result=\"" + r + "\"}");
+  };
+  EXPECT_EQ(received("0"), 1.0);
+  EXPECT_EQ(received("1"), 2.0);
+  EXPECT_EQ(result("0", "processed"), 1.0);
+  EXPECT_EQ(result("1", "processed"), 1.0);
+  EXPECT_EQ(result("0", "timing_mode"), 0.0);
+  EXPECT_EQ(result("1", "timing_mode"), 1.0);
+  EXPECT_EQ(Sample(page, "aemc_measurements_total{plant=\"p1\",result=\"unknown_channel\"}"), 1.0);
+  EXPECT_TRUE(std::isnan(received("5")));
+  EXPECT_EQ(page.find("channel=\"2\""), std::string::npos);
   s.Stop();
 }
 
