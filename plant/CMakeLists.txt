@@ -22,3 +22,13 @@ target_compile_features(aemc_plant PUBLIC cxx_std_17)
 # the command buffer never touch JSON.
 target_link_libraries(aemc_plant PUBLIC nlohmann_json::nlohmann_json)
 aemc_target_settings(aemc_plant)
+
+# aemc::plant_sensors: several sensors on one mass plant (spec, JSON reader, seeding), shared by
+# aemc-sim and aemc-plant so one seed gives one realisation in both. Apart from aemc_plant so
+# that the plant library stays free of the config reader's Eigen.
+add_library(aemc_plant_sensors sensors/src/sensors.cpp)
+add_library(aemc::plant_sensors ALIAS aemc_plant_sensors)
+target_include_directories(aemc_plant_sensors PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/sensors/include>)
+target_link_libraries(aemc_plant_sensors PUBLIC aemc_plant PRIVATE aemc_controller_config)
+aemc_target_settings(aemc_plant_sensors)

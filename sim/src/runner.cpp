@@ -145,17 +145,11 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   };
   std::vector<SensorRun> sensors;
   for (std::size_t i = 0; i < s.sensors.size(); ++i) {
-    const SensorSpec& sp = s.sensors[i];
-    plant::LinkConfig lc = sp.uplink;
-    lc.seed = plant::derive_seed(
-        plant::run_component_seed(opt.seed, plant::RunComponent::kUplink) ^ sp.uplink.seed, i + 1);
+    plant::SensorStreams st = plant::sensor_streams(opt.seed, s.sensors[i], i);
+    plant::LinkConfig lc = s.sensors[i].uplink;
+    lc.seed = st.uplink_seed;
     lc.trace = false;
-    sensors.push_back(SensorRun{
-        plant::Rng(plant::derive_seed(
-            plant::run_component_seed(opt.seed, plant::RunComponent::kMass) ^ sp.seed, i + 1)),
-        plant::Rng(plant::derive_seed(
-            plant::run_component_seed(opt.seed, plant::RunComponent::kSampling) ^ sp.seed, i + 1)),
-        plant::Link(lc)});
+    sensors.push_back(SensorRun{st.noise, st.sampling, plant::Link(lc)});
   }
   std::vector<std::size_t> meas_link;  // per stored packet: its sensor's link (multi-sensor)
 
@@ -329,7 +323,7 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
           const double u = station.input()[0];
           mass_plant.advance_to(now);
           const plant::MassState st = mass_plant.true_state();
-          const double y = sp.c[0] * st.p_m + sp.c[1] * st.v_m_s + sp.noise_sd * sr.noise.normal();
+          const double y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
           const MeasPacket m =
               station.Sample(now, control::VecY::Constant(1, y), static_cast<int>(e.index));
           const std::size_t i = meas_store.size();
@@ -338,12 +332,7 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
           rate_at_seq[m.seq] = st.v_m_s;
           for (std::int64_t t : sr.link.submit(now, m.seq)) push(t, EvKind::kMeasArrive, i);
           record(now, m.seq, y, st.p_m, st.v_m_s, u, station.applied().fallback);
-          std::int64_t dt = sp.period_us;
-          if (sp.jitter_us > 0) {
-            dt += static_cast<std::int64_t>(sr.sampling.uniform01() *
-                                            static_cast<double>(sp.jitter_us));
-          }
-          push(now + dt, EvKind::kSample, e.index);
+          push(now + plant::sensor_interval_us(sp, sr.sampling), EvKind::kSample, e.index);
           break;
         }
         station.Advance(now);  // the force in force at the sample, then the sensor

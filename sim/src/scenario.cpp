@@ -38,44 +38,9 @@ Scenario ParseScenario(const json& j, const std::string& path) {
   s.mass.sample_period_us = s.sample_period_us;
   if (f.Has("uplink")) s.uplink = plant::link_config_from_json(f.Raw("uplink"), f.Path("uplink"));
   if (f.Has("sensors")) {
-    const json& v = f.Raw("sensors");
-    if (!v.is_array() || v.empty() || v.size() > static_cast<std::size_t>(control::kMaxOutputs)) {
-      f.Fail("sensors", "must be an array of 1 to " + std::to_string(control::kMaxOutputs) +
-                            " sensor objects (got " + std::to_string(v.is_array() ? v.size() : 0) +
-                            ")");
-    }
     if (s.plant != PlantKind::kMass) f.Fail("sensors", "only for plant.kind = \"mass\"");
-    for (std::size_t i = 0; i < v.size(); ++i) {
-      JsonFields e(v[i], f.Path("sensors") + "[" + std::to_string(i) + "]");
-      SensorSpec sp;
-      if (e.Has("c")) {
-        const json& c = e.Raw("c");
-        bool ok = c.is_array() && c.size() == 3;
-        for (std::size_t k = 0; ok && k < 3; ++k)
-          ok = c[k].is_number() && std::isfinite(c[k].get<double>());
-        if (!ok)
-          e.Fail("c", "must be 3 finite numbers over (position, velocity, disturbance) (got " +
-                          c.dump() + ")");
-        sp.c = c.get<std::vector<double>>();
-        if (sp.c[2] != 0.0)
-          e.Fail("c", "the simulated sensors measure position and velocity: c[2] must be 0");
-        if (sp.c[0] == 0.0 && sp.c[1] == 0.0) e.Fail("c", "must not be all zero");
-      }
-      const double rate = e.RequiredNumber("rate_hz", 0.0, 1e6, true);
-      sp.period_us = static_cast<std::int64_t>(std::llround(1e6 / rate));
-      if (sp.period_us < 100) e.Fail("rate_hz", "must give a period of at least 100 us");
-      sp.jitter_us = e.Integer("jitter_us", 0, 0, 3'600'000'000);
-      sp.phase_us = e.Integer("phase_us", 0, 0, 3'600'000'000);
-      sp.noise_sd = e.Number("noise_sd", 0.0, 0.0, 1e9);
-      sp.design_noise_sd = e.Number("design_noise_sd", sp.noise_sd, 0.0, 1e9, true);
-      sp.seed = static_cast<std::uint64_t>(
-          e.Integer("seed", static_cast<std::int64_t>(i + 1), 0, INT64_MAX));
-      sp.uplink = e.Has("uplink") ? plant::link_config_from_json(e.Raw("uplink"), e.Path("uplink"))
-                                  : s.uplink;
-      sp.uplink.validate(e.path() + ".uplink");
-      e.RejectUnknown();
-      s.sensors.push_back(sp);
-    }
+    s.sensors = plant::sensor_specs_from_json(f.Raw("sensors"), f.Path("sensors"), s.uplink,
+                                              static_cast<std::size_t>(control::kMaxOutputs));
   }
   if (f.Has("downlink")) {
     s.downlink = plant::link_config_from_json(f.Raw("downlink"), f.Path("downlink"));

@@ -11,6 +11,7 @@
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rotary.h"
+#include "aemc/plant/sensors.h"
 
 namespace aemc::sim {
 
@@ -70,21 +71,8 @@ struct Metrics {
   double divergence_limit = 100.0;
 };
 
-/// One sensor of a multi-sensor mass plant (scenario "sensors"): y = c . (p, v) + noise,
-/// sampled every period_us (+ uniform jitter), from phase_us on, stamped t_us on the plant
-/// clock, sent over its own uplink (delay, loss, jitter: its own impairments).
-struct SensorSpec {
-  std::vector<double> c = {1.0, 0.0, 0.0};  ///< row of C over (position, velocity, disturbance)
-  std::int64_t period_us = 40'000;
-  std::int64_t jitter_us = 0;
-  std::int64_t phase_us = 0;  ///< first sample at this time
-  double noise_sd = 0.0;      ///< white Gaussian noise per sample [y unit]
-  /// Noise the observer design assumes (default noise_sd); its density noise_sd^2 / rate
-  /// goes to ControllerConfig::channel_noise_density.
-  double design_noise_sd = 0.0;
-  std::uint64_t seed = 0;    ///< xored into the sensor's noise and sampling seeds
-  plant::LinkConfig uplink;  ///< default: the scenario's uplink
-};
+/// One sensor of a multi-sensor mass plant (scenario "sensors"), shared with aemc-plant.
+using SensorSpec = plant::SensorSpec;
 
 struct Scenario {
   std::string name;

@@ -1,0 +1,85 @@
+// The shared sensor spec: JSON reader (proto::JsonFields, as the configs around it) and seeding.
+#include "aemc/plant/sensors.h"
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <stdexcept>
+
+#include "aemc/plant/json_config.h"
+#include "aemc/proto/controller_config.h"
+
+namespace aemc::plant {
+
+using nlohmann::json;
+
+std::vector<SensorSpec> sensor_specs_from_json(const json& v, const std::string& path,
+                                               const LinkConfig& default_uplink,
+                                               std::size_t max_sensors) {
+  if (!v.is_array() || v.empty() || v.size() > max_sensors) {
+    throw std::invalid_argument(path + ": must be an array of 1 to " + std::to_string(max_sensors) +
+                                " sensor objects (got " +
+                                (v.is_array() ? std::to_string(v.size()) : v.dump()) + ")");
+  }
+  std::vector<SensorSpec> out;
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    proto::JsonFields e(v[i], path + "[" + std::to_string(i) + "]");
+    SensorSpec sp;
+    if (e.Has("c")) {
+      const json& c = e.Raw("c");
+      bool ok = c.is_array() && c.size() == 3;
+      for (std::size_t k = 0; ok && k < 3; ++k)
+        ok = c[k].is_number() && std::isfinite(c[k].get<double>());
+      if (!ok)
+        e.Fail("c", "must be 3 finite numbers over (position, velocity, disturbance) (got " +
+                        c.dump() + ")");
+      sp.c = c.get<std::vector<double>>();
+      if (sp.c[2] != 0.0)
+        e.Fail("c", "the simulated sensors measure position and velocity: c[2] must be 0 (got " +
+                        c.dump() + ")");
+      if (sp.c[0] == 0.0 && sp.c[1] == 0.0)
+        e.Fail("c", "must not be all zero (got " + c.dump() + ")");
+    }
+    const double rate = e.RequiredNumber("rate_hz", 0.0, 1e6, true);
+    sp.period_us = static_cast<std::int64_t>(std::llround(1e6 / rate));
+    if (sp.period_us < 100) {
+      std::ostringstream os;
+      os << "must give a period of at least 100 us (got " << rate << ")";
+      e.Fail("rate_hz", os.str());
+    }
+    sp.jitter_us = e.Integer("jitter_us", 0, 0, 3'600'000'000);
+    sp.phase_us = e.Integer("phase_us", 0, 0, 3'600'000'000);
+    sp.noise_sd = e.Number("noise_sd", 0.0, 0.0, 1e9);
+    sp.design_noise_sd = e.Number("design_noise_sd", sp.noise_sd, 0.0, 1e9, true);
+    sp.seed = static_cast<std::uint64_t>(
+        e.Integer("seed", static_cast<std::int64_t>(i + 1), 0, INT64_MAX));
+    sp.uplink =
+        e.Has("uplink") ? link_config_from_json(e.Raw("uplink"), e.Path("uplink")) : default_uplink;
+    sp.uplink.validate(e.path() + ".uplink");
+    e.RejectUnknown();
+    out.push_back(sp);
+  }
+  return out;
+}
+
+SensorStreams sensor_streams(std::uint64_t run_seed, const SensorSpec& sp, std::size_t index) {
+  const std::uint64_t k = index + 1;
+  return SensorStreams{
+      Rng(derive_seed(run_component_seed(run_seed, RunComponent::kMass) ^ sp.seed, k)),
+      Rng(derive_seed(run_component_seed(run_seed, RunComponent::kSampling) ^ sp.seed, k)),
+      derive_seed(run_component_seed(run_seed, RunComponent::kUplink) ^ sp.uplink.seed, k)};
+}
+
+double sensor_reading(const SensorSpec& sp, double p, double v, Rng& noise) {
+  return sp.c[0] * p + sp.c[1] * v + sp.noise_sd * noise.normal();
+}
+
+std::int64_t sensor_interval_us(const SensorSpec& sp, Rng& sampling) {
+  std::int64_t dt = sp.period_us;
+  if (sp.jitter_us > 0) {
+    dt += static_cast<std::int64_t>(sampling.uniform01() * static_cast<double>(sp.jitter_us));
+  }
+  return dt;
+}
+
+}  // namespace aemc::plant
