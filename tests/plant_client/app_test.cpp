@@ -6,12 +6,14 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <functional>
 #include <sstream>
 #include <thread>
 
+#include "aemc/plant/json_config.h"
 #include "aemc/plant_app/cli.h"
 #include "aemc/plant_app/config.h"
 #include "aemc/proto/codec.h"
@@ -207,12 +209,30 @@ TEST(PlantAppConfig, ExampleConfigsParseWithTheSimulatorsTableIIValues) {
   EXPECT_EQ(r.rotary.longest_wait_us, rs["longest_wait_us"].get<std::int64_t>());
 }
 
+struct ErrorCase {
+  std::function<void(json&)> mutate;
+  std::string expected;  // substring of the error
+};
+
+// Each case's mutation of base() must make ParsePlantAppConfig throw an error containing
+// `expected` (base() itself must parse).
+void ExpectParseErrors(const std::function<json()>& base, const std::vector<ErrorCase>& cases) {
+  ASSERT_NO_THROW(ParsePlantAppConfig(base()));
+  for (const ErrorCase& c : cases) {
+    json j = base();
+    c.mutate(j);
+    try {
+      ParsePlantAppConfig(j);
+      ADD_FAILURE() << "accepted; expected an error containing: " << c.expected;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(c.expected), std::string::npos)
+          << "error: " << e.what() << "\nexpected to contain: " << c.expected;
+    }
+  }
+}
+
 TEST(PlantAppConfig, ErrorsNameTheFieldAndTheValue) {
-  struct Case {
-    std::function<void(json&)> mutate;
-    std::string expected;  // substring of the error
-  };
-  const std::vector<Case> cases = {
+  const std::vector<ErrorCase> cases = {
       {[](json& j) { j["colour"] = "red"; }, "colour: unknown field"},
       {[](json& j) { j["plant_id"] = "bad id"; }, "plant_id: must be 1 to 64 characters"},
       {[](json& j) { j["topic_prefix"] = "a/+/b"; }, "topic_prefix"},
@@ -263,17 +283,7 @@ TEST(PlantAppConfig, ErrorsNameTheFieldAndTheValue) {
       {[](json& j) { j["logging"]["verbose"] = true; }, "logging.verbose: unknown field"},
       {[](json& j) { j["console"]["status_period_s"] = 0; }, "console.status_period_s"},
   };
-  for (const Case& c : cases) {
-    json j = BaseJson();
-    c.mutate(j);
-    try {
-      ParsePlantAppConfig(j);
-      ADD_FAILURE() << "accepted; expected an error containing: " << c.expected;
-    } catch (const std::invalid_argument& e) {
-      EXPECT_NE(std::string(e.what()).find(c.expected), std::string::npos)
-          << "error: " << e.what() << "\nexpected to contain: " << c.expected;
-    }
-  }
+  ExpectParseErrors(BaseJson, cases);
   // The rotary plant samples on encoder edges: a sampling block is an error there.
   json r = proto::ReadJsonFile(Source("config/plant-rotary.json"));
   r["sampling"] = {{"period_us", 1000}};
@@ -282,6 +292,106 @@ TEST(PlantAppConfig, ErrorsNameTheFieldAndTheValue) {
     ADD_FAILURE() << "sampling accepted for the rotary plant";
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("sampling: only for"), std::string::npos) << e.what();
+  }
+}
+
+// config/plant-cil-fused.json is case study 3's plant: config/cil-fused.json's plant, link and
+// sensors, read by the same reader as aemc-sim's (plant::sensor_specs_from_json).
+TEST(PlantAppConfig, FusedPlantConfigIsTheSimulatorsCaseStudyThree) {
+  const PlantAppConfig c = LoadPlantAppConfig(Source("config/plant-cil-fused.json"));
+  const json sim = proto::ReadJsonFile(Source("config/cil-fused.json"));
+  EXPECT_EQ(c.plant_id, "fused1");
+  EXPECT_EQ(c.mass.p0_m, sim["plant"]["mass"]["p0_m"].get<double>());
+  EXPECT_EQ(c.mass.seed, sim["plant"]["mass"]["seed"].get<std::uint64_t>());
+  EXPECT_EQ(c.sampling.period_us, sim["sampling"]["period_us"].get<std::int64_t>());
+  EXPECT_EQ(c.uplink.delay_s, sim["uplink"]["delay_s"].get<double>());
+  EXPECT_EQ(c.downlink.delay_s, sim["downlink"]["delay_s"].get<double>());
+  EXPECT_EQ(c.plant_clock_offset_us, sim["plant_clock_offset_us"].get<std::int64_t>());
+  const plant::LinkConfig up = plant::link_config_from_json(sim["uplink"], "uplink");
+  const auto want = plant::sensor_specs_from_json(sim["sensors"], "sensors", up, 4);
+  ASSERT_EQ(c.sensors.size(), 2u);
+  ASSERT_EQ(want.size(), 2u);
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(c.sensors[i].c, want[i].c) << i;
+    EXPECT_EQ(c.sensors[i].period_us, want[i].period_us) << i;
+    EXPECT_EQ(c.sensors[i].jitter_us, want[i].jitter_us) << i;
+    EXPECT_EQ(c.sensors[i].phase_us, want[i].phase_us) << i;
+    EXPECT_EQ(c.sensors[i].noise_sd, want[i].noise_sd) << i;
+    EXPECT_EQ(c.sensors[i].seed, want[i].seed) << i;
+    EXPECT_EQ(c.sensors[i].uplink.delay_s, want[i].uplink.delay_s) << i;
+    EXPECT_EQ(c.sensors[i].uplink.seed, want[i].uplink.seed) << i;
+  }
+  // Case study 3's numbers (docs/results.md): 5 Hz position (sd 0.5 m), 50 Hz velocity (0.05).
+  EXPECT_EQ(c.sensors[0].period_us, 200'000);
+  EXPECT_EQ(c.sensors[1].period_us, 20'000);
+  EXPECT_EQ(c.sensors[1].c, (std::vector<double>{0.0, 1.0, 0.0}));
+}
+
+TEST(PlantAppConfig, SensorErrorsNameTheSensorTheFieldAndTheValue) {
+  auto two = [] {
+    json j = BaseJson();
+    j["sensors"] = json::array(
+        {{{"c", {1.0, 0.0, 0.0}}, {"rate_hz", 5.0}}, {{"c", {0.0, 1.0, 0.0}}, {"rate_hz", 50.0}}});
+    return j;
+  };
+  const std::vector<ErrorCase> cases = {
+      {[](json& j) { j["sensors"][1]["rate_hz"] = -5; },
+       "sensors[1].rate_hz: must be in (0, 1e+06] (got -5)"},
+      {[](json& j) { j["sensors"][0].erase("rate_hz"); }, "sensors[0].rate_hz"},
+      {[](json& j) { j["sensors"][1]["rate_hz"] = 20000; },
+       "sensors[1].rate_hz: must give a period of at least 100 us (got 20000)"},
+      {[](json& j) {
+         j["sensors"][0]["c"] = {1.0, 0.0};
+       },
+       "sensors[0].c: must be 3 finite numbers over (position, velocity, disturbance) (got "
+       "[1.0,0.0])"},
+      {[](json& j) {
+         j["sensors"][1]["c"] = {0.0, 0.0, 0.0};
+       },
+       "sensors[1].c: must not be all zero"},
+      {[](json& j) {
+         j["sensors"][1]["c"] = {0.0, 1.0, 1.0};
+       },
+       "sensors[1].c: the simulated"},
+      {[](json& j) { j["sensors"][1]["noise_sd"] = -0.1; },
+       "sensors[1].noise_sd: must be in [0, 1e+09] (got -0.1)"},
+      {[](json& j) { j["sensors"][0]["jitter_us"] = -1; }, "sensors[0].jitter_us"},
+      {[](json& j) { j["sensors"][1]["phase_us"] = 0.5; },
+       "sensors[1].phase_us: must be an integer (got 0.5)"},
+      {[](json& j) { j["sensors"][1]["nosie_sd"] = 1; }, "sensors[1].nosie_sd: unknown field"},
+      {[](json& j) {
+         j["sensors"][1]["uplink"] = {{"loss", {{"kind", "bernoulli"}, {"p", 2}}}};
+       },
+       "sensors[1].uplink.loss.p"},
+      {[](json& j) {
+         j["sensors"][0]["uplink"] = {{"trace", true}};
+       },
+       "sensors[0].uplink.trace: is set by --trace-csv"},
+      {[](json& j) { j["sensors"] = json::array(); },
+       "sensors: must be an array of 1 to 4 sensor objects (got 0)"},
+      {[](json& j) { j["sensors"] = 3; },
+       "sensors: must be an array of 1 to 4 sensor objects (got 3)"},
+  };
+  ExpectParseErrors(two, cases);
+  ExpectParseErrors([] { return proto::ReadJsonFile(Source("config/plant-rotary.json")); },
+                    {{[&](json& r) { r["sensors"] = two()["sensors"]; }, "sensors: only for"}});
+  // The uplink options reach every sensor's uplink, and their errors name the sensor.
+  PlantAppConfig c = ParsePlantAppConfig(two());
+  Overrides o;
+  o.uplink_delay_s = 0.25;
+  o.loss = 0.1;
+  ApplyOverrides(o, &c);
+  for (const plant::SensorSpec& sp : c.sensors) {
+    EXPECT_EQ(sp.uplink.delay_s, 0.25);
+    EXPECT_EQ(sp.uplink.loss.kind, plant::LossKind::kBernoulli);
+  }
+  o = Overrides{};
+  o.uplink_delay_s = -1.0;
+  try {
+    ApplyOverrides(o, &c);
+    ADD_FAILURE() << "a negative uplink delay accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("uplink.delay_s"), std::string::npos) << e.what();
   }
 }
 
@@ -776,6 +886,57 @@ TEST(PlantAppUplink, LossAndDuplicationHappenBeforePublishingAndAreTraced) {
     ASSERT_EQ(meas.size(), 22u);
     EXPECT_EQ(meas[0].first, meas[1].first) << "the copy is the same measurement";
   }
+}
+
+// Two sensors (10 Hz position from 0, 50 Hz velocity from 7 ms, noise-free, no jitter) over
+// 0.45 s: position at 0..400 ms (5), velocity at 7, 27, ..., 447 ms (23), each published with
+// its ch and read from the true state; the velocity sensor's own uplink loses everything.
+TEST(PlantAppSensors, EachSensorSamplesAtItsRateReadsItsRowAndUsesItsOwnUplink) {
+  json j = BaseJson();
+  j["duration_s"] = 0.45;
+  j["sensors"] = json::array({{{"c", {1.0, 0.0, 0.0}}, {"rate_hz", 10.0}},
+                              {{"c", {0.0, 1.0, 0.0}}, {"rate_hz", 50.0}, {"phase_us", 7000}}});
+  for (const bool lossy : {false, true}) {
+    if (lossy) j["sensors"][1]["uplink"] = {{"loss", {{"kind", "bernoulli"}, {"p", 1.0}}}};
+    Harness h(ParsePlantAppConfig(j));
+    h.Start();
+    const Summary s = h.Join();
+    ASSERT_EQ(s.channels.size(), 2u);
+    EXPECT_EQ(s.samples, 28u);
+    EXPECT_EQ(s.channels[0].samples, 5u);
+    EXPECT_EQ(s.channels[1].samples, 23u);
+    EXPECT_EQ(s.channels[0].published, 5u);
+    EXPECT_EQ(s.channels[1].published, lossy ? 0u : 23u);
+    EXPECT_EQ(s.channels[1].uplink.dropped_total, lossy ? 23u : 0u);
+    EXPECT_EQ(s.channels[0].uplink.dropped_total, 0u);
+    EXPECT_EQ(s.uplink.dropped_total, lossy ? 23u : 0u);
+    EXPECT_EQ(s.published, s.channels[0].published + s.channels[1].published);
+    EXPECT_EQ(s.uplink.submitted, 28u);
+    std::array<std::size_t, 2> on_wire{0, 0};
+    std::int64_t prev = -1;
+    for (const auto& [m, at] : Measurements(h.transport)) {
+      ASSERT_LT(m.ch, 2u);
+      ++on_wire[m.ch];
+      const std::int64_t t = m.t_us.value_or(0) - kOffset;
+      EXPECT_EQ(t % (m.ch == 0 ? 100'000 : 20'000), m.ch == 0 ? 0 : 7'000) << t;
+      EXPECT_GT(t, prev) << "stamp order across the channels";
+      prev = t;
+    }
+    EXPECT_EQ(on_wire[0], s.channels[0].published);
+    EXPECT_EQ(on_wire[1], s.channels[1].published);
+    for (const SampleRecord& r : h.samples()) {
+      EXPECT_EQ(r.y, r.ch == 0 ? r.position : r.velocity) << "ch " << r.ch << " at " << r.t_us;
+    }
+    const json sj = s.ToJson();
+    ASSERT_TRUE(sj.contains("channels"));
+    EXPECT_EQ(sj["channels"][1]["samples"], 23);
+  }
+  // A single-sensor plant has no per-channel block.
+  Harness h(ParsePlantAppConfig(BaseJson()));
+  h.Start();
+  const Summary s = h.Join();
+  EXPECT_TRUE(s.channels.empty());
+  EXPECT_FALSE(s.ToJson().contains("channels"));
 }
 
 // A whole run (13 samples) without a broker, `offline_buffer` measurements kept.

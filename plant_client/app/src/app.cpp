@@ -59,6 +59,7 @@ struct UpItem {
   std::uint64_t seq;
   int copy;               // 0 original, 1 duplicate
   std::int64_t stamp_us;  // sample time, plant time
+  int ch;                 // sensor channel
   std::string payload;
   bool operator>(const UpItem& o) const { return t_us != o.t_us ? t_us > o.t_us : order > o.order; }
 };
@@ -152,13 +153,20 @@ struct PlantApp::Impl {
   void ApplyBuffer(std::int64_t t);
   void CheckChange(std::int64_t t);
   bool CheckValidity(std::uint64_t seq, std::int64_t clock_us, const char* where);
-  void OnSample(std::int64_t t, double y, double p, double v, std::optional<std::uint32_t> ticks);
+  void OnSample(std::int64_t t, double y, double p, double v, std::optional<std::uint32_t> ticks,
+                int ch = 0);
+  // Config `sensors`: the sensor sampling next (the earliest; the lowest index on ties).
+  std::size_t NextSensor() const;
+  LinkSummary* ChannelUplink(int ch) {
+    return sensor_runs.empty() ? nullptr : &sum.channels[static_cast<std::size_t>(ch)].uplink;
+  }
   void NoteLateness(std::int64_t t, const char* what);
   void Housekeeping(Clock::time_point now);
   void WriteStatusLine();
   void LogCounters();
   void Finish(std::int64_t t_final);
-  void HarvestLink(plant::Link& link, LinkSummary& s, std::ofstream* trace);
+  void HarvestLink(plant::Link& link, LinkSummary& s, std::ofstream* trace,
+                   LinkSummary* channel = nullptr);
 
   PlantAppConfig config;
   mqtt::Transport& transport;
@@ -178,6 +186,14 @@ struct PlantApp::Impl {
   std::optional<PlantModels> model;
   std::optional<loop::PlantStation> station;
   plant::Rng sampling_rng;
+  // Config `sensors`: each sensor's random streams, uplink and next sample time (aemc-sim's).
+  struct SensorRun {
+    plant::Rng noise;
+    plant::Rng sampling;
+    plant::Link link;
+    std::int64_t next_us;
+  };
+  std::vector<SensorRun> sensor_runs;
 
   // Inbox, shared with the transport's thread.
   std::mutex mu;
@@ -285,6 +301,15 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
     r.seed = plant::run_component_seed(c.seed, plant::RunComponent::kRotary) ^ r.seed;
     rotary.emplace(r);
   }
+  for (std::size_t i = 0; i < c.sensors.size(); ++i) {
+    const plant::SensorSpec& sp = c.sensors[i];
+    plant::SensorStreams st = plant::sensor_streams(c.seed, sp, i);
+    plant::LinkConfig lc = sp.uplink;
+    lc.seed = st.uplink_seed;
+    lc.trace = true;  // read back and cleared after every submit, as the uplink's
+    sensor_runs.push_back(SensorRun{st.noise, st.sampling, plant::Link(lc), sp.phase_us});
+  }
+  sum.channels.resize(c.sensors.size());
   model.emplace(mass ? &*mass : nullptr, rotary ? &*rotary : nullptr);
   station.emplace(station_config, &*model);
   if (!options.trace_csv.empty()) {
@@ -294,7 +319,7 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
     trace_down = OpenTrace(options.trace_csv + ".downlink.csv");
     trace_pub = OpenTrace(options.trace_csv + ".publish.csv");
     trace_samples << "t_us,clock_us,seq,position,velocity,y,u,applied_seq,applied_t_us,fallback,"
-                     "ticks,target,lateness_us\n";
+                     "ticks,target,lateness_us,ch\n";
     plant::Link::write_trace_csv_header(trace_up);
     plant::Link::write_trace_csv_header(trace_down);
     trace_pub << "seq,copy,t_us,stamp_us,result\n";
@@ -317,6 +342,7 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
                                 mqtt::PublishResult::kBackpressure, mqtt::PublishResult::kError}) {
     sum.uplink.dropped[mqtt::to_string(r)] = 0;
   }
+  for (ChannelSummary& ch : sum.channels) ch.uplink.dropped = sum.uplink.dropped;
   sum.commands.rejected = intake.rejected();
 }
 
@@ -344,7 +370,9 @@ PlantApp::Impl::Next PlantApp::Impl::NextEvent(std::int64_t limit) const {
   if (!down_q.empty()) consider(down_q.top().t_us, Ev::kDown);
   const std::int64_t change = station->NextEventUs();
   if (change != kNever) consider(std::max(change, last_t), Ev::kBuffer);
-  if (mass) consider(next_sample_us, Ev::kSample);
+  if (mass) {
+    consider(sensor_runs.empty() ? next_sample_us : sensor_runs[NextSensor()].next_us, Ev::kSample);
+  }
   if (!up_q.empty()) consider(up_q.top().t_us, Ev::kUp);
   if (rotary) {
     const std::int64_t t = PredictRotary(std::min(n.t, limit));
@@ -487,6 +515,14 @@ void PlantApp::Impl::CheckChange(std::int64_t t) {
   prev_applied = a;
 }
 
+std::size_t PlantApp::Impl::NextSensor() const {
+  std::size_t best = 0;
+  for (std::size_t i = 1; i < sensor_runs.size(); ++i) {
+    if (sensor_runs[i].next_us < sensor_runs[best].next_us) best = i;
+  }
+  return best;
+}
+
 void PlantApp::Impl::HandleMassSample(std::int64_t t) {
   NoteLateness(t, "sample");
   // Fault injection (--clock-step): the plant clock steps just before the sample at or after T.
@@ -503,6 +539,17 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
                  static_cast<double>(d) * 1e-6, static_cast<double>(t) * 1e-6);
   }
   ApplyBuffer(t);
+  if (!sensor_runs.empty()) {
+    // As aemc-sim: the force in force at t, the true state at t, the sensor's own noise.
+    const std::size_t i = NextSensor();
+    SensorRun& sr = sensor_runs[i];
+    const plant::SensorSpec& sp = config.sensors[i];
+    const plant::MassState st = mass->true_state();
+    const double y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
+    OnSample(t, y, st.p_m, st.v_m_s, std::nullopt, static_cast<int>(i));
+    sr.next_us = t + plant::sensor_interval_us(sp, sr.sampling);
+    return;
+  }
   const double y = mass->sample(t);
   const plant::MassState st = mass->true_state();
   OnSample(t, y, st.p_m, st.v_m_s, std::nullopt);
@@ -515,10 +562,12 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
 }
 
 void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
-                              std::optional<std::uint32_t> ticks) {
+                              std::optional<std::uint32_t> ticks, int ch) {
   ++sum.samples;
+  if (!sensor_runs.empty()) ++sum.channels[static_cast<std::size_t>(ch)].samples;
   const control::VecY yv = control::VecY::Constant(1, y);
-  const loop::Measurement lm = ticks ? station->SampleTicks(t, *ticks, yv) : station->Sample(t, yv);
+  const loop::Measurement lm =
+      ticks ? station->SampleTicks(t, *ticks, yv) : station->Sample(t, yv, ch);
   const std::uint64_t seq = lm.seq;
   const plant::AppliedCommand& a = station->applied();
   // The echo names the command in force; on the safe command there is none.
@@ -542,10 +591,11 @@ void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
   }
 
   std::string payload = proto::encode(proto::ToWire(lm));
-  const plant::Deliveries d = uplink.submit(t, seq);
-  HarvestLink(uplink, sum.uplink, tracing ? &trace_up : nullptr);
+  plant::Link& link = sensor_runs.empty() ? uplink : sensor_runs[static_cast<std::size_t>(ch)].link;
+  const plant::Deliveries d = link.submit(t, seq);
+  HarvestLink(link, sum.uplink, tracing ? &trace_up : nullptr, ChannelUplink(ch));
   for (std::size_t i = 0; i < d.size(); ++i) {
-    up_q.push(UpItem{d[i], order++, seq, static_cast<int>(i), t, payload});
+    up_q.push(UpItem{d[i], order++, seq, static_cast<int>(i), t, ch, payload});
   }
 
   const Clock::time_point wall = Clock::now();
@@ -563,11 +613,12 @@ void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
         << ','
         << std::max<std::int64_t>(
                0, std::chrono::duration_cast<std::chrono::microseconds>(wall - WallOf(t)).count())
-        << '\n';
+        << ',' << ch << '\n';
   }
   if (options.on_sample) {
     SampleRecord r;
     r.seq = seq;
+    r.ch = ch;
     r.t_us = t;
     r.clock_us = t + off;
     r.ticks = ticks;
@@ -584,11 +635,16 @@ void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
   }
 }
 
-void PlantApp::Impl::HarvestLink(plant::Link& link, LinkSummary& s, std::ofstream* trace) {
+void PlantApp::Impl::HarvestLink(plant::Link& link, LinkSummary& s, std::ofstream* trace,
+                                 LinkSummary* channel) {
   for (const plant::LinkTraceEntry& e : link.trace()) {
     if (e.dropped) {
       ++s.dropped[plant::to_string(e.reason)];
       ++s.dropped_total;
+      if (channel) {
+        ++channel->dropped[plant::to_string(e.reason)];
+        ++channel->dropped_total;
+      }
     }
     if (trace) link.write_trace_csv_row(*trace, e);
   }
@@ -601,6 +657,7 @@ void PlantApp::Impl::HarvestLink(plant::Link& link, LinkSummary& s, std::ofstrea
 void PlantApp::Impl::HandleUp(const UpItem& u) {
   NoteLateness(u.t_us, "measurement publish");
   ++sum.uplink.delivered;
+  if (LinkSummary* c = ChannelUplink(u.ch)) ++c->delivered;
   // Kept ones first, so that the server gets the samples in stamp order.
   if (!offline.empty() && (server_heard || Clock::now() >= flush_at)) FlushOffline();
   if (offline.empty() && PublishUp(u, false) != UpResult::kKeep) return;
@@ -612,6 +669,10 @@ void PlantApp::Impl::HandleUp(const UpItem& u) {
     }
     ++sum.uplink.dropped["not_connected"];
     ++sum.uplink.dropped_total;
+    if (LinkSummary* c = ChannelUplink(oldest.ch)) {
+      ++c->dropped["not_connected"];
+      ++c->dropped_total;
+    }
     offline.pop_front();
   }
   if (offline.empty()) {
@@ -619,6 +680,7 @@ void PlantApp::Impl::HandleUp(const UpItem& u) {
                  config.broker.offline_buffer, u.seq);
   }
   ++sum.uplink.offline_buffered;
+  if (LinkSummary* c = ChannelUplink(u.ch)) ++c->offline_buffered;
   offline.push_back(u);
 }
 
@@ -648,11 +710,21 @@ PlantApp::Impl::UpResult PlantApp::Impl::PublishUp(const UpItem& u, bool from_bu
     ++sum.published;
     if (from_buffer) ++sum.uplink.offline_sent;
     if (u.copy == 1) ++sum.published_duplicates;
+    if (!sensor_runs.empty()) {
+      ChannelSummary& c = sum.channels[static_cast<std::size_t>(u.ch)];
+      ++c.published;
+      if (from_buffer) ++c.uplink.offline_sent;
+      if (u.copy == 1) ++c.published_duplicates;
+    }
     if (published_stamps.size() < kMaxIntervals) published_stamps.push_back(u.stamp_us);
     return UpResult::kSent;
   }
   ++sum.uplink.dropped[mqtt::to_string(r)];
   ++sum.uplink.dropped_total;
+  if (LinkSummary* c = ChannelUplink(u.ch)) {
+    ++c->dropped[mqtt::to_string(r)];
+    ++c->dropped_total;
+  }
   std::uint64_t suppressed = 0;
   if (limiter.Allow(std::string("publish_") + mqtt::to_string(r), Clock::now(), &suppressed)) {
     spdlog::warn("measurement seq {} not published: {}{}", u.seq, mqtt::to_string(r),
@@ -931,6 +1003,7 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
   sum.uplink.pending_at_end = up_q.size();
   sum.uplink.offline_at_end = offline.size();
   for (const UpItem& u : offline) {
+    if (LinkSummary* c = ChannelUplink(u.ch)) ++c->offline_at_end;
     if (tracing) {
       trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ",kept\n";
     }
@@ -938,6 +1011,7 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
   offline.clear();
   while (!up_q.empty()) {
     const UpItem& u = up_q.top();
+    if (LinkSummary* c = ChannelUplink(u.ch)) ++c->pending_at_end;
     if (tracing) {
       trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ",not_sent\n";
     }
@@ -948,6 +1022,16 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
     s->submitted = link->counters().submitted;
     s->duplicated = link->counters().duplicated;
     s->reordered = link->counters().reordered;
+  }
+  for (std::size_t i = 0; i < sensor_runs.size(); ++i) {
+    const plant::LinkCounters& lc = sensor_runs[i].link.counters();
+    LinkSummary& c = sum.channels[i].uplink;
+    c.submitted = lc.submitted;
+    c.duplicated = lc.duplicated;
+    c.reordered = lc.reordered;
+    sum.uplink.submitted += lc.submitted;
+    sum.uplink.duplicated += lc.duplicated;
+    sum.uplink.reordered += lc.reordered;
   }
   const plant::CommandBufferCounters& b = station->counters();
   sum.commands.accepted = b.accepted;

@@ -6,6 +6,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "aemc/control/types.h"
 #include "aemc/plant/json_config.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/controller_config.h"
@@ -95,6 +96,20 @@ PlantAppConfig Parse(const json& j) {
     RejectKeys(lj, f.Path(dir), {{"trace", "is set by --trace-csv"}});
     l = plant::link_config_from_json(lj, f.Path(dir));
   }
+  if (f.Has("sensors")) {
+    if (c.kind != PlantKind::kMass) f.Fail("sensors", "only for \"plant.kind\": \"mass\"");
+    const json& sj = f.Raw("sensors");
+    if (sj.is_array()) {
+      for (std::size_t i = 0; i < sj.size(); ++i) {
+        if (sj[i].is_object() && sj[i].contains("uplink")) {
+          RejectKeys(sj[i]["uplink"], f.Path("sensors") + "[" + std::to_string(i) + "].uplink",
+                     {{"trace", "is set by --trace-csv"}});
+        }
+      }
+    }
+    c.sensors = plant::sensor_specs_from_json(sj, f.Path("sensors"), c.uplink,
+                                              static_cast<std::size_t>(control::kMaxOutputs));
+  }
   if (f.Has("command_buffer")) {
     c.command_buffer =
         plant::command_buffer_config_from_json(f.Raw("command_buffer"), f.Path("command_buffer"));
@@ -170,6 +185,10 @@ void PlantAppConfig::Validate() const {
     rotary.validate("plant.rotary");
   }
   uplink.validate("uplink");
+  if (!sensors.empty() && kind != PlantKind::kMass) fail("sensors: only for plant.kind \"mass\"");
+  for (std::size_t i = 0; i < sensors.size(); ++i) {
+    sensors[i].uplink.validate("sensors[" + std::to_string(i) + "].uplink");
+  }
   downlink.validate("downlink");
   command_buffer.validate("command_buffer");
 }
@@ -261,21 +280,24 @@ void ApplyOverrides(const Overrides& o, PlantAppConfig* c) {
   if (o.duration_s) c->duration_s = *o.duration_s;
   if (o.pace) c->pacing.pace = *o.pace;
   if (o.seed) c->seed = *o.seed;
-  if (o.uplink_delay_s) c->uplink.delay_s = *o.uplink_delay_s;
-  if (o.downlink_delay_s) c->downlink.delay_s = *o.downlink_delay_s;
-  if (o.loss) {
-    plant::SetBernoulliLoss(&c->uplink, *o.loss);
-    plant::SetBernoulliLoss(&c->downlink, *o.loss);
+  // The uplink options set the uplink of every sensor too.
+  std::vector<plant::LinkConfig*> ups{&c->uplink};
+  for (plant::SensorSpec& sp : c->sensors) ups.push_back(&sp.uplink);
+  for (plant::LinkConfig* up : ups) {
+    if (o.uplink_delay_s) up->delay_s = *o.uplink_delay_s;
+    if (o.loss) plant::SetBernoulliLoss(up, *o.loss);
+    if (o.burst_loss && o.burst_length >= 1.0) {
+      plant::SetBurstLoss(up, *o.burst_loss, o.burst_length);
+    }
+    if (o.jitter_s) plant::SetUniformJitter(up, *o.jitter_s);
   }
+  if (o.downlink_delay_s) c->downlink.delay_s = *o.downlink_delay_s;
+  if (o.loss) plant::SetBernoulliLoss(&c->downlink, *o.loss);
   if (o.burst_loss) {
     if (!(o.burst_length >= 1.0)) throw std::invalid_argument("--burst-length: must be >= 1");
-    plant::SetBurstLoss(&c->uplink, *o.burst_loss, o.burst_length);
     plant::SetBurstLoss(&c->downlink, *o.burst_loss, o.burst_length);
   }
-  if (o.jitter_s) {
-    plant::SetUniformJitter(&c->uplink, *o.jitter_s);
-    plant::SetUniformJitter(&c->downlink, *o.jitter_s);
-  }
+  if (o.jitter_s) plant::SetUniformJitter(&c->downlink, *o.jitter_s);
   if (!o.clock_steps.empty()) {
     if (c->kind != PlantKind::kMass) {
       throw std::invalid_argument("--clock-step: only for the mass plant (plant.kind \"mass\")");
@@ -285,8 +307,12 @@ void ApplyOverrides(const Overrides& o, PlantAppConfig* c) {
     std::stable_sort(c->clock_steps.begin(), c->clock_steps.end(),
                      [](const ClockStep& a, const ClockStep& b) { return a.at_us < b.at_us; });
   }
-  wrap("--uplink-delay/--loss/--burst-loss/--jitter (uplink)",
-       [&] { c->uplink.validate("uplink"); });
+  wrap("--uplink-delay/--loss/--burst-loss/--jitter (uplink)", [&] {
+    c->uplink.validate("uplink");
+    for (std::size_t i = 0; i < c->sensors.size(); ++i) {
+      c->sensors[i].uplink.validate("sensors[" + std::to_string(i) + "].uplink");
+    }
+  });
   wrap("--downlink-delay/--loss/--burst-loss/--jitter (downlink)",
        [&] { c->downlink.validate("downlink"); });
   wrap("command line", [&] { c->Validate(); });

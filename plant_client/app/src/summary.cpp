@@ -77,6 +77,13 @@ json LinkSummary::ToJson() const {
       {"offline_sent", offline_sent},     {"offline_at_end", offline_at_end}};
 }
 
+json ChannelSummary::ToJson() const {
+  return json{{"samples", samples},
+              {"published", published},
+              {"published_duplicates", published_duplicates},
+              {"uplink", uplink.ToJson()}};
+}
+
 json Summary::ToJson() const {
   json tracking_j =
       json{{"has_target", tracking.has_target},
@@ -87,7 +94,9 @@ json Summary::ToJson() const {
            {"samples", tracking.samples},
            {"rms", tracking.samples ? Num(tracking.rms) : json()},
            {"max", tracking.samples ? Num(tracking.max) : json()}};
-  return json{
+  json channels_j = json::array();
+  for (const ChannelSummary& c : channels) channels_j.push_back(c.ToJson());
+  json j{
       {"version", version},
       {"plant_id", plant_id},
       {"plant_kind", to_string(kind)},
@@ -140,6 +149,8 @@ json Summary::ToJson() const {
         {"connection_losses", connection_losses},
         {"connect_error", connect_error}}},
   };
+  if (!channels.empty()) j["channels"] = channels_j;
+  return j;
 }
 
 void Summary::WriteText(std::ostream& os) const {
@@ -154,6 +165,13 @@ void Summary::WriteText(std::ostream& os) const {
        << uplink.offline_sent << ", still kept at end " << uplink.offline_at_end << ")";
   }
   os << "\n";
+  for (std::size_t i = 0; i < channels.size(); ++i) {
+    const ChannelSummary& c = channels[i];
+    os << "    ch " << i << ": samples " << c.samples << ", published " << c.published << " ("
+       << c.published_duplicates << " duplicates), uplink dropped " << c.uplink.dropped_total
+       << " (" << Counts(c.uplink.dropped) << "), pending at end " << c.uplink.pending_at_end
+       << ", kept at end " << c.uplink.offline_at_end << "\n";
+  }
   os << "  commands received " << commands.received << ", rejected " << commands.rejected_total
      << " (" << Counts(commands.rejected) << "), downlink dropped " << downlink.dropped_total
      << " (" << Counts(downlink.dropped) << ")\n";

@@ -12,6 +12,7 @@
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rotary.h"
+#include "aemc/plant/sensors.h"
 #include "aemc/plant_sdk/broker.h"
 #include "aemc/proto/messages.h"
 
@@ -59,7 +60,11 @@ struct PlantAppConfig {
   plant::MassPlantConfig mass;
   plant::RotaryPlantConfig rotary;
   SamplingConfig sampling;  ///< mass only
-  plant::LinkConfig uplink;
+  /// Mass only: several sensors (sensor i publishes with ch = i, each with its own C row, rate,
+  /// jitter, phase, noise, seed and uplink), read and seeded as aemc-sim's scenario "sensors"
+  /// (aemc/plant/sensors.h). Empty: the one position sensor of `sampling` and plant.mass.
+  std::vector<plant::SensorSpec> sensors;
+  plant::LinkConfig uplink;  ///< with sensors: the default of each sensor's uplink
   plant::LinkConfig downlink;
   plant::CommandBufferConfig command_buffer;
   /// Plant clock = plant time + this [us]: the stamps, apply times and echoes are on the plant

@@ -18,6 +18,7 @@ namespace aemc::plant_app {
 /// One sample as the loop handled it.
 struct SampleRecord {
   std::uint64_t seq = 0;
+  int ch = 0;                          ///< sensor channel (config `sensors`; 0 otherwise)
   std::int64_t t_us = 0;               ///< plant time of the sample
   std::int64_t clock_us = 0;           ///< plant clock = t_us + plant_clock_offset_us
   std::optional<std::uint32_t> ticks;  ///< rotary: the raw stamp counter
@@ -62,6 +63,18 @@ struct LinkSummary {
   nlohmann::json ToJson() const;
 };
 
+/// One sensor channel of a plant with `sensors` (ch = its index): its samples, what was
+/// published and what its own uplink did (the totals are in Summary::samples, published and
+/// uplink). samples + uplink.duplicated = published + uplink.dropped_total +
+/// uplink.pending_at_end + uplink.offline_at_end.
+struct ChannelSummary {
+  std::uint64_t samples = 0;
+  std::uint64_t published = 0;  ///< copies included
+  std::uint64_t published_duplicates = 0;
+  LinkSummary uplink;
+  nlohmann::json ToJson() const;
+};
+
 struct Summary {
   std::string version;
   std::string plant_id;
@@ -77,8 +90,10 @@ struct Summary {
   std::uint64_t samples = 0;
   std::uint64_t published = 0;  ///< measurements handed to the transport, copies included
   std::uint64_t published_duplicates = 0;  ///< of which second copies (uplink duplication)
-  LinkSummary uplink;
+  LinkSummary uplink;                      ///< with sensors: the sum over the sensors' uplinks
   LinkSummary downlink;
+  /// Per sensor channel (config `sensors`); empty for a single-sensor plant.
+  std::vector<ChannelSummary> channels;
 
   struct Commands {
     std::uint64_t received = 0;  ///< messages on the command topic
