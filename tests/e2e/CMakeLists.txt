@@ -15,3 +15,10 @@ if(TARGET aemc-server AND TARGET aemc-plant)
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${PROJECT_SOURCE_DIR}/out/dashboard)
   set_tests_properties(e2e_dashboard PROPERTIES LABELS e2e TIMEOUT 120 RUN_SERIAL ON)
 endif()
+# Case study 3 between processes: two sensor channels from aemc-plant fused by aemc-server.
+if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim)
+  add_test(NAME integration_fused
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/fused.py
+            --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/fused)
+  set_tests_properties(integration_fused PROPERTIES LABELS integration TIMEOUT 90 RUN_SERIAL ON)
+endif()

@@ -38,16 +38,6 @@ TARGET_M = 10.0
 DELAY_S = 0.83
 
 
-class Check:
-    def __init__(self):
-        self.failures = []
-
-    def __call__(self, ok, what):
-        print(("  ok    " if ok else "  FAIL  ") + what)
-        if not ok:
-            self.failures.append(what)
-
-
 CONFIG = os.path.join(ROOT, "config")
 
 
@@ -133,7 +123,7 @@ def run_external(broker, summary_path, check):
 
 
 def steady(bindir, out, external=None, plant_summary=None):
-    check = Check()
+    check = loop.Check()
     bound = 1.5 * sim_bound(bindir, out)
     same_seed = sim_rms(bindir, out, SEED)
     if external:
@@ -179,7 +169,7 @@ def steady(bindir, out, external=None, plant_summary=None):
 
 
 def restart(bindir, out):
-    check = Check()
+    check = loop.Check()
     ps, state, trace, kill_at, restart_at = run_loop(bindir, out, "restart", check)
     with open(trace) as f:
         rows = list(csv.DictReader(f))

@@ -15,6 +15,18 @@ import time
 import paho.mqtt.client as mqtt
 
 
+class Check:
+    """A list of named checks: prints ok/FAIL per check and keeps the failures."""
+
+    def __init__(self):
+        self.failures = []
+
+    def __call__(self, ok, what):
+        print(("  ok    " if ok else "  FAIL  ") + what)
+        if not ok:
+            self.failures.append(what)
+
+
 def free_port():
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -9,7 +9,7 @@ EXAMPLE = os.path.join(ROOT, "examples", "python_plant.py")
 STATUS = "aemc/v1/plant/cil1/status"
 
 import loop  # noqa: E402,F401  (re-exported)
-from e2e import Check  # noqa: E402,F401
+from loop import Check  # noqa: E402,F401
 
 
 def verdict(check):
