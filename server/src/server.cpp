@@ -94,6 +94,10 @@ class Server::Worker {
   }
 
   void StartTimer() {
+    // Turned at the start: liveness asks whether the timer stalled for longer than the bound,
+    // and a thread the scheduler has not run yet has not (left at 0, /livez raced the thread's
+    // first turn and said "not turned for ever" right after Start()).
+    heartbeat_us_.store(SteadyNowUs(), std::memory_order_relaxed);
     timer_ = std::thread([this] { TimerLoop(); });
   }
 
