@@ -35,7 +35,7 @@ import sys
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
 
 from closed_loop import (BAD, BAD_EACH, DURATION_S, Wire, check_server_counters,  # noqa: E402
-                         check_wire, run_closed_loop, tracking_error)
+                         check_tracking, check_wire, run_closed_loop)
 from common import ROOT, Check, loop, verdict  # noqa: E402
 
 CONFIG = os.path.join(ROOT, "config")
@@ -79,13 +79,7 @@ def main():
         ps = json.load(f)
     print("  plant counters: %s" % json.dumps(ps, sort_keys=True))
 
-    window, rms = tracking_error(trace_path, t_target)
-    check(len(window) > 100, "%d samples in the tracking window (from 15 s after the step)" %
-          len(window))
-    check(rms is not None and rms < sims[-1],
-          "tracking rms %s m < worst aemc-sim rms without link delay over seeds 1-%d = %.3f m "
-          "(sims: %s)" % (rms and round(rms, 4), SIM_SEEDS, sims[-1],
-                          [round(s, 3) for s in sims]))
+    check_tracking(check, trace_path, t_target, sims, "aemc-sim rms without link delay")
 
     dropped = sum(ps["dropped"].values())
     check(ps["samples"] == ps["published"] + ps["kept_offline"] + dropped and dropped == 0,

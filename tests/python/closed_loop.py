@@ -151,6 +151,17 @@ def tracking_error(trace_path, t_target):
     return window, rms
 
 
+def check_tracking(check, trace_path, t_target, sims, what):
+    """Checks the trace's tracking window (more than 100 samples) and that its RMS is below the
+    worst of `sims` (sorted RMS of aemc-sim runs, described by `what`)."""
+    window, rms = tracking_error(trace_path, t_target)
+    check(len(window) > 100, "%d samples in the tracking window (from 15 s after the step)" %
+          len(window))
+    check(rms is not None and rms < sims[-1],
+          "tracking rms %s m < worst %s over seeds 1-%d = %.3f m (sims: %s)" %
+          (rms and round(rms, 4), what, len(sims), sims[-1], [round(v, 3) for v in sims]))
+
+
 def check_server_counters(check, state, published):
     """Every measurement accounted for by the server: received = the plant's published, and
     processed + rejected + duplicates = received."""
@@ -203,7 +214,6 @@ def main():
     check = Check()
 
     sims = [sim_summary(args.bin_dir, args.out, seed) for seed in range(1, SIM_SEEDS + 1)]
-    bound = max(s["tracking_rms"] for s in sims)
     sim_delay = sims[0]["loop_delay_s"]
 
     summary_path = os.path.join(args.out, "plant.json")
@@ -217,13 +227,8 @@ def main():
         ps = json.load(f)
     print("  plant summary: %s" % json.dumps(ps, sort_keys=True))
 
-    window, rms = tracking_error(trace_path, t_target)
-    check(len(window) > 100, "%d samples in the tracking window (from 15 s after the step)" %
-          len(window))
-    check(rms is not None and rms < bound,
-          "tracking rms %s m < worst aemc-sim rms over seeds 1-%d = %.3f m (sims: %s)" %
-          (rms and round(rms, 4), SIM_SEEDS, bound,
-           sorted(round(s["tracking_rms"], 3) for s in sims)))
+    check_tracking(check, trace_path, t_target, sorted(s["tracking_rms"] for s in sims),
+                   "aemc-sim rms")
     delay = state.get("delay_s")
     check(delay is not None and LINK_DELAY_S <= delay <= sim_delay + 0.1 * LINK_DELAY_S,
           "learned delay %s s in [%.2f, aemc-sim's %.3f + 0.083] s" % (delay, LINK_DELAY_S,
