@@ -233,11 +233,13 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
   }
   if (r.commands_not_applied) {
     counters_.Add(Counter::kCommandsNotApplied);
-    spdlog::warn("plant {}: scheduled commands are not being applied (the sample stamped {} us "
-                 "{}): the learned delay was dropped, re-learning from on-arrival probes",
-                 config_.id, meas_.t_us,
-                 meas_.has_applied ? "echoes command " + std::to_string(meas_.applied.seq)
-                                   : std::string("echoes none: the plant is on its safe command"));
+    spdlog::warn(
+        "plant {}: scheduled commands are not being applied (the sample stamped {} us "
+        "{}): lost on the downlink, or timed into the plant's past by the learned "
+        "delay, which was dropped; re-learning from on-arrival probes",
+        config_.id, meas_.t_us,
+        meas_.has_applied ? "echoes command " + std::to_string(meas_.applied.seq)
+                          : std::string("echoes none: the plant is on its safe command"));
   }
   if (r.command) Publish(cmd_, out);
 }
