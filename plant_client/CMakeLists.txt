@@ -2,14 +2,15 @@
 # PlantStation drives the plant library aemc::plant from plant/).
 
 # aemc_plant_sdk: the plant side of protocol v1 over MQTT for a user's own hardware (the
-# station with an MQTT binding, pacing, config); aemc-plant shares its broker settings, status
-# messages and command intake.
+# station with an MQTT binding, pacing, config). Its time-driven core (PlantCore) is under both
+# PlantClient and aemc-plant.
 add_library(aemc_plant_sdk
   sdk/src/broker.cpp
   sdk/src/command_intake.cpp
   sdk/src/config.cpp
   sdk/src/pacer.cpp
   sdk/src/plant_client.cpp
+  sdk/src/plant_core.cpp
   sdk/src/signals.cpp)
 add_library(aemc::plant_sdk ALIAS aemc_plant_sdk)
 target_include_directories(aemc_plant_sdk PUBLIC

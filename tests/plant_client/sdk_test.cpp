@@ -1,14 +1,17 @@
 // The C++ plant SDK with the in-process fake transport: config and its errors, the pacer's
 // arithmetic, the actuator writes at apply time and on expiry, the echo and seq on the wire,
 // every bad command counted by reason with the state untouched, the offline buffer, the
-// retained status.
+// retained status; and the time-driven core under the client stepped by hand.
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include "aemc/plant_sdk/pacer.h"
 #include "aemc/plant_sdk/plant_client.h"
+#include "aemc/plant_sdk/plant_core.h"
 #include "aemc/proto/codec.h"
 #include "fake_transport.h"
 
@@ -318,6 +321,153 @@ TEST(PlantSdkClient, RunSamplesAtThePeriodAndWritesOnChange) {
   ASSERT_FALSE(m.empty());
   ASSERT_TRUE(m.back().applied);
   EXPECT_EQ(m.back().applied->seq, 1u);
+}
+
+// ---- The SDK's time-driven core (PlantCore) stepped by hand on host time, with no clock:
+// a command through a delaying downlink reaches the station at its delivery time, a sample
+// through a duplicating uplink is published at each delivery, a bad command is counted by
+// reason and changes nothing, the kept measurements wait for the server and go out in order.
+// Every time below is one the test chose (arrival, link delays); nothing depends on the clock.
+
+CoreConfig CoreConfigForTest() {
+  CoreConfig c;
+  c.plant_id = "lab1";
+  c.limits.ny = 1;
+  c.limits.nu = 1;
+  c.station.buffer.safe_u = {-1.0};
+  c.broker_uri = "tcp://fake";
+  return c;
+}
+
+Inbound Message(const std::string& topic, const std::string& payload) {
+  Inbound in;
+  in.message = mqtt::Message{topic, payload, 0, false, 0};
+  return in;
+}
+
+Inbound Connected() {
+  Inbound in;
+  in.kind = Inbound::Kind::kConnected;
+  in.cause = "test";
+  return in;
+}
+
+// The actuators: every input with the host time the model was at.
+struct Model final : loop::PlantModel {
+  void AdvanceTo(std::int64_t t) override { now = t; }
+  void SetInput(const std::vector<double>& u) override { writes.emplace_back(now, u.at(0)); }
+  std::int64_t now = 0;
+  std::vector<std::pair<std::int64_t, double>> writes;
+};
+
+// Fixed delays; a second entry duplicates.
+struct Delays final : LinkModel {
+  explicit Delays(std::vector<std::int64_t> d) : delays(std::move(d)) {}
+  std::vector<std::int64_t> Submit(std::int64_t t, std::uint64_t, int) override {
+    std::vector<std::int64_t> out;
+    for (std::int64_t d : delays) out.push_back(t + d);
+    return out;
+  }
+  std::vector<std::int64_t> delays;
+};
+
+struct Kept final : CoreHooks {
+  void OnKept(const UplinkItem& u) override { kept.push_back(u.seq); }
+  void OnKeptDropped(const UplinkItem& u) override { dropped.push_back(u.seq); }
+  std::vector<std::uint64_t> kept, dropped;
+};
+
+TEST(PlantSdkCore, CommandsAndSamplesCrossTheirLinksAtTheDeliveryTimes) {
+  FakeTransport transport;
+  transport.Start();  // connected
+  Model model;
+  Delays down({5'000});
+  Delays up({1'000, 3'000});  // every measurement twice
+  PlantCore core(CoreConfigForTest(), &model, transport, nullptr, &down, &up);
+  core.Advance(0);
+  ASSERT_EQ(model.writes.size(), 1u);
+  EXPECT_EQ(model.writes[0].second, -1.0);  // the safe command
+
+  core.Receive(Message(kCmd, Cmd(5, 0, 2.0, 1'000'000)), 10'000);
+  EXPECT_EQ(core.NextEventUs(kNeverUs), 10'000);  // the arrival
+  core.Tick(10'000);
+  EXPECT_EQ(core.NextEventUs(kNeverUs), 15'000);  // arrival + the downlink's 5 ms
+  core.Tick(14'999);
+  EXPECT_EQ(model.writes.size(), 1u);
+  core.Tick(15'000);
+  ASSERT_EQ(model.writes.size(), 2u);
+  EXPECT_EQ(model.writes[1], std::make_pair(std::int64_t{15'000}, 2.0));
+  EXPECT_EQ(core.station().counters().accepted, 1u);
+
+  const loop::Measurement m = core.Sample(20'000, control::VecY::Constant(1, 0.5));
+  EXPECT_EQ(m.seq, 1u);
+  EXPECT_TRUE(m.has_applied);
+  EXPECT_TRUE(Measurements(transport).empty());   // still on the uplink
+  EXPECT_EQ(core.NextEventUs(kNeverUs), 21'000);  // sample + 1 ms
+  core.Tick(21'000);
+  EXPECT_EQ(Measurements(transport).size(), 1u);
+  core.Tick(23'000);  // sample + 3 ms: the copy
+  const std::vector<proto::Meas> got = Measurements(transport);
+  ASSERT_EQ(got.size(), 2u);
+  for (const proto::Meas& g : got) {
+    EXPECT_EQ(g.seq, 1u);
+    ASSERT_TRUE(g.applied.has_value());
+    EXPECT_EQ(g.applied->seq, 5u);
+  }
+  EXPECT_EQ(core.counters().published, 2u);
+  // The expiry: applied at its delivery (apply_at_us 0: at once) + valid_us.
+  EXPECT_EQ(core.NextEventUs(kNeverUs), 1'015'000);
+}
+
+TEST(PlantSdkCore, ABadCommandIsCountedByReasonAndChangesNothing) {
+  FakeTransport transport;
+  transport.Start();
+  Model model;
+  PlantCore core(CoreConfigForTest(), &model, transport);
+  core.Advance(0);
+  core.Receive(Message(kCmd, "{not json"), 1'000);
+  // Two inputs for a plant with nu = 1: refused by the codec.
+  core.Receive(Message(kCmd, R"({"v":1,"seq":1,"in_reply_to":1,"t_us":0,"apply_at_us":0,)"
+                             R"("u":[1.0,2.0],"valid_us":1000})"),
+               2'000);
+  core.Tick(5'000);
+  EXPECT_EQ(core.intake().received(), 2u);
+  EXPECT_EQ(core.intake().decoded(), 0u);
+  EXPECT_EQ(core.intake().rejected_total(), 2u);
+  EXPECT_EQ(core.station().counters().accepted, 0u);
+  EXPECT_EQ(model.writes.size(), 1u);  // only the safe command
+  EXPECT_EQ(core.NextEventUs(kNeverUs), kNeverUs);
+}
+
+TEST(PlantSdkCore, KeptMeasurementsWaitForTheServerAndGoOutInOrder) {
+  FakeTransport transport;
+  transport.set_connect_on_start(false);
+  transport.Start();  // not connected
+  CoreConfig config = CoreConfigForTest();
+  config.offline_buffer = 2;
+  config.offline_flush_wait_s = 100.0;  // only a command says the server listens
+  Kept hooks;
+  PlantCore core(config, nullptr, transport, &hooks);
+  core.Advance(0);
+  for (std::int64_t t : {1'000, 2'000, 3'000}) core.Sample(t, control::VecY::Constant(1, 0.0));
+  EXPECT_EQ(hooks.kept, (std::vector<std::uint64_t>{1, 2, 3}));
+  EXPECT_EQ(hooks.dropped, (std::vector<std::uint64_t>{1}));  // room for 2: the oldest went
+  EXPECT_EQ(core.counters().dropped.at("not_connected"), 1u);
+  ASSERT_EQ(core.offline().size(), 2u);
+
+  transport.SetConnected(true);
+  core.Receive(Connected(), 4'000);
+  core.Tick(4'000);
+  core.MaybeFlush();
+  EXPECT_TRUE(Measurements(transport).empty());  // the server not heard yet
+  core.Receive(Message(kCmd, Cmd(1, 0, 1.0, 1'000'000)), 5'000);
+  core.Tick(5'000);
+  const std::vector<proto::Meas> got = Measurements(transport);
+  ASSERT_EQ(got.size(), 2u);
+  EXPECT_EQ(got[0].seq, 2u);
+  EXPECT_EQ(got[1].seq, 3u);
+  EXPECT_EQ(core.counters().offline_sent, 2u);
+  EXPECT_TRUE(core.offline().empty());
 }
 
 }  // namespace

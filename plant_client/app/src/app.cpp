@@ -1,4 +1,7 @@
-// The paced loop of aemc-plant: events on plant time, each handled at its wall time.
+// aemc-plant on the plant SDK's core: the simulated plant (mass or rotary, its sensors and
+// clock steps), the impairment links, the traces and the summary are a layer over
+// plant_sdk::PlantCore, which schedules every event on plant time; this file paces it on the
+// steady clock and records how late each event was handled.
 #include "aemc/plant_app/app.h"
 
 #include <spdlog/spdlog.h>
@@ -9,7 +12,6 @@
 #include <fstream>
 #include <iomanip>
 #include <limits>
-#include <queue>
 #include <sstream>
 #include <stdexcept>
 #include <utility>
@@ -20,10 +22,9 @@
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rng.h"
 #include "aemc/plant/rotary.h"
-#include "aemc/plant_sdk/command_intake.h"
+#include "aemc/plant_sdk/plant_core.h"
 #include "aemc/plant_sdk/rate_limiter.h"
 #include "aemc/proto/codec.h"
-#include "aemc/proto/loop_messages.h"
 #include "aemc/proto/topics.h"
 #include "plant_side.h"
 
@@ -32,7 +33,8 @@ namespace aemc::plant_app {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-constexpr std::int64_t kNever = std::numeric_limits<std::int64_t>::max();
+using plant_sdk::kNeverUs;
+constexpr std::int64_t kNever = kNeverUs;
 // Longest look-ahead of the rotary edge prediction [us of plant time]: the loop wakes at least
 // this often while the plant runs without other events.
 constexpr std::int64_t kRotaryLookaheadUs = 100'000;
@@ -40,43 +42,11 @@ constexpr std::int64_t kRotaryLookaheadUs = 100'000;
 constexpr std::int64_t kLateBinNs = 100'000;
 constexpr std::size_t kLateBins = 10'000;
 // Bounds of the loops (every loop is bounded in count).
-constexpr int kMaxEventsPerPass = 1'000'000;
 constexpr int kMaxEdgesPerAdvance = 1'000'000;
-constexpr std::size_t kMaxInbox = 10'000;
 constexpr std::size_t kMaxIntervals = 4'000'000;
 
-struct Inbound {
-  enum class Kind { kMessage, kConnected, kLost };
-  Kind kind = Kind::kMessage;
-  mqtt::Message message;
-  std::string cause;
-  Clock::time_point at;
-};
-
-struct UpItem {
-  std::int64_t t_us;    // delivery (publish) time, plant time
-  std::uint64_t order;  // FIFO among equal times
-  std::uint64_t seq;
-  int copy;               // 0 original, 1 duplicate
-  std::int64_t stamp_us;  // sample time, plant time
-  int ch;                 // sensor channel
-  std::string payload;
-  bool operator>(const UpItem& o) const { return t_us != o.t_us ? t_us > o.t_us : order > o.order; }
-};
-
-struct DownItem {
-  std::int64_t t_us;  // delivery time, plant time
-  std::uint64_t order;
-  loop::Command cmd;
-  bool operator>(const DownItem& o) const {
-    return t_us != o.t_us ? t_us > o.t_us : order > o.order;
-  }
-};
-
-template <typename T>
-using MinQueue = std::priority_queue<T, std::vector<T>, std::greater<T>>;
-
 using plant_sdk::RateLimiter;
+using plant_sdk::UplinkItem;
 std::string Suffix(std::uint64_t suppressed) { return RateLimiter::Suffix(suppressed); }
 
 std::ofstream OpenTrace(const std::string& file) {
@@ -88,32 +58,15 @@ std::ofstream OpenTrace(const std::string& file) {
 
 }  // namespace
 
-struct PlantApp::Impl {
+// The simulated plant is the core's hooks: its samples and encoder edges are events of the
+// core, the links are its impairment boundary, its counters feed the summary.
+struct PlantApp::Impl final : plant_sdk::CoreHooks {
   Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o);
 
   Summary Run();
-  void RequestStop() {
-    {
-      std::lock_guard<std::mutex> lock(mu);
-      stop = true;
-    }
-    cv.notify_all();
-  }
+  void RequestStop() { inbox.RequestStop(); }
 
-  // ---- transport side (its thread): enqueue only ----
-  void Enqueue(Inbound&& in) {
-    {
-      std::lock_guard<std::mutex> lock(mu);
-      if (inbox.size() >= kMaxInbox) {
-        ++inbox_overflow;
-        return;
-      }
-      inbox.push_back(std::move(in));
-    }
-    cv.notify_all();
-  }
-
-  // ---- the loop ----
+  // ---- the pacing: plant time <-> wall time ----
   std::int64_t PlantNow() const { return PlantTimeOf(Clock::now()); }
   std::int64_t PlantTimeOf(Clock::time_point w) const {
     const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(w - start).count();
@@ -127,30 +80,34 @@ struct PlantApp::Impl {
                        std::llround(static_cast<double>(t_us) * 1000.0 / config.pacing.pace)));
   }
 
-  enum class Ev { kNone, kInbound, kDown, kBuffer, kSample, kRotary, kUp };
-  struct Next {
-    std::int64_t t = kNever;
-    Ev kind = Ev::kNone;
-  };
-  Next NextEvent(std::int64_t limit) const;
-  std::int64_t PredictRotary(std::int64_t limit) const;
-  void ProcessDue(std::int64_t limit);
+  // ---- plant_sdk::CoreHooks ----
+  std::int64_t NextSampleUs() const override;
+  void TakeSample(std::int64_t t) override { HandleMassSample(t); }
+  std::int64_t NextModelEventUs(std::int64_t limit) const override;
+  void AdvanceTo(std::int64_t t) override { AdvancePlantTo(t); }
+  void AfterAdvance(std::int64_t t) override {
+    u_in_force = core->station().input()[0];
+    CheckChange(t);
+  }
+  void OnDue(std::int64_t t, const char* what) override { NoteLateness(t, what); }
+  bool OnOtherMessage(const mqtt::Message& m, std::int64_t t) override;
+  void OnCommandDelivered(const loop::Command& c, std::int64_t t, plant::SubmitResult r) override;
+  void OnUplinkDelivered(const UplinkItem& u) override;
+  void OnPublished(const UplinkItem& u, mqtt::PublishResult r, bool from_offline) override;
+  void OnKept(const UplinkItem& u) override;
+  void OnKeptDropped(const UplinkItem& u) override;
 
-  void HandleInbound(const Inbound& in, std::int64_t t);
-  void HandleCommand(const mqtt::Message& m, std::int64_t t);
+  // The impairment links as the core's boundary (with their drop counts and traces).
+  struct AppLink final : plant_sdk::LinkModel {
+    AppLink(Impl* a, bool up) : app(a), uplink(up) {}
+    std::vector<std::int64_t> Submit(std::int64_t t, std::uint64_t seq, int ch) override;
+    Impl* app;
+    bool uplink;
+  };
+
   void HandleTarget(const mqtt::Message& m, std::int64_t t);
-  void RejectCommand(const std::string& reason, const std::string& detail);
-  void HandleDown(const DownItem& d);
-  void HandleUp(const UpItem& u);
-  enum class UpResult { kSent, kKeep, kDropped };
-  // Publishes u: sent; to be kept (not connected, offline buffer on); or dropped (counted,
-  // logged).
-  UpResult PublishUp(const UpItem& u, bool from_buffer);
-  // Publishes the kept measurements in order while the transport takes them.
-  void FlushOffline();
   void HandleMassSample(std::int64_t t);
   void AdvancePlantTo(std::int64_t t);
-  void ApplyBuffer(std::int64_t t);
   void CheckChange(std::int64_t t);
   bool CheckValidity(std::uint64_t seq, std::int64_t clock_us, const char* where);
   void OnSample(std::int64_t t, double y, double p, double v, std::optional<std::uint32_t> ticks,
@@ -167,24 +124,30 @@ struct PlantApp::Impl {
   void Finish(std::int64_t t_final);
   void HarvestLink(plant::Link& link, LinkSummary& s, std::ofstream* trace,
                    LinkSummary* channel = nullptr);
+  void TracePublish(const UplinkItem& u, const char* result) {
+    if (tracing) {
+      trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ',' << result
+                << '\n';
+    }
+  }
 
   PlantAppConfig config;
   mqtt::Transport& transport;
   RunOptions options;
   proto::Topics topics;
-  std::string meas_topic, cmd_topic, target_topic;
-  proto::Limits limits;
-  plant_sdk::CommandIntake intake;  // decodes and counts every message taken as a command
+  std::string cmd_topic, target_topic;
   std::int64_t off;  // plant clock - plant time
 
   std::optional<plant::MassPlant> mass;
   std::optional<plant::RotaryPlant> rotary;
   plant::Link uplink;
   plant::Link downlink;
-  // The plant half of the loop: command buffer, echo and seq, driving the model above.
-  loop::StationConfig station_config;
+  AppLink uplink_model{this, true};
+  AppLink downlink_model{this, false};
   std::optional<PlantModels> model;
-  std::optional<loop::PlantStation> station;
+  // The plant half of the loop: command buffer, echo and seq (the station), the command
+  // intake, the publishing and the offline buffer, driving the model above.
+  std::optional<plant_sdk::PlantCore> core;
   plant::Rng sampling_rng;
   // Config `sensors`: each sensor's random streams, uplink and next sample time (aemc-sim's).
   struct SensorRun {
@@ -195,28 +158,11 @@ struct PlantApp::Impl {
   };
   std::vector<SensorRun> sensor_runs;
 
-  // Inbox, shared with the transport's thread.
-  std::mutex mu;
-  std::condition_variable cv;
-  std::deque<Inbound> inbox;
-  bool stop = false;
-  std::uint64_t inbox_overflow = 0;
+  plant_sdk::Inbox inbox;  // shared with the transport's thread
 
   // Loop state (loop thread only).
   Clock::time_point start;
   std::int64_t end_us = kNever;
-  std::int64_t last_t = 0;  // latest plant time handled
-  std::deque<Inbound> local_in;
-  MinQueue<UpItem> up_q;
-  std::deque<UpItem> offline;  // not published for want of a connection, oldest first
-  bool link_up = false;        // connected, as the inbound events tell
-  // The kept measurements go out once the server is known to listen again (a command arrived
-  // since the connect) or offline_flush_wait_s after the connect: published before the server
-  // has resubscribed, the broker would drop them.
-  bool server_heard = false;
-  Clock::time_point flush_at{};
-  MinQueue<DownItem> down_q;
-  std::uint64_t order = 0;
   std::int64_t next_sample_us = 0;
   std::size_t next_clock_step = 0;  // into config.clock_steps
   double u_in_force = 0.0;
@@ -256,20 +202,21 @@ plant::LinkConfig Seeded(plant::LinkConfig l, std::uint64_t seed, plant::RunComp
   return l;
 }
 
-proto::Limits PlantLimits(const PlantAppConfig& c) {
-  proto::Limits l;
-  l.ny = 1;
-  l.nu = 1;
-  l.max_horizon = std::max<std::size_t>(1, c.command_buffer.max_horizon);
-  return l;
-}
-
-loop::StationConfig Checked(const PlantAppConfig& c) {
+plant_sdk::CoreConfig CoreOf(const PlantAppConfig& c) {
   c.Validate();
-  loop::StationConfig s;
-  s.buffer = c.command_buffer;
-  s.clock_offset_us = c.plant_clock_offset_us;
-  return s;
+  plant_sdk::CoreConfig k;
+  k.plant_id = c.plant_id;
+  k.topic_prefix = c.topic_prefix;
+  k.limits.ny = 1;
+  k.limits.nu = 1;
+  k.limits.max_horizon = std::max<std::size_t>(1, c.command_buffer.max_horizon);
+  k.station.buffer = c.command_buffer;
+  k.station.clock_offset_us = c.plant_clock_offset_us;
+  k.offline_buffer = c.broker.offline_buffer;
+  k.offline_flush_wait_s = c.broker.offline_flush_wait_s;
+  k.broker_uri = c.broker.uri;
+  k.reject_log_interval_s = c.reject_log_interval_s;
+  return k;
 }
 
 }  // namespace
@@ -279,19 +226,16 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
       transport(t),
       options(std::move(o)),
       topics(c.topic_prefix),
-      meas_topic(topics.meas(c.plant_id)),
       cmd_topic(topics.cmd(c.plant_id)),
       target_topic(topics.target(c.plant_id)),
-      limits(PlantLimits(c)),
-      intake(cmd_topic, limits),
       off(c.plant_clock_offset_us),
       uplink(Seeded(c.uplink, c.seed, plant::RunComponent::kUplink)),
       downlink(Seeded(c.downlink, c.seed, plant::RunComponent::kDownlink)),
-      station_config(Checked(c)),
       sampling_rng(plant::run_component_seed(c.seed, plant::RunComponent::kSampling) ^
                    c.sampling.seed),
       late_hist(kLateBins + 1, 0),
       limiter(c.reject_log_interval_s) {
+  const plant_sdk::CoreConfig core_config = CoreOf(c);
   if (c.kind == PlantKind::kMass) {
     plant::MassPlantConfig m = c.mass;
     m.seed = plant::run_component_seed(c.seed, plant::RunComponent::kMass) ^ m.seed;
@@ -311,7 +255,7 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
   }
   sum.channels.resize(c.sensors.size());
   model.emplace(mass ? &*mass : nullptr, rotary ? &*rotary : nullptr);
-  station.emplace(station_config, &*model);
+  core.emplace(core_config, &*model, transport, this, &downlink_model, &uplink_model);
   if (!options.trace_csv.empty()) {
     tracing = true;
     trace_samples = OpenTrace(options.trace_csv);
@@ -343,13 +287,19 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
     sum.uplink.dropped[mqtt::to_string(r)] = 0;
   }
   for (ChannelSummary& ch : sum.channels) ch.uplink.dropped = sum.uplink.dropped;
-  sum.commands.rejected = intake.rejected();
+  sum.commands.rejected = core->intake().rejected();
 }
 
 // ---------------------------------------------------------------------------------------------
-// Scheduling
+// Scheduling: the plant's own events, for the core
 
-std::int64_t PlantApp::Impl::PredictRotary(std::int64_t limit) const {
+std::int64_t PlantApp::Impl::NextSampleUs() const {
+  if (!mass) return kNever;
+  return sensor_runs.empty() ? next_sample_us : sensor_runs[NextSensor()].next_us;
+}
+
+std::int64_t PlantApp::Impl::NextModelEventUs(std::int64_t limit) const {
+  if (!rotary) return kNever;
   // The edge times depend only on the state and the torque, which changes at scheduled events
   // only: integrate a copy up to the next of them.
   const std::int64_t now = rotary->now_us();
@@ -359,68 +309,6 @@ std::int64_t PlantApp::Impl::PredictRotary(std::int64_t limit) const {
   const auto ev = copy.next_event(cap);
   // Strictly after the current whole microsecond, so advancing to it always makes progress.
   return std::max(ev ? ev->t_us : cap, now + 1);
-}
-
-PlantApp::Impl::Next PlantApp::Impl::NextEvent(std::int64_t limit) const {
-  Next n;
-  auto consider = [&](std::int64_t t, Ev kind) {
-    if (t < n.t) n = Next{t, kind};  // strict: ties go to the earlier kind below
-  };
-  if (!local_in.empty()) consider(std::max(PlantTimeOf(local_in.front().at), last_t), Ev::kInbound);
-  if (!down_q.empty()) consider(down_q.top().t_us, Ev::kDown);
-  const std::int64_t change = station->NextEventUs();
-  if (change != kNever) consider(std::max(change, last_t), Ev::kBuffer);
-  if (mass) {
-    consider(sensor_runs.empty() ? next_sample_us : sensor_runs[NextSensor()].next_us, Ev::kSample);
-  }
-  if (!up_q.empty()) consider(up_q.top().t_us, Ev::kUp);
-  if (rotary) {
-    const std::int64_t t = PredictRotary(std::min(n.t, limit));
-    // Ties go to the other events: AdvancePlantTo() handles the edges before them anyway.
-    if (t < n.t) n = Next{t, Ev::kRotary};
-  }
-  return n;
-}
-
-void PlantApp::Impl::ProcessDue(std::int64_t limit) {
-  for (int i = 0; i < kMaxEventsPerPass; ++i) {
-    const Next n = NextEvent(limit);
-    if (n.kind == Ev::kNone || n.t > limit) return;
-    switch (n.kind) {
-      case Ev::kInbound: {
-        const Inbound in = std::move(local_in.front());
-        local_in.pop_front();
-        HandleInbound(in, n.t);
-        break;
-      }
-      case Ev::kDown: {
-        const DownItem d = down_q.top();
-        down_q.pop();
-        HandleDown(d);
-        break;
-      }
-      case Ev::kBuffer:
-        NoteLateness(n.t, "command buffer change");
-        ApplyBuffer(n.t);
-        break;
-      case Ev::kSample:
-        HandleMassSample(n.t);
-        break;
-      case Ev::kRotary:
-        AdvancePlantTo(n.t);
-        break;
-      case Ev::kUp: {
-        const UpItem u = up_q.top();
-        up_q.pop();
-        HandleUp(u);
-        break;
-      }
-      case Ev::kNone:
-        return;
-    }
-    last_t = std::max(last_t, n.t);
-  }
-  spdlog::error("more than {} events due at once: the loop cannot keep up", kMaxEventsPerPass);
 }
 
 void PlantApp::Impl::NoteLateness(std::int64_t t, const char* what) {
@@ -458,13 +346,6 @@ void PlantApp::Impl::AdvancePlantTo(std::int64_t t) {
   }
 }
 
-void PlantApp::Impl::ApplyBuffer(std::int64_t t) {
-  AdvancePlantTo(t);  // the rotary plant's edges before t are samples
-  station->Advance(t);
-  u_in_force = station->input()[0];
-  CheckChange(t);
-}
-
 bool PlantApp::Impl::CheckValidity(std::uint64_t seq, std::int64_t clock_us, const char* where) {
   const auto it = expiry_by_seq.find(seq);
   if (it != expiry_by_seq.end() && clock_us < it->second) return true;
@@ -477,7 +358,7 @@ bool PlantApp::Impl::CheckValidity(std::uint64_t seq, std::int64_t clock_us, con
 }
 
 void PlantApp::Impl::CheckChange(std::int64_t t) {
-  const plant::AppliedCommand& a = station->applied();
+  const plant::AppliedCommand& a = core->station().applied();
   const plant::AppliedCommand& p = prev_applied;
   if (a.has_command == p.has_command && a.seq == p.seq && a.horizon_index == p.horizon_index &&
       a.fallback == p.fallback && a.since_us == p.since_us) {
@@ -530,7 +411,7 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
          config.clock_steps[next_clock_step].at_us <= t;
        ++next_clock_step) {
     const std::int64_t d = config.clock_steps[next_clock_step].delta_us;
-    station->StepClock(d);
+    core->station().StepClock(d);
     off += d;
     // The buffer's times moved with the clock (real-time meaning kept): so do the expiries the
     // validity check compares with.
@@ -538,7 +419,7 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
     spdlog::warn("clock step (--clock-step): plant clock {:+.6f} s at plant time {:.6f} s",
                  static_cast<double>(d) * 1e-6, static_cast<double>(t) * 1e-6);
   }
-  ApplyBuffer(t);
+  core->Advance(t);
   if (!sensor_runs.empty()) {
     // As aemc-sim: the force in force at t, the true state at t, the sensor's own noise.
     const std::size_t i = NextSensor();
@@ -565,11 +446,12 @@ void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
                               std::optional<std::uint32_t> ticks, int ch) {
   ++sum.samples;
   if (!sensor_runs.empty()) ++sum.channels[static_cast<std::size_t>(ch)].samples;
-  const control::VecY yv = control::VecY::Constant(1, y);
+  // Stamped, encoded and sent through the (channel's) uplink by the core.
   const loop::Measurement lm =
-      ticks ? station->SampleTicks(t, *ticks, yv) : station->Sample(t, yv, ch);
+      core->Sample(t, control::VecY::Constant(1, y), ch,
+                   ticks ? std::optional<std::uint64_t>(*ticks) : std::optional<std::uint64_t>());
   const std::uint64_t seq = lm.seq;
-  const plant::AppliedCommand& a = station->applied();
+  const plant::AppliedCommand& a = core->station().applied();
   // The echo names the command in force; on the safe command there is none.
   const bool in_force = lm.has_applied;
   if (in_force) CheckValidity(a.seq, t + off, "at a sample");
@@ -588,14 +470,6 @@ void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
     track_sum2 += e * e;
     track_max = std::max(track_max, std::abs(e));
     ++track_n;
-  }
-
-  std::string payload = proto::encode(proto::ToWire(lm));
-  plant::Link& link = sensor_runs.empty() ? uplink : sensor_runs[static_cast<std::size_t>(ch)].link;
-  const plant::Deliveries d = link.submit(t, seq);
-  HarvestLink(link, sum.uplink, tracing ? &trace_up : nullptr, ChannelUplink(ch));
-  for (std::size_t i = 0; i < d.size(); ++i) {
-    up_q.push(UpItem{d[i], order++, seq, static_cast<int>(i), t, ch, payload});
   }
 
   const Clock::time_point wall = Clock::now();
@@ -652,72 +526,64 @@ void PlantApp::Impl::HarvestLink(plant::Link& link, LinkSummary& s, std::ofstrea
 }
 
 // ---------------------------------------------------------------------------------------------
-// Network side
+// The links and the network side's accounting (the core publishes, keeps and flushes)
 
-void PlantApp::Impl::HandleUp(const UpItem& u) {
-  NoteLateness(u.t_us, "measurement publish");
+std::vector<std::int64_t> PlantApp::Impl::AppLink::Submit(std::int64_t t, std::uint64_t seq,
+                                                          int ch) {
+  plant::Link* link = &app->downlink;
+  if (uplink) {
+    link = app->sensor_runs.empty() ? &app->uplink
+                                    : &app->sensor_runs[static_cast<std::size_t>(ch)].link;
+  }
+  const plant::Deliveries d = link->submit(t, seq);
+  if (uplink) {
+    app->HarvestLink(*link, app->sum.uplink, app->tracing ? &app->trace_up : nullptr,
+                     app->ChannelUplink(ch));
+  } else {
+    app->HarvestLink(*link, app->sum.downlink, app->tracing ? &app->trace_down : nullptr);
+  }
+  return std::vector<std::int64_t>(d.begin(), d.end());
+}
+
+bool PlantApp::Impl::OnOtherMessage(const mqtt::Message& m, std::int64_t t) {
+  const auto pt = topics.parse(m.topic);
+  if (!pt || pt->plant_id != config.plant_id || pt->kind != proto::TopicKind::kTarget) {
+    // Cannot happen with the two subscriptions made; the intake counts it as wrong_topic if a
+    // broker delivers it anyway.
+    return false;
+  }
+  HandleTarget(m, t);
+  return true;
+}
+
+void PlantApp::Impl::OnCommandDelivered(const loop::Command& c, std::int64_t t,
+                                        plant::SubmitResult r) {
+  ++sum.downlink.delivered;
+  if (r == plant::SubmitResult::kAccepted) {
+    const std::int64_t ref = c.apply_at_us != 0 ? c.apply_at_us : t + off;
+    expiry_by_seq[c.seq] = ref + c.valid_us;
+  }
+}
+
+void PlantApp::Impl::OnUplinkDelivered(const UplinkItem& u) {
   ++sum.uplink.delivered;
   if (LinkSummary* c = ChannelUplink(u.ch)) ++c->delivered;
-  // Kept ones first, so that the server gets the samples in stamp order.
-  if (!offline.empty() && (server_heard || Clock::now() >= flush_at)) FlushOffline();
-  if (offline.empty() && PublishUp(u, false) != UpResult::kKeep) return;
-  if (offline.size() >= config.broker.offline_buffer) {
-    const UpItem& oldest = offline.front();
-    if (tracing) {
-      trace_pub << oldest.seq << ',' << oldest.copy << ',' << oldest.t_us << ','
-                << oldest.stamp_us << ",not_connected\n";
-    }
-    ++sum.uplink.dropped["not_connected"];
-    ++sum.uplink.dropped_total;
-    if (LinkSummary* c = ChannelUplink(oldest.ch)) {
-      ++c->dropped["not_connected"];
-      ++c->dropped_total;
-    }
-    offline.pop_front();
-  }
-  if (offline.empty()) {
-    spdlog::info("keeping measurements while disconnected (up to {}), from seq {}",
-                 config.broker.offline_buffer, u.seq);
-  }
-  ++sum.uplink.offline_buffered;
-  if (LinkSummary* c = ChannelUplink(u.ch)) ++c->offline_buffered;
-  offline.push_back(u);
 }
 
-void PlantApp::Impl::FlushOffline() {
-  std::size_t sent = 0;
-  while (!offline.empty() && transport.connected()) {
-    const UpResult r = PublishUp(offline.front(), true);
-    if (r == UpResult::kKeep) break;
-    if (r == UpResult::kSent) ++sent;
-    offline.pop_front();
-  }
-  if (sent > 0) {
-    spdlog::info("published {} measurement(s) kept while disconnected{}", sent,
-                 offline.empty() ? std::string() : fmt::format("; {} still kept", offline.size()));
-  }
-}
-
-PlantApp::Impl::UpResult PlantApp::Impl::PublishUp(const UpItem& u, bool from_buffer) {
-  const mqtt::PublishResult r = transport.Publish(meas_topic, u.payload, 0, false);
-  const bool keep = r == mqtt::PublishResult::kNotConnected && config.broker.offline_buffer > 0;
-  if (keep) return UpResult::kKeep;
-  if (tracing) {
-    trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ','
-              << mqtt::to_string(r) << '\n';
-  }
+void PlantApp::Impl::OnPublished(const UplinkItem& u, mqtt::PublishResult r, bool from_offline) {
+  TracePublish(u, mqtt::to_string(r));
   if (r == mqtt::PublishResult::kOk) {
     ++sum.published;
-    if (from_buffer) ++sum.uplink.offline_sent;
+    if (from_offline) ++sum.uplink.offline_sent;
     if (u.copy == 1) ++sum.published_duplicates;
     if (!sensor_runs.empty()) {
       ChannelSummary& c = sum.channels[static_cast<std::size_t>(u.ch)];
       ++c.published;
-      if (from_buffer) ++c.uplink.offline_sent;
+      if (from_offline) ++c.uplink.offline_sent;
       if (u.copy == 1) ++c.published_duplicates;
     }
     if (published_stamps.size() < kMaxIntervals) published_stamps.push_back(u.stamp_us);
-    return UpResult::kSent;
+    return;
   }
   ++sum.uplink.dropped[mqtt::to_string(r)];
   ++sum.uplink.dropped_total;
@@ -725,78 +591,21 @@ PlantApp::Impl::UpResult PlantApp::Impl::PublishUp(const UpItem& u, bool from_bu
     ++c->dropped[mqtt::to_string(r)];
     ++c->dropped_total;
   }
-  std::uint64_t suppressed = 0;
-  if (limiter.Allow(std::string("publish_") + mqtt::to_string(r), Clock::now(), &suppressed)) {
-    spdlog::warn("measurement seq {} not published: {}{}", u.seq, mqtt::to_string(r),
-                 Suffix(suppressed));
-  }
-  return UpResult::kDropped;
 }
 
-void PlantApp::Impl::HandleInbound(const Inbound& in, std::int64_t t) {
-  switch (in.kind) {
-    case Inbound::Kind::kConnected:
-      ++sum.connects;
-      link_up = true;
-      server_heard = false;
-      flush_at = Clock::now() + std::chrono::duration_cast<Clock::duration>(
-                                    std::chrono::duration<double>(config.broker.offline_flush_wait_s));
-      spdlog::info("connected to {} ({}); status online", config.broker.uri, in.cause);
-      if (config.broker.offline_flush_wait_s <= 0.0) FlushOffline();
-      return;
-    case Inbound::Kind::kLost:
-      // A lost connection, or a failed attempt (the transport reports the first of an outage,
-      // then changes of cause and every 10 s).
-      if (link_up) ++sum.connection_losses;
-      link_up = false;
-      spdlog::warn("broker connection lost or refused: {}; {}", in.cause,
-                   config.broker.offline_buffer > 0
-                       ? fmt::format("measurements are kept (up to {}) until the transport "
-                                     "reconnects",
-                                     config.broker.offline_buffer)
-                       : std::string("measurements are dropped (not_connected) until the "
-                                     "transport reconnects"));
-      return;
-    case Inbound::Kind::kMessage:
-      break;
-  }
-  const auto pt = topics.parse(in.message.topic);
-  if (pt && pt->plant_id == config.plant_id && pt->kind == proto::TopicKind::kCmd) {
-    HandleCommand(in.message, t);
-  } else if (pt && pt->plant_id == config.plant_id && pt->kind == proto::TopicKind::kTarget) {
-    HandleTarget(in.message, t);
-  } else {
-    // Cannot happen with the two subscriptions made; the intake counts it as wrong_topic if a
-    // broker delivers it anyway.
-    HandleCommand(in.message, t);
-  }
+void PlantApp::Impl::OnKept(const UplinkItem& u) {
+  ++sum.uplink.offline_buffered;
+  if (LinkSummary* c = ChannelUplink(u.ch)) ++c->offline_buffered;
 }
 
-void PlantApp::Impl::RejectCommand(const std::string& reason, const std::string& detail) {
-  sum.commands.rejected = intake.rejected();
-  sum.commands.rejected_total = intake.rejected_total();
-  std::uint64_t suppressed = 0;
-  if (limiter.Allow("reject_" + reason, Clock::now(), &suppressed)) {
-    spdlog::warn("command rejected ({}): {}{}", reason, detail, Suffix(suppressed));
+void PlantApp::Impl::OnKeptDropped(const UplinkItem& u) {
+  TracePublish(u, "not_connected");
+  ++sum.uplink.dropped["not_connected"];
+  ++sum.uplink.dropped_total;
+  if (LinkSummary* c = ChannelUplink(u.ch)) {
+    ++c->dropped["not_connected"];
+    ++c->dropped_total;
   }
-}
-
-void PlantApp::Impl::HandleCommand(const mqtt::Message& msg, std::int64_t t) {
-  if (!server_heard && !msg.retained && msg.topic == cmd_topic) {
-    server_heard = true;  // its subscriptions are in place again (one connection, in order)
-    if (!offline.empty()) FlushOffline();
-  }
-  plant_sdk::CommandIntake::Verdict v = intake.Take(msg);
-  sum.commands.received = intake.received();
-  if (!v.command) {
-    RejectCommand(v.reason, v.detail);
-    return;
-  }
-  sum.commands.decoded = intake.decoded();
-  const loop::Command& pc = *v.command;
-  const plant::Deliveries d = downlink.submit(t, pc.seq);
-  HarvestLink(downlink, sum.downlink, tracing ? &trace_down : nullptr);
-  for (std::size_t i = 0; i < d.size(); ++i) down_q.push(DownItem{d[i], order++, pc});
 }
 
 void PlantApp::Impl::HandleTarget(const mqtt::Message& msg, std::int64_t t) {
@@ -824,35 +633,13 @@ void PlantApp::Impl::HandleTarget(const mqtt::Message& msg, std::int64_t t) {
   target = nt;
 }
 
-void PlantApp::Impl::HandleDown(const DownItem& d) {
-  NoteLateness(d.t_us, "command delivery");
-  AdvancePlantTo(d.t_us);
-  ++sum.downlink.delivered;
-  const std::int64_t clock = d.t_us + off;
-  const plant::SubmitResult res = station->OnCommand(d.cmd, d.t_us);
-  if (res == plant::SubmitResult::kAccepted) {
-    const std::int64_t ref = d.cmd.apply_at_us != 0 ? d.cmd.apply_at_us : clock;
-    expiry_by_seq[d.cmd.seq] = ref + d.cmd.valid_us;
-  } else {
-    std::uint64_t suppressed = 0;
-    if (limiter.Allow(std::string("buffer_") + plant::to_string(res), Clock::now(), &suppressed)) {
-      spdlog::info(
-          "command seq {} {} by the command buffer (apply_at {} us, valid {} us, "
-          "arrived {} us){}",
-          d.cmd.seq, plant::to_string(res), d.cmd.apply_at_us, d.cmd.valid_us, clock,
-          Suffix(suppressed));
-    }
-  }
-  ApplyBuffer(d.t_us);
-}
-
 // ---------------------------------------------------------------------------------------------
 // Console, logs, the run
 
 void PlantApp::Impl::WriteStatusLine() {
   std::ostream& os = *options.console;
   console_used = true;
-  const double t = static_cast<double>(last_t) * 1e-6;
+  const double t = static_cast<double>(core->last_us()) * 1e-6;
   os << "\r[aemc-plant] t " << std::fixed << std::setprecision(2) << t << " s  ";
   if (mass) {
     os << "p " << std::setprecision(3) << last_p << " m  v " << last_v << " m/s  ";
@@ -872,7 +659,7 @@ void PlantApp::Impl::WriteStatusLine() {
     os << "-";
   }
   os << "  drops up " << sum.uplink.dropped_total << " dn " << sum.downlink.dropped_total
-     << "  rej " << sum.commands.rejected_total << "  fallback "
+     << "  rej " << core->intake().rejected_total() << "  fallback "
      << (!had_command  ? "waiting"
          : in_fallback ? "YES"
                        : "no")
@@ -880,14 +667,14 @@ void PlantApp::Impl::WriteStatusLine() {
 }
 
 void PlantApp::Impl::LogCounters() {
-  const plant::CommandBufferCounters& b = station->counters();
+  const plant::CommandBufferCounters& b = core->station().counters();
   spdlog::info(
       "t {:.1f} s: samples {}, published {}, uplink dropped {}, commands received {} "
       "rejected {} accepted {} stale {} expired {}, downlink dropped {}, fallbacks {}, "
       "overruns {}",
-      static_cast<double>(last_t) * 1e-6, sum.samples, sum.published, sum.uplink.dropped_total,
-      sum.commands.received, sum.commands.rejected_total, b.accepted, b.stale, b.expired,
-      sum.downlink.dropped_total, b.fallbacks, sum.pacing.overruns);
+      static_cast<double>(core->last_us()) * 1e-6, sum.samples, sum.published,
+      sum.uplink.dropped_total, core->intake().received(), core->intake().rejected_total(),
+      b.accepted, b.stale, b.expired, sum.downlink.dropped_total, b.fallbacks, sum.pacing.overruns);
 }
 
 void PlantApp::Impl::Housekeeping(Clock::time_point now) {
@@ -912,13 +699,7 @@ void PlantApp::Impl::Housekeeping(Clock::time_point now) {
 }
 
 Summary PlantApp::Impl::Run() {
-  transport.SetMessageHandler([this](mqtt::Message&& m) {
-    Enqueue(Inbound{Inbound::Kind::kMessage, std::move(m), {}, Clock::now()});
-  });
-  transport.SetConnectionHandler([this](bool connected, const std::string& cause) {
-    Enqueue(Inbound{
-        connected ? Inbound::Kind::kConnected : Inbound::Kind::kLost, {}, cause, Clock::now()});
-  });
+  inbox.Attach(transport);
   transport.Subscribe(cmd_topic, 0);
   transport.Subscribe(target_topic, 1);  // retained, read-only: for the tracking error
   transport.SetOnlineMessage(StatusMessage(config, proto::Status::State::kOnline));
@@ -944,42 +725,38 @@ Summary PlantApp::Impl::Run() {
   next_housekeeping = start;
   end_us = config.duration_s > 0 ? static_cast<std::int64_t>(std::llround(config.duration_s * 1e6))
                                  : kNever;
-  prev_applied = station->applied();
-  ApplyBuffer(0);  // the safe command until the first command
+  prev_applied = core->station().applied();
+  core->Advance(0);  // the safe command until the first command
   std::string stopped_by = "stop";
   std::int64_t t_final = 0;
+  std::deque<plant_sdk::Inbound> arrived;
   while (true) {
-    bool stop_now = false;
-    {
-      std::lock_guard<std::mutex> lock(mu);
-      stop_now = stop;
-      while (!inbox.empty()) {
-        local_in.push_back(std::move(inbox.front()));
-        inbox.pop_front();
-      }
+    const bool stop_now = inbox.Drain(arrived);
+    for (plant_sdk::Inbound& in : arrived) {
+      const std::int64_t t = PlantTimeOf(in.at);
+      core->Receive(std::move(in), t);
     }
+    arrived.clear();
     const std::int64_t now = PlantNow();
     if (stop_now) {
       t_final = std::min(now, end_us);
       break;
     }
-    ProcessDue(std::min(now, end_us));
+    core->Tick(std::min(now, end_us));
     if (now >= end_us) {
       stopped_by = "duration";
       t_final = end_us;
       break;
     }
     Housekeeping(Clock::now());
-    const Next n = NextEvent(end_us);
     Clock::time_point deadline = next_housekeeping;
-    const std::int64_t t_next = std::min(n.t, end_us);
+    const std::int64_t t_next = std::min(core->NextEventUs(end_us), end_us);
     if (t_next != kNever) deadline = std::min(deadline, WallOf(t_next));
-    std::unique_lock<std::mutex> lock(mu);
-    cv.wait_until(lock, deadline, [this] { return stop || !inbox.empty(); });
+    inbox.WaitUntil(deadline);
   }
   sum.stopped_by = stopped_by;
   sum.wall_s = std::chrono::duration<double>(Clock::now() - start).count();
-  Finish(std::max(t_final, last_t));
+  Finish(std::max(t_final, core->last_us()));
   sum.connect_error = transport.last_connect_error();
   return sum;
 }
@@ -988,10 +765,9 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
   // Stop first: the retained offline status goes out at once, the files after.
   transport.Stop(StatusMessage(config, proto::Status::State::kOffline),
                  std::chrono::milliseconds(2000));
-  {
-    std::lock_guard<std::mutex> lock(mu);
-    sum.inbox_overflow = inbox_overflow;
-  }
+  sum.inbox_overflow = inbox.overflow();
+  sum.connects = core->counters().connects;
+  sum.connection_losses = core->counters().connection_losses;
   if (console_used) {
     WriteStatusLine();
     *options.console << "\n" << std::flush;
@@ -999,25 +775,20 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
   sum.duration_s = static_cast<double>(t_final) * 1e-6;
   if (in_fallback) sum.fallback.total_s += static_cast<double>(t_final - fallback_since) * 1e-6;
   if (!had_command) sum.fallback.waiting_s = sum.duration_s;
-  sum.fallback.at_end = station->applied().fallback;
-  sum.uplink.pending_at_end = up_q.size();
-  sum.uplink.offline_at_end = offline.size();
-  for (const UpItem& u : offline) {
+  sum.fallback.at_end = core->station().applied().fallback;
+  const std::deque<UplinkItem> kept = core->TakeOffline();
+  const std::vector<UplinkItem> pending = core->TakePendingUplink();
+  sum.uplink.pending_at_end = pending.size();
+  sum.uplink.offline_at_end = kept.size();
+  for (const UplinkItem& u : kept) {
     if (LinkSummary* c = ChannelUplink(u.ch)) ++c->offline_at_end;
-    if (tracing) {
-      trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ",kept\n";
-    }
+    TracePublish(u, "kept");
   }
-  offline.clear();
-  while (!up_q.empty()) {
-    const UpItem& u = up_q.top();
+  for (const UplinkItem& u : pending) {
     if (LinkSummary* c = ChannelUplink(u.ch)) ++c->pending_at_end;
-    if (tracing) {
-      trace_pub << u.seq << ',' << u.copy << ',' << u.t_us << ',' << u.stamp_us << ",not_sent\n";
-    }
-    up_q.pop();
+    TracePublish(u, "not_sent");
   }
-  sum.downlink.pending_at_end = down_q.size();
+  sum.downlink.pending_at_end = core->pending_downlink();
   for (auto [link, s] : {std::pair{&uplink, &sum.uplink}, std::pair{&downlink, &sum.downlink}}) {
     s->submitted = link->counters().submitted;
     s->duplicated = link->counters().duplicated;
@@ -1033,7 +804,7 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
     sum.uplink.duplicated += lc.duplicated;
     sum.uplink.reordered += lc.reordered;
   }
-  const plant::CommandBufferCounters& b = station->counters();
+  const plant::CommandBufferCounters& b = core->station().counters();
   sum.commands.accepted = b.accepted;
   sum.commands.stale = b.stale;
   sum.commands.invalid = b.invalid;
@@ -1043,6 +814,11 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
   sum.commands.late_applied = b.late_applied;
   sum.commands.horizon_steps_used = b.horizon_steps_used;
   sum.fallback.count = b.fallbacks;
+  const plant_sdk::CommandIntake& in = core->intake();
+  sum.commands.received = in.received();
+  sum.commands.decoded = in.decoded();
+  sum.commands.rejected = in.rejected();
+  sum.commands.rejected_total = in.rejected_total();
 
   // Lateness p99 from the histogram (bin upper edge), max exact.
   std::uint64_t seen = 0;

@@ -1,5 +1,6 @@
-// The real-time paced plant client: plant model, impairments and command buffer driven by the
-// steady clock, talking protocol v1 over a Transport.
+// The real-time paced plant client: a simulated plant, impairment links, traces and a summary
+// as a layer over the plant SDK's time-driven core (plant_sdk::PlantCore), paced on the steady
+// clock, talking protocol v1 over a Transport.
 #pragma once
 
 #include <atomic>
@@ -40,7 +41,9 @@ struct RunOptions {
 /// pacing.overrun_tolerance_us is an overrun, counted and logged. The plant clock (stamps,
 /// apply times, echoes) is plant time + plant_clock_offset_us.
 ///
-/// The transport's handlers only enqueue (with the receive time); the loop decodes commands
+/// The events are scheduled by plant_sdk::PlantCore on plant time: the plant's samples and
+/// encoder edges are its hooks, the Links its LinkModels in each direction.
+/// The transport's handlers only enqueue (with the receive time); the core decodes commands
 /// with the plant's Limits, rejects bad ones with a per-reason counter and a rate-limited log
 /// line, passes good ones through the downlink Link and submits them to the CommandBuffer at
 /// their delivery time. Samples go through the uplink Link and are published (QoS 0) at their

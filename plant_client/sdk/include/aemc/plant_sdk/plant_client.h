@@ -3,7 +3,9 @@
 // on a monotonic clock, publishes it with its seq and the echo of the command in force,
 // decodes the commands (every bad one counted by reason), runs them through the one
 // loop::PlantStation (apply at apply_at_us, horizon, validity, safe command on expiry) and
-// keeps the retained online/offline status, the reconnects and the offline buffer.
+// keeps the retained online/offline status, the reconnects and the offline buffer. It is the
+// time-driven PlantCore (plant_core.h) on the steady clock, with the user's actuators as the
+// station's model.
 #pragma once
 
 #include <chrono>
@@ -25,6 +27,7 @@
 #include "aemc/plant_sdk/broker.h"
 #include "aemc/plant_sdk/command_intake.h"
 #include "aemc/plant_sdk/pacer.h"
+#include "aemc/plant_sdk/plant_core.h"
 #include "aemc/plant_sdk/rate_limiter.h"
 
 namespace aemc::plant_sdk {
@@ -154,8 +157,10 @@ class PlantClient {
   void SetSampleHook(SampleHook hook) { sample_hook_ = std::move(hook); }
   ClientCounters counters() const;
   /// The value in force (size nu), what write_actuators was last given.
-  const std::vector<double>& input() const { return station_.input(); }
-  const loop::PlantStation& station() const { return station_; }
+  const std::vector<double>& input() const { return core_->station().input(); }
+  const loop::PlantStation& station() const { return core_->station(); }
+  /// The time-driven core under this client (host time = HostUs of the steady clock).
+  const PlantCore& core() const { return *core_; }
   const PlantClientConfig& config() const { return config_; }
 
  private:
@@ -170,44 +175,22 @@ class PlantClient {
    private:
     PlantClient* c_;
   };
-  struct Inbound {
-    enum class Kind { kMessage, kConnected, kLost } kind = Kind::kMessage;
-    mqtt::Message message;
-    std::string cause;
-    Clock::time_point at;
-  };
-  void Enqueue(Inbound&& in);
   std::int64_t HostUs(Clock::time_point t) const;
-  void Handle(const Inbound& in);
-  bool SendOrKeep(std::string&& payload);
-  void FlushOffline();
 
   PlantClientConfig config_;
   WriteActuators write_;
   std::unique_ptr<mqtt::Transport> owned_;
   mqtt::Transport* transport_;
-  std::string meas_topic_;
   mqtt::Message offline_status_;
-  CommandIntake intake_;
   Actuators actuators_{this};
-  loop::PlantStation station_;
-  RateLimiter limiter_;
+  std::optional<PlantCore> core_;
   SampleHook sample_hook_;
   Clock::time_point epoch_;
-
-  // Shared with the transport's thread.
-  mutable std::mutex mu_;
-  std::condition_variable cv_;
-  std::deque<Inbound> inbox_;
-  bool stop_requested_ = false;
-  std::uint64_t inbox_overflow_ = 0;
+  Inbox inbox_;  // shared with the transport's thread
+  std::deque<Inbound> arrived_;
 
   // The user's thread.
   bool started_ = false, stopped_ = false;
-  bool link_up_ = false;
-  bool server_heard_ = false;  // a command since the latest connect
-  Clock::time_point flush_at_{};
-  std::deque<std::string> offline_;
   ClientCounters counters_;
 };
 
