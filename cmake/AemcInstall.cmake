@@ -6,9 +6,11 @@
 # CMake package, libaemc_plant_c). A plain `cmake --install build --prefix P` installs all three.
 #
 # The package holds the libraries a plant-side or offline user builds on; none of them links
-# Paho: the MQTT transport (aemc_mqtt, on the source-built Paho MQTT C++ in .deps) stays inside
-# the executables, so find_package(aemc) needs Eigen3 and nlohmann_json only, and a consumer
-# needs neither .deps nor Paho.
+# Paho, so find_package(aemc) needs Eigen3 and nlohmann_json only, and a consumer needs neither
+# .deps nor Paho. The C++ plant SDK and the MQTT transport under it (aemc_plant_sdk, aemc_mqtt,
+# aemc_mqtt_config, on the source-built Paho MQTT C++ in .deps) are a package component of
+# their own, in their own export set: find_package(aemc COMPONENTS plant_sdk) loads it and
+# finds Paho MQTT C++ (PahoMqttCpp), spdlog and OpenSSL then, and only then.
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 
@@ -22,28 +24,43 @@ foreach(lib aemc_control aemc_proto aemc_controller_config aemc_plant aemc_loop 
     list(APPEND _aemc_libs ${lib})
   endif()
 endforeach()
-if(_aemc_libs)
-  foreach(lib ${_aemc_libs})
+# Installs the libraries LIBS in export set EXPORT as aemc::<name without aemc_>, and the
+# public headers of the source folders DIRS (component dev).
+function(aemc_install_libs)
+  cmake_parse_arguments(I "" "EXPORT" "LIBS;DIRS" ${ARGN})
+  foreach(lib ${I_LIBS})
     string(REGEX REPLACE "^aemc_" "" _name ${lib})
     set_target_properties(${lib} PROPERTIES EXPORT_NAME ${_name})
   endforeach()
-
-  install(TARGETS ${_aemc_libs} EXPORT aemcTargets
+  install(TARGETS ${I_LIBS} EXPORT ${I_EXPORT}
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev
     LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev
     INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-  foreach(dir control/include proto/include plant/include loop/include proto/loop/include
-              plant_c/include)
+  foreach(dir ${I_DIRS})
     if(EXISTS ${PROJECT_SOURCE_DIR}/${dir})
       install(DIRECTORY ${PROJECT_SOURCE_DIR}/${dir}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
               COMPONENT dev FILES_MATCHING PATTERN "*.h")
     endif()
   endforeach()
+endfunction()
+
+if(_aemc_libs)
+  aemc_install_libs(EXPORT aemcTargets LIBS ${_aemc_libs}
+    DIRS control/include proto/include plant/include loop/include proto/loop/include
+         plant_c/include)
   # The protocol's JSON Schemas, for tools that validate payloads outside C++.
   install(DIRECTORY ${PROJECT_SOURCE_DIR}/proto/schemas/ DESTINATION ${CMAKE_INSTALL_DATADIR}/aemc/schemas
           COMPONENT dev)
 
   install(EXPORT aemcTargets NAMESPACE aemc:: DESTINATION ${AEMC_INSTALL_CMAKEDIR} COMPONENT dev)
+
+  # The plant SDK component (its targets refer to aemcTargets' by their aemc:: names).
+  if(TARGET aemc_plant_sdk)
+    aemc_install_libs(EXPORT aemcPlantSdkTargets LIBS aemc_mqtt aemc_mqtt_config aemc_plant_sdk
+      DIRS proto/mqtt/include plant_client/sdk/include)
+    install(EXPORT aemcPlantSdkTargets NAMESPACE aemc:: DESTINATION ${AEMC_INSTALL_CMAKEDIR}
+            COMPONENT dev)
+  endif()
   configure_package_config_file(${PROJECT_SOURCE_DIR}/cmake/aemcConfig.cmake.in
     ${PROJECT_BINARY_DIR}/aemcConfig.cmake INSTALL_DESTINATION ${AEMC_INSTALL_CMAKEDIR})
   write_basic_package_version_file(${PROJECT_BINARY_DIR}/aemcConfigVersion.cmake
