@@ -82,4 +82,13 @@ if cmake -S "$sdk_src" -B "$tmp/sdk_nopaho" -G "$generator" -DCMAKE_CXX_COMPILER
   fail "plant_sdk found without Paho MQTT C++ on the path"
 fi
 grep -q "PahoMqttCpp" "$tmp/sdk_nopaho.log" || { cat "$tmp/sdk_nopaho.log"; fail "no word of PahoMqttCpp"; }
+# An unknown component is refused, by name.
+mkdir -p "$tmp/unknown"
+printf 'cmake_minimum_required(VERSION 3.25)\nproject(u NONE)\nfind_package(aemc REQUIRED COMPONENTS nosuch)\n' \
+  > "$tmp/unknown/CMakeLists.txt"
+if cmake -S "$tmp/unknown" -B "$tmp/unknown/build" -DCMAKE_PREFIX_PATH="$prefix" \
+     -DCMAKE_FIND_USE_PACKAGE_REGISTRY=OFF > "$tmp/unknown.log" 2>&1; then
+  fail "find_package(aemc COMPONENTS nosuch) succeeded"
+fi
+grep -q "unknown component nosuch" "$tmp/unknown.log" || { cat "$tmp/unknown.log"; fail "no word of the unknown component"; }
 echo "install_consumer: ok"

@@ -13,9 +13,10 @@
 namespace aemc::plant_app {
 
 /// One of the two plants as the station's model. The mass integrates to each change of the
-/// force. The rotary plant is integrated by the loop itself, encoder edge by encoder edge (each
-/// edge is a sample), and stopped at every station event, so it is already at the station's
-/// time when the station calls: the torque acts from that instant (at an edge: eq. 22).
+/// force. The rotary plant is integrated by aemc-plant's hooks of the SDK core (AdvanceTo),
+/// encoder edge by encoder edge (each edge is a sample), and stopped at every station event, so
+/// it is already at the station's time when the station calls: the torque acts from that
+/// instant (at an edge: eq. 22).
 class PlantModels : public loop::PlantModel {
  public:
   PlantModels(plant::MassPlant* mass, plant::RotaryPlant* rotary) : mass_(mass), rotary_(rotary) {}
