@@ -18,6 +18,7 @@
 #include "aemc/plant_app/config.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/controller_config.h"
+#include "cmd_payload.h"
 #include "fake_transport.h"
 
 namespace aemc::plant_app {
@@ -86,18 +87,7 @@ std::vector<std::pair<proto::Meas, Clock::time_point>> Measurements(
   return out;
 }
 
-std::string Cmd(std::uint64_t seq, std::int64_t apply_at_us, double u, std::int64_t valid_us,
-                std::optional<proto::Horizon> horizon = std::nullopt) {
-  proto::Cmd c;
-  c.seq = seq;
-  c.in_reply_to = 1;
-  c.t_us = 123;
-  c.apply_at_us = apply_at_us;
-  c.u = {u};
-  c.valid_us = valid_us;
-  c.horizon = std::move(horizon);
-  return proto::encode(c);
-}
+using testing::Cmd;
 
 // One PlantApp run on a thread, with a fake transport and the samples recorded.
 class Harness {

@@ -4,12 +4,11 @@
 // commands ignored with a reason while measurements keep flowing, SIGTERM and the last will,
 // a broker restart, exit codes.
 #include <gtest/gtest.h>
+#include <signal.h>
 #include <sys/stat.h>
 
-#include <cstdlib>
-#include <signal.h>
-
 #include <condition_variable>
+#include <cstdlib>
 #include <fstream>
 #include <functional>
 #include <mutex>
@@ -22,6 +21,7 @@
 #include "aemc/test/mosquitto_broker.h"
 #include "aemc/test/mqtt_client.h"
 #include "aemc/test/subprocess.h"
+#include "cmd_payload.h"
 
 namespace aemc::plant_app {
 namespace {
@@ -130,16 +130,7 @@ std::optional<proto::Meas> AsMeas(const mqtt::Message& m) {
   return d.value();
 }
 
-std::string Cmd(std::uint64_t seq, std::int64_t apply_at_us, double u, std::int64_t valid_us) {
-  proto::Cmd c;
-  c.seq = seq;
-  c.in_reply_to = 1;
-  c.t_us = 42;
-  c.apply_at_us = apply_at_us;
-  c.u = {u};
-  c.valid_us = valid_us;
-  return proto::encode(c);
-}
+using testing::Cmd;
 
 class Plant {
  public:

@@ -13,6 +13,7 @@
 #include "aemc/plant_sdk/plant_client.h"
 #include "aemc/plant_sdk/plant_core.h"
 #include "aemc/proto/codec.h"
+#include "cmd_payload.h"
 #include "fake_transport.h"
 
 namespace aemc::plant_sdk {
@@ -38,16 +39,7 @@ PlantClientConfig Config() {
   return c;
 }
 
-std::string Cmd(std::uint64_t seq, std::int64_t apply_at_us, double u, std::int64_t valid_us) {
-  proto::Cmd c;
-  c.seq = seq;
-  c.in_reply_to = 1;
-  c.t_us = 1;
-  c.apply_at_us = apply_at_us;
-  c.u = {u};
-  c.valid_us = valid_us;
-  return proto::encode(c);
-}
+using plant_app::testing::Cmd;
 
 std::vector<proto::Meas> Measurements(const FakeTransport& t) {
   std::vector<proto::Meas> out;
