@@ -9,6 +9,7 @@ add_library(aemc_cluster
   src/base64.cpp
   src/config.cpp
   src/etcd_client.cpp
+  src/fencing.cpp
   src/ownership.cpp
   src/shards.cpp)
 add_library(aemc::cluster ALIAS aemc_cluster)

@@ -1,7 +1,7 @@
 # aemc::cluster: the pure parts (hash, fair share, base64, config checks; label unit), and the
 # etcd client and shard ownership against a real etcd on loopback ports (label cluster).
 aemc_add_test(NAME cluster_unit_test LABEL unit
-  SOURCES base64_test.cpp config_test.cpp shards_test.cpp
+  SOURCES base64_test.cpp config_test.cpp fencing_test.cpp shards_test.cpp
   LIBS aemc::cluster)
 if(NOT TARGET aemc_test_support)
   add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../support ${CMAKE_BINARY_DIR}/tests/support)
