@@ -1,6 +1,6 @@
 // The Paho transport against a real mosquitto: TCP_NODELAY on the broker connection's socket
 // after the first connect and after a reconnect, with one and with several connections to the
-// same broker in the process.
+// same broker in the process; subscriptions made and undone while running.
 #include "aemc/mqtt/paho_transport.h"
 
 #include <dirent.h>
@@ -262,6 +262,57 @@ TEST(PahoTransport, NoDelayCanBeTurnedOff) {
   ASSERT_TRUE(t->WaitConnected(seconds(10)));
   std::this_thread::sleep_for(milliseconds(100));
   EXPECT_EQ(NoDelayOfSocketsTo(broker.port()), std::vector<int>{0});
+}
+
+// Subscribe() and Unsubscribe() while connected (a cluster instance follows its shards so):
+// messages on the filter arrive after the SUBACK, none after Unsubscribe() returns and the
+// broker handled it, and the filter is not made again on a reconnect.
+TEST(PahoTransport, SubscribesAndUnsubscribesWhileRunning) {
+  test::MosquittoBroker broker;
+  broker.Start();
+  std::atomic<int> got{0};
+  ClientOptions o;
+  o.uri = broker.uri();
+  o.client_id = "unsub-sub";
+  auto sub = MakePahoTransport(o);
+  sub->SetMessageHandler([&](Message&& m) {
+    if (m.topic == "t/x") ++got;
+  });
+  sub->Start();
+  ASSERT_TRUE(sub->WaitConnected(seconds(10)));
+  auto pub = Connected(broker, "unsub-pub");
+  const auto publish_until = [&](const std::function<bool()>& done) {
+    for (int k = 0; k < 100 && !done(); ++k) {
+      pub->Publish("t/x", "1", 1, false);
+      std::this_thread::sleep_for(milliseconds(50));
+    }
+  };
+  sub->Subscribe("t/x", 1);
+  publish_until([&] { return got.load() > 0; });
+  ASSERT_GT(got.load(), 0) << "nothing received after a subscription made while running";
+  EXPECT_TRUE(sub->Unsubscribe("t/x"));
+  EXPECT_TRUE(sub->Unsubscribe("t/never"));  // not subscribed: nothing to do
+  // QoS 1 publishes from one client are handled in order: once one sent after the UNSUBSCRIBE
+  // was acknowledged, none of the later ones is delivered. The UNSUBSCRIBE is asynchronous, so
+  // allow the broker a moment first.
+  std::this_thread::sleep_for(milliseconds(300));
+  const int before = got.load();
+  for (int k = 0; k < 10; ++k) pub->Publish("t/x", "2", 1, false);
+  std::this_thread::sleep_for(milliseconds(500));
+  EXPECT_EQ(got.load(), before) << "messages delivered after Unsubscribe()";
+  // A reconnect does not make it again.
+  broker.Kill();
+  broker.Start();
+  for (int k = 0; k < 100 && (sub->counters().connects < 2 || pub->counters().connects < 2); ++k) {
+    std::this_thread::sleep_for(milliseconds(100));
+  }
+  ASSERT_GE(sub->counters().connects, 2u);
+  std::this_thread::sleep_for(milliseconds(300));
+  for (int k = 0; k < 10; ++k) pub->Publish("t/x", "3", 1, false);
+  std::this_thread::sleep_for(milliseconds(500));
+  EXPECT_EQ(got.load(), before) << "the filter was made again on the reconnect";
+  sub->Stop(std::nullopt, seconds(1));
+  pub->Stop(std::nullopt, seconds(1));
 }
 
 }  // namespace

@@ -289,6 +289,27 @@ class PahoTransport final : public Transport {
     if (now) SubscribeOne(filter, qos, gen);
   }
 
+  bool Unsubscribe(const std::string& filter) override {
+    bool now = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      const auto it = std::find_if(subscriptions_.begin(), subscriptions_.end(),
+                                   [&](const auto& s) { return s.first == filter; });
+      if (it == subscriptions_.end()) return true;
+      subscriptions_.erase(it);
+      now = connected_.load();
+    }
+    if (!now) return true;  // the next connect does not make it
+    try {
+      std::shared_lock<std::shared_mutex> lock(client_mu_);
+      if (client_) client_->unsubscribe(filter);
+    } catch (const ::mqtt::exception& e) {
+      // The broker may keep delivering until the next reconnect; the caller drops those.
+      spdlog::warn("{}: unsubscribe from {} failed: {}", options_.client_id, filter, e.what());
+    }
+    return true;
+  }
+
   void SetOnlineMessage(const Message& message) override {
     std::lock_guard<std::mutex> lock(mu_);
     online_ = message;

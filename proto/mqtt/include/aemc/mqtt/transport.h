@@ -73,6 +73,13 @@ class Transport {
   /// Remembers a subscription; it is made on every connect and reconnect (clean start: the
   /// broker keeps nothing between connections).
   virtual void Subscribe(const std::string& filter, int qos) = 0;
+  /// Forgets a subscription made with Subscribe() (the same filter) and, if connected, sends
+  /// the UNSUBSCRIBE; thread-safe, may be called while running. False if this transport cannot
+  /// unsubscribe (the default): its messages keep arriving and the caller drops them.
+  virtual bool Unsubscribe(const std::string& filter) {
+    (void)filter;
+    return false;
+  }
   /// Status published (retained) on every connect and reconnect, once the broker answered
   /// every subscription of the connection (so a peer that sees it can be sure its messages
   /// reach us), the counterpart of the last will in the options: the broker forgets retained
