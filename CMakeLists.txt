@@ -39,6 +39,10 @@ endif()
 
 # Parts to build (all by default); a subset speeds up work on one part.
 set(AEMC_PARTS "control;proto;plant;loop;plant_client;server;sim;cluster" CACHE STRING "Parts to build")
+# aemc-server links the cluster library (its optional "cluster" section).
+if("server" IN_LIST AEMC_PARTS AND NOT "cluster" IN_LIST AEMC_PARTS)
+  list(APPEND AEMC_PARTS cluster)
+endif()
 foreach(part ${AEMC_PARTS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})

@@ -24,7 +24,7 @@ target_include_directories(aemc_server PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 target_link_libraries(aemc_server
   PUBLIC aemc::control aemc::loop aemc::proto_loop aemc::proto aemc::controller_config aemc::mqtt
-         aemc::mqtt_config
+         aemc::mqtt_config aemc::cluster
          nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads
   PRIVATE CLI11::CLI11 prometheus-cpp::core civetweb::civetweb PkgConfig::LIBSYSTEMD)
 target_compile_definitions(aemc_server PRIVATE AEMC_VERSION="${PROJECT_VERSION}")

@@ -11,8 +11,10 @@
 #include <ctime>
 #include <exception>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/server/config.h"
@@ -33,11 +35,39 @@ void SetUpLogging(const std::string& level) {
 
 }  // namespace
 
+void ApplyClusterFlags(const std::vector<std::string>& etcd, const std::string& instance_id,
+                       ServerConfig* config) {
+  if (etcd.empty() && instance_id.empty()) return;
+  std::optional<cluster::OwnershipConfig> c = config->cluster;  // *config untouched on error
+  if (!etcd.empty()) {
+    if (!c) {
+      c = cluster::OwnershipConfig{};
+      c->instance_id = config->server_id;
+    }
+    c->etcd_endpoints = etcd;
+  }
+  if (!instance_id.empty()) {
+    if (!c) {
+      throw std::invalid_argument("--instance-id \"" + instance_id +
+                                  "\": the configuration has no cluster section (give --etcd)");
+    }
+    c->instance_id = instance_id;
+  }
+  try {
+    c->Validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string(e.what()) + " (after --etcd/--instance-id)");
+  }
+  config->cluster = std::move(c);
+}
+
 int RunMain(int argc, char** argv) {
   CLI::App app{"aemc-server: asynchronous Embedded Model Control of plants over MQTT 5",
                "aemc-server"};
   std::string config_file, broker, client_id, metrics, log_level = "info";
   bool require_broker = false, watch_undeclared = false;
+  std::vector<std::string> etcd;
+  std::string instance_id;
   app.set_version_flag("--version", std::string("aemc-server ") + Version());
   app.add_option("--config", config_file, "Server configuration file (JSON)")->required();
   app.add_option("--broker", broker, "Broker URI, overrides broker.uri (tcp://host:port, ...)");
@@ -52,6 +82,14 @@ int RunMain(int argc, char** argv) {
   app.add_flag("--watch-undeclared-plants", watch_undeclared,
                "Also subscribe to every plant's meas/target topics to count messages for "
                "undeclared plants (unknown_plant); sets watch_undeclared_plants");
+  app.add_option("--etcd", etcd,
+                 "etcd endpoint(s) http://HOST:PORT, comma-separated: overrides "
+                 "cluster.etcd_endpoints, and runs as a cluster instance (instance id: "
+                 "server_id) if the config has no cluster section")
+      ->delimiter(',');
+  app.add_option("--instance-id", instance_id,
+                 "Cluster instance id, overrides cluster.instance_id (needs a cluster section "
+                 "or --etcd)");
   app.footer(
       "Exit codes: 0 stopped by SIGINT/SIGTERM, 2 bad command line, 3 bad configuration, "
       "4 no broker at start-up (--require-broker), 5 the metrics address cannot be listened "
@@ -89,6 +127,7 @@ int RunMain(int argc, char** argv) {
     if (!client_id.empty()) config.broker.client_id = client_id;
     if (watch_undeclared) config.watch_undeclared_plants = true;
     if (!metrics.empty()) config.metrics = metrics_flag;
+    ApplyClusterFlags(etcd, instance_id, &config);
     client = MakeClientOptions(config);
   } catch (const std::invalid_argument& e) {
     spdlog::error("configuration: {}", e.what());

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <set>
 #include <stdexcept>
 
@@ -247,6 +248,41 @@ PlantConfig ParsePlant(const json& j, const std::string& path) {
   return p;
 }
 
+// The "cluster" section: types here, ranges and the rules between fields in
+// OwnershipConfig::Validate() (its messages name "cluster.<field>" and the value).
+cluster::OwnershipConfig ParseCluster(JsonFields k, const std::string& server_id) {
+  cluster::OwnershipConfig c;
+  if (!k.Has("etcd_endpoints")) k.Fail("etcd_endpoints", "required array of etcd URLs is missing");
+  const json& e = k.Raw("etcd_endpoints");
+  if (!e.is_array()) {
+    k.Fail("etcd_endpoints",
+           "must be an array of \"http://HOST:PORT\" strings (got " + e.dump().substr(0, 60) + ")");
+  }
+  for (std::size_t i = 0; i < e.size(); ++i) {
+    if (!e[i].is_string()) {
+      throw std::invalid_argument(k.Path("etcd_endpoints") + "[" + std::to_string(i) +
+                                  "]: must be a string (got " + e[i].dump().substr(0, 60) + ")");
+    }
+    c.etcd_endpoints.push_back(e[i].get<std::string>());
+  }
+  c.instance_id = k.String("instance_id", server_id);
+  c.key_prefix = k.String("key_prefix", c.key_prefix);
+  c.shards = static_cast<int>(k.Integer("shards", c.shards, std::numeric_limits<int>::min(),
+                                        std::numeric_limits<int>::max()));
+  c.lease_ttl_s = k.Integer("lease_ttl_s", c.lease_ttl_s, std::numeric_limits<std::int64_t>::min(),
+                            std::numeric_limits<std::int64_t>::max());
+  c.publish_margin_s = k.Number("publish_margin_s", c.publish_margin_s, -1e300, 1e300);
+  c.request_timeout_ms =
+      static_cast<int>(k.Integer("request_timeout_ms", c.request_timeout_ms,
+                                 std::numeric_limits<int>::min(), std::numeric_limits<int>::max()));
+  c.poll_interval_ms =
+      static_cast<int>(k.Integer("poll_interval_ms", c.poll_interval_ms,
+                                 std::numeric_limits<int>::min(), std::numeric_limits<int>::max()));
+  k.RejectUnknown();
+  c.Validate();
+  return c;
+}
+
 ServerConfig Parse(const json& j) {
   JsonFields f(j, "");
   ServerConfig c;
@@ -280,6 +316,7 @@ ServerConfig Parse(const json& j) {
     m.RejectUnknown();
     c.metrics = mc;
   }
+  if (f.Has("cluster")) c.cluster = ParseCluster(f.Object("cluster"), c.server_id);
   if (!f.Has("plants")) f.Fail("plants", "required array of plant declarations is missing");
   const json& plants = f.Raw("plants");
   if (!plants.is_array() || plants.empty()) {

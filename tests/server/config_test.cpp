@@ -1,5 +1,6 @@
 // Server configuration: the example files parse, defaults are as documented, and every error
-// names its JSON path and the offending value (the metrics listen address too).
+// names its JSON path and the offending value (the metrics listen address and the cluster
+// section too).
 #include "aemc/server/config.h"
 
 #include <gtest/gtest.h>
@@ -11,6 +12,7 @@
 #include "aemc/plant/json_config.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/controller_config.h"
+#include "aemc/server/cli.h"
 #include "server_test_util.h"
 
 namespace aemc::server {
@@ -537,6 +539,95 @@ TEST(MetricsConfig, ListenAddressParsedAndBadOnesNamed) {
   EXPECT_NE(ErrorOf(j).find("metrics.listen: required"), std::string::npos) << ErrorOf(j);
   j["metrics"] = {{"listen", "127.0.0.1:9464"}, {"path", "/m"}};
   EXPECT_NE(ErrorOf(j).find("metrics.path"), std::string::npos) << ErrorOf(j);
+}
+
+void ExpectCluster(const cluster::OwnershipConfig& got, const cluster::OwnershipConfig& want) {
+  EXPECT_EQ(got.etcd_endpoints, want.etcd_endpoints);
+  EXPECT_EQ(got.instance_id, want.instance_id);
+  EXPECT_EQ(got.key_prefix, want.key_prefix);
+  EXPECT_EQ(got.shards, want.shards);
+  EXPECT_EQ(got.lease_ttl_s, want.lease_ttl_s);
+  EXPECT_DOUBLE_EQ(got.publish_margin_s, want.publish_margin_s);
+  EXPECT_EQ(got.request_timeout_ms, want.request_timeout_ms);
+  EXPECT_EQ(got.poll_interval_ms, want.poll_interval_ms);
+}
+
+TEST(ClusterConfig, AbsentMeansOneInstanceAndDefaultsAreDocumented) {
+  json j = ConfigJson();
+  EXPECT_FALSE(ParseServerConfig(j).cluster.has_value());
+  j["cluster"] = {{"etcd_endpoints", {"http://127.0.0.1:2379"}}};
+  const ServerConfig c = ParseServerConfig(j);
+  ASSERT_TRUE(c.cluster.has_value());
+  // docs/config-server.md: instance_id defaults to server_id, the rest as in that table.
+  ExpectCluster(*c.cluster,
+                {{"http://127.0.0.1:2379"}, c.server_id, "/aemc/", 64, 2, 0.5, 500, 200});
+  j["cluster"] = {{"etcd_endpoints", {"http://10.0.0.1:2379", "http://10.0.0.2:2379"}},
+                  {"instance_id", "a-1"},
+                  {"key_prefix", "/x/"},
+                  {"shards", 8},
+                  {"lease_ttl_s", 5},
+                  {"publish_margin_s", 1.0},
+                  {"request_timeout_ms", 300},
+                  {"poll_interval_ms", 100}};
+  const ServerConfig d = ParseServerConfig(j);
+  ASSERT_TRUE(d.cluster.has_value());
+  ExpectCluster(
+      *d.cluster,
+      {{"http://10.0.0.1:2379", "http://10.0.0.2:2379"}, "a-1", "/x/", 8, 5, 1.0, 300, 100});
+}
+
+TEST(ClusterConfig, BadFieldsAreNamedWithTheirValue) {
+  const std::pair<json, std::string> cases[] = {
+      {json::object(), "cluster.etcd_endpoints: required"},
+      {{{"etcd_endpoints", "http://127.0.0.1:2379"}}, "cluster.etcd_endpoints: must be an array"},
+      {{{"etcd_endpoints", json::array()}}, "cluster.etcd_endpoints = []"},
+      {{{"etcd_endpoints", {7}}}, "cluster.etcd_endpoints[0]: must be a string (got 7)"},
+      {{{"etcd_endpoints", {"https://e:2379"}}}, "cluster.etcd_endpoints[0] = \"https://e:2379\""},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"instance_id", "a b"}},
+       "cluster.instance_id = \"a b\""},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"shards", 0}}, "cluster.shards = 0"},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"shards", 70000}}, "cluster.shards = 70000"},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"shards", 1.5}}, "cluster.shards"},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"lease_ttl_s", 0}}, "cluster.lease_ttl_s = 0"},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"publish_margin_s", 1.5}},
+       "cluster.publish_margin_s = 1.5"},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"poll_interval_ms", 5}},
+       "cluster.poll_interval_ms = 5"},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"key_prefix", "aemc"}},
+       "cluster.key_prefix = \"aemc\""},
+      {{{"etcd_endpoints", {"http://e:2379"}}, {"ttl", 2}}, "cluster.ttl"},
+      {json::array(), "cluster"},
+  };
+  for (const auto& [section, want] : cases) {
+    json j = ConfigJson();
+    j["cluster"] = section;
+    const std::string e = ErrorOf(j);
+    EXPECT_NE(e.find(want), std::string::npos) << section.dump() << " -> " << e;
+  }
+}
+
+TEST(ClusterConfig, FlagsOverrideTheSectionOrMakeOne) {
+  ServerConfig c = ParseServerConfig(ConfigJson());
+  ApplyClusterFlags({}, "", &c);
+  EXPECT_FALSE(c.cluster.has_value());  // nothing given: single instance
+  ServerConfig untouched = c;
+  EXPECT_THROW(ApplyClusterFlags({}, "b", &untouched), std::invalid_argument);
+  EXPECT_FALSE(untouched.cluster.has_value());
+  ApplyClusterFlags({"http://127.0.0.1:1", "http://127.0.0.1:2"}, "", &c);
+  ASSERT_TRUE(c.cluster.has_value());
+  EXPECT_EQ(c.cluster->etcd_endpoints.size(), 2u);
+  EXPECT_EQ(c.cluster->instance_id, c.server_id);
+  ApplyClusterFlags({}, "b-2", &c);
+  EXPECT_EQ(c.cluster->instance_id, "b-2");
+  try {
+    ApplyClusterFlags({"ftp://x"}, "", &c);
+    ADD_FAILURE() << "accepted ftp://x";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("cluster.etcd_endpoints[0] = \"ftp://x\""),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_EQ(c.cluster->etcd_endpoints.size(), 2u);  // left as it was
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "aemc/cluster/config.h"
 #include "aemc/control/controller_unit.h"
 #include "aemc/loop/server_loop.h"
 #include "aemc/mqtt/broker_config.h"
@@ -89,6 +90,10 @@ struct ServerConfig {
   bool watch_undeclared_plants = false;
   std::vector<PlantConfig> plants;      ///< at least one, ids unique
   std::optional<MetricsConfig> metrics;  ///< absent: no HTTP endpoint
+  /// Several instances sharing the plants through etcd (docs/cluster.md): each serves only
+  /// the plants of the shards it owns. Absent: one instance serves every plant (no etcd).
+  /// instance_id defaults to server_id.
+  std::optional<cluster::OwnershipConfig> cluster;
 };
 
 /// Parses and validates a configuration. Unknown fields are errors.
