@@ -141,6 +141,7 @@ std::vector<ShardEvent> Ownership::Stop(Clock::time_point) {
 bool Ownership::AcquireLease(Clock::time_point now) {
   const auto r = etcd_->GrantLease(config_.lease_ttl_s);
   if (!r.ok()) {
+    ++counters_.lease_grant_failures;
     Error(r.error);
     next_keepalive_ = now + Ms(config_.poll_interval_ms);
     return false;

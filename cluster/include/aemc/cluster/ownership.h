@@ -40,6 +40,7 @@ const char* ToString(ShardEvent::Reason reason);
 /// Runtime counters (etcd trouble is runtime input: counted, never thrown).
 struct OwnershipCounters {
   std::uint64_t lease_grants = 0;
+  std::uint64_t lease_grant_failures = 0;  ///< etcd unreachable or refusing; retried each poll
   std::uint64_t keepalives = 0;
   std::uint64_t keepalive_failures = 0;
   std::uint64_t leases_lost = 0;
