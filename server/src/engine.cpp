@@ -77,6 +77,11 @@ const Engine::Route* Engine::FindRoute(std::string_view topic) const {
 
 bool Engine::Serves(std::string_view topic) const { return FindRoute(topic) != nullptr; }
 
+std::size_t Engine::SessionOf(std::string_view topic) const {
+  const Route* r = FindRoute(topic);
+  return r != nullptr ? r->session : static_cast<std::size_t>(-1);
+}
+
 void Engine::Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
                     std::int64_t now_us, bool retained, Outbox* out) {
   if (const Route* route = FindRoute(topic)) {

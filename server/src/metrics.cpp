@@ -284,6 +284,42 @@ std::string RenderMetrics(const Server& server, std::int64_t now_us) {
       c.transport.connect_failures);
   add("aemc_broker_subscribe_failures_total", "Subscriptions the broker refused",
       c.transport.subscribe_failures);
+  if (c.cluster.enabled) {
+    const ClusterCounters& k = c.cluster;
+    const auto gauge = [&](const char* name, const char* help, double v) {
+      f.Add(name, help, MetricType::Gauge, {}, v);
+    };
+    gauge("aemc_cluster_may_publish",
+          "1 while this instance's etcd lease cannot have expired (commands may go out)",
+          k.may_publish ? 1.0 : 0.0);
+    gauge("aemc_cluster_owned_shards", "Shards this instance holds",
+          static_cast<double>(k.owned_shards));
+    gauge("aemc_cluster_owned_plants", "Declared plants of the shards this instance holds",
+          static_cast<double>(k.owned_plants));
+    gauge("aemc_cluster_members", "Live instances at the last etcd poll",
+          static_cast<double>(k.members));
+    add("aemc_cluster_shards_acquired_total", "Shard acquisitions (claimed or adopted)",
+        k.acquired);
+    add("aemc_cluster_shards_released_total", "Shard releases (any reason)", k.released);
+    add("aemc_cluster_commands_withheld_total",
+        "Commands not published because the plant's shard was not owned at that moment",
+        k.commands_withheld);
+    add("aemc_cluster_messages_not_owned_total",
+        "Messages for a declared plant whose shard this instance does not hold",
+        k.messages_not_owned);
+    add("aemc_cluster_epoch_overflow_total",
+        "Shard acquisitions whose epoch no command seq can carry", k.epoch_overflow);
+    add("aemc_cluster_lease_grants_total", "etcd leases granted", k.lease_grants);
+    add("aemc_cluster_lease_grant_failures_total", "Failed etcd lease grants (retried)",
+        k.lease_grant_failures);
+    add("aemc_cluster_leases_lost_total", "etcd leases found expired or revoked", k.leases_lost);
+    add("aemc_cluster_keepalive_failures_total", "Failed lease keep-alives", k.keepalive_failures);
+    add("aemc_cluster_poll_failures_total", "Failed etcd polls", k.poll_failures);
+    add("aemc_cluster_claim_conflicts_total", "Shard claims another instance won",
+        k.claim_conflicts);
+    add("aemc_cluster_duplicate_id_total", "Polls that found our member key held by another lease",
+        k.duplicate_id);
+  }
 
   server.ForEachPlant(now_us, [&](const PlantSession& s, const PlantGauges& g) {
     const std::vector<ClientMetric::Label> plant = {{"plant", s.id()}};

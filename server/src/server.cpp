@@ -11,6 +11,9 @@
 #include <stdexcept>
 #include <thread>
 
+#include "aemc/cluster/fencing.h"
+#include "aemc/cluster/ownership.h"
+#include "aemc/cluster/shards.h"
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/proto/codec.h"
 #include "aemc/proto/topics.h"
@@ -69,6 +72,9 @@ class Server::Worker {
         transport_(std::move(transport)) {
     if (!transport_)
       throw std::invalid_argument("worker " + std::to_string(index) + ": no transport");
+    if (server.view_) {
+      for (std::size_t i : plants) shard_.push_back(server.plant_shard_[i]);
+    }
   }
 
   ~Worker() { StopTimer(); }
@@ -87,10 +93,56 @@ class Server::Worker {
       filter_others_ = server_.workers_.size() > 1;
       return;
     }
+    if (!shard_.empty()) return;  // cluster mode: on acquisition (SubscribeShard)
     for (std::size_t i = 0; i < engine_.size(); ++i) {
       transport_->Subscribe(topics.meas(engine_.session(i).id()), 0);
       transport_->Subscribe(topics.target(engine_.session(i).id()), 1);
     }
+  }
+
+  /// Cluster mode: the one place where the sessions of a newly owned shard's plants start,
+  /// fresh, their commands numbered from the claim's epoch (cluster::FirstSeqOfEpoch). A warm
+  /// start from a checkpoint belongs here. The view is set by the caller once every worker's
+  /// sessions are restarted, and the topics subscribed after that (SubscribeShard).
+  void StartOwnedSessions(int shard, std::uint64_t first_seq) {
+    std::lock_guard<std::mutex> lock(mu_);
+    const std::int64_t now = SteadyNowUs();
+    for (std::size_t i = 0; i < shard_.size(); ++i) {
+      if (shard_[i] == shard) engine_.session(i).Restart(now, first_seq);
+    }
+    cv_.notify_one();  // the timer's next deadline may have moved
+  }
+
+  /// Cluster mode, a shard released: its plants' sessions are parked (a fresh loop that
+  /// commands nothing before a measurement, and none comes: they are unsubscribed next). Taking
+  /// the lock also fences: a message being handled finishes first, and no command of the shard
+  /// is published after this returns (the view no longer holds it).
+  void ParkSessions(int shard) {
+    std::lock_guard<std::mutex> lock(mu_);
+    const std::int64_t now = SteadyNowUs();
+    for (std::size_t i = 0; i < shard_.size(); ++i) {
+      if (shard_[i] == shard) engine_.session(i).Restart(now, 1);
+    }
+  }
+
+  /// Subscribes to (true) or unsubscribes from (false) the topics of the shard's plants.
+  /// Returns the number of this worker's plants in the shard.
+  std::size_t SubscribeShard(int shard, bool subscribe) {
+    const proto::Topics& topics = engine_.topics();
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < shard_.size(); ++i) {
+      if (shard_[i] != shard) continue;
+      ++n;
+      const std::string& id = engine_.session(i).id();
+      if (subscribe) {
+        transport_->Subscribe(topics.meas(id), 0);
+        transport_->Subscribe(topics.target(id), 1);
+      } else {
+        transport_->Unsubscribe(topics.meas(id));
+        transport_->Unsubscribe(topics.target(id));
+      }
+    }
+    return n;
   }
 
   void StartTimer() {
@@ -145,6 +197,11 @@ class Server::Worker {
       server_.dropped_stopping_.fetch_add(1, std::memory_order_relaxed);
       return;
     }
+    if (!shard_.empty() && server_.view_->Epoch(shard_[engine_.SessionOf(m.topic)]) == 0) {
+      // In flight when its shard was released (or the wildcard watch): not ours to control.
+      server_.not_owned_.fetch_add(1, std::memory_order_relaxed);
+      return;
+    }
     engine_.Handle(m.topic, m.payload, recv_us, SteadyNowUs(), m.retained, &out_);
     Flush(recv_us);
     if (engine_.next_deadline_us() < timer_wake_us_) cv_.notify_one();
@@ -182,6 +239,13 @@ class Server::Worker {
   // these are: the control step time is observed from it for each command.
   void Flush(std::int64_t start_us) {
     for (const Publication& p : out_) {
+      if (!shard_.empty() && !Owned(p)) {
+        if (p.kind == Publication::Kind::kCommand) {
+          server_.withheld_.fetch_add(1, std::memory_order_relaxed);
+          engine_.OnPublished(p, false);  // never reaches the plant: the loop must know
+        }
+        continue;
+      }
       // States are for watchers: none while disconnected, and no failure counted for them.
       if (p.kind == Publication::Kind::kState && !transport_->connected()) continue;
       engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
@@ -193,10 +257,21 @@ class Server::Worker {
     out_.Clear();  // keeps the slots and their strings for the next message
   }
 
+  // Cluster mode, at the moment of publishing: the plant's shard is held, the lease cannot
+  // have expired, and a command belongs to the session of the claim held now (its seq carries
+  // that claim's epoch), so no command of a lost or older claim goes out.
+  bool Owned(const Publication& p) const {
+    const int shard = shard_[p.plant];
+    const std::int64_t epoch = server_.view_->Epoch(shard);
+    if (epoch == 0 || !server_.view_->MayPublish(std::chrono::steady_clock::now())) return false;
+    return p.kind != Publication::Kind::kCommand || cluster::EpochOfSeq(p.seq) == epoch;
+  }
+
   Server& server_;
   const std::size_t index_;
   bool filter_others_ = false;
   std::mutex mu_;  // engine_, out_, timer_wake_us_, stop_
+  std::vector<int> shard_;  // cluster mode: the shard of each session; empty without
   Engine engine_;
   std::unique_ptr<mqtt::Transport> transport_;
   Outbox out_;  // reused by every message and tick
@@ -229,6 +304,15 @@ Server::Server(ServerConfig config, const TransportFactory& make_transport, Serv
     worker_of_.emplace_back(config_.plants[i].id, i % n);
   }
   std::sort(worker_of_.begin(), worker_of_.end());
+  if (config_.cluster) {
+    // Validates the section again (a config built in code skips the parser).
+    ownership_ = std::make_unique<cluster::Ownership>(
+        *config_.cluster, [this](const cluster::ShardEvent& e) { OnShardEvent(e); });
+    view_ = std::make_unique<cluster::OwnershipView>(config_.cluster->shards);
+    for (const PlantConfig& p : config_.plants) {
+      plant_shard_.push_back(cluster::ShardOf(p.id, config_.cluster->shards));
+    }
+  }
   const std::int64_t start = SteadyNowUs();
   // Sessions are created now: their command seqs start at the wall clock (us since the epoch).
   const std::uint64_t first_seq = CommandSeqBaseNow();
@@ -239,6 +323,70 @@ Server::Server(ServerConfig config, const TransportFactory& make_transport, Serv
 }
 
 Server::~Server() { Stop(); }
+
+void Server::OnShardEvent(const cluster::ShardEvent& e) {
+  std::size_t plants = 0;
+  if (e.kind == cluster::ShardEvent::Kind::kAcquired) {
+    const std::optional<std::uint64_t> first = cluster::FirstSeqOfEpoch(e.epoch);
+    if (!first) {
+      // Held, but no seq can carry this epoch: its plants get no command (counted).
+      epoch_overflow_.fetch_add(1, std::memory_order_relaxed);
+      spdlog::error(
+          "cluster: shard {} acquired with epoch {}, beyond the {} a command seq can "
+          "carry: its plants are not served (see docs/protocol.md)",
+          e.shard, e.epoch, cluster::kMaxSeqEpoch);
+      return;
+    }
+    for (auto& w : workers_) w->StartOwnedSessions(e.shard, *first);
+    view_->Set(e.shard, e.epoch);
+    for (auto& w : workers_) plants += w->SubscribeShard(e.shard, true);
+    acquired_.fetch_add(1, std::memory_order_relaxed);
+  } else {
+    // Before the key is deleted: no command of this shard goes out after the fences (a
+    // message being handled finishes first), so none can follow the next owner's first.
+    view_->Clear(e.shard);
+    for (auto& w : workers_) w->ParkSessions(e.shard);
+    for (auto& w : workers_) plants += w->SubscribeShard(e.shard, false);
+    released_.fetch_add(1, std::memory_order_relaxed);
+  }
+  spdlog::info("cluster: {} shard {} (epoch {}, {}): {} plant(s)",
+               e.kind == cluster::ShardEvent::Kind::kAcquired ? "acquired" : "released", e.shard,
+               e.epoch, cluster::ToString(e.reason), plants);
+}
+
+void Server::ClusterLoop() {
+  using Clock = std::chrono::steady_clock;
+  // Step() keeps its own keep-alive and poll times; turning more often than the poll only
+  // makes it meet them on time.
+  const auto turn =
+      std::chrono::milliseconds(std::clamp(config_.cluster->poll_interval_ms / 4, 5, 50));
+  std::string last_error;
+  std::unique_lock<std::mutex> lock(cluster_mu_);
+  while (!cluster_stop_) {
+    lock.unlock();
+    ownership_->Step(Clock::now());
+    // After the step: the deadline only moves later in it, so the old one was conservative.
+    view_->SetDeadline(ownership_->publish_deadline());
+    const cluster::OwnershipCounters& oc = ownership_->counters();
+    ClusterCounters c;
+    c.enabled = true;
+    c.members = ownership_->members().size();
+    c.lease_grants = oc.lease_grants;
+    c.lease_grant_failures = oc.lease_grant_failures;
+    c.leases_lost = oc.leases_lost;
+    c.keepalive_failures = oc.keepalive_failures;
+    c.poll_failures = oc.poll_failures;
+    c.claim_conflicts = oc.claim_conflicts;
+    c.duplicate_id = oc.duplicate_id;
+    if (ownership_->last_error() != last_error) {
+      last_error = ownership_->last_error();
+      if (!last_error.empty()) spdlog::warn("cluster: {}", last_error);
+    }
+    lock.lock();
+    cluster_snapshot_ = c;
+    cluster_cv_.wait_for(lock, turn, [this] { return cluster_stop_; });
+  }
+}
 
 std::size_t Server::DeclaredOwner(std::string_view plant_id) const {
   const auto it = std::lower_bound(
@@ -283,6 +431,14 @@ Server::Health Server::Ready() const {
                          std::to_string(workers_[k]->engine().size()) +
                          " plant(s) not all granted (yet)"};
     }
+  }
+  if (view_) {
+    std::size_t owned = 0;
+    for (const int shard : plant_shard_) owned += view_->Epoch(shard) != 0 ? 1 : 0;
+    return {true, "connected and subscribed: cluster instance " + config_.cluster->instance_id +
+                      " serving " + std::to_string(owned) + " of " +
+                      std::to_string(config_.plants.size()) + " plant(s) (the shards it owns) on " +
+                      std::to_string(workers_.size()) + " worker(s)"};
   }
   return {true, "connected and subscribed: serving " + std::to_string(config_.plants.size()) +
                     " plant(s) on " + std::to_string(workers_.size()) + " worker(s)"};
@@ -358,6 +514,19 @@ bool Server::Start() {
   spdlog::info("aemc-server {} ({}): {} plant(s) on {} worker(s), one connection each, prefix {}",
                Version(), config_.server_id, config_.plants.size(), workers_.size(),
                config_.topic_prefix);
+  const auto start_cluster = [this] {
+    if (!ownership_) return;
+    std::string endpoints;
+    for (const std::string& e : config_.cluster->etcd_endpoints) {
+      endpoints += (endpoints.empty() ? "" : ",") + e;
+    }
+    spdlog::info(
+        "cluster: instance {} on etcd {}, {} shards, lease {} s: serving only the "
+        "plants of the shards it owns",
+        config_.cluster->instance_id, endpoints, config_.cluster->shards,
+        config_.cluster->lease_ttl_s);
+    cluster_thread_ = std::thread([this] { ClusterLoop(); });
+  };
   if (options_.require_broker) {
     const auto deadline = std::chrono::steady_clock::now() + options_.broker_wait;
     bool all = true;
@@ -384,6 +553,7 @@ bool Server::Start() {
       return false;
     }
   }
+  start_cluster();
   return true;
 }
 
@@ -476,6 +646,17 @@ void Server::Stop() {
   // A message being handled finishes (its command goes out); none is handled after.
   for (auto& w : workers_) w->Fence();
   for (auto& w : workers_) w->StopTimer();
+  if (cluster_thread_.joinable()) {
+    {
+      std::lock_guard<std::mutex> lock(cluster_mu_);
+      cluster_stop_ = true;
+    }
+    cluster_cv_.notify_all();
+    cluster_thread_.join();
+    // Releases every shard and revokes the lease: the others take over at their next poll.
+    ownership_->Stop(std::chrono::steady_clock::now());
+    view_->SetDeadline({});
+  }
   workers_[0]->transport().Publish(counters_topic_, CountersJson(SteadyNowUs()), 0, false);
   // The control connection last, so its offline status is the last word.
   for (std::size_t k = workers_.size(); k-- > 1;) {
@@ -511,6 +692,21 @@ ServerCounters Server::counters() const {
     c.transport.subscribe_failures += t.subscribe_failures;
     c.transport.nodelay_failures += t.nodelay_failures;
   }
+  if (view_) {
+    {
+      std::lock_guard<std::mutex> lock(cluster_mu_);
+      c.cluster = cluster_snapshot_;
+    }
+    c.cluster.enabled = true;
+    c.cluster.may_publish = view_->MayPublish(std::chrono::steady_clock::now());
+    c.cluster.owned_shards = static_cast<std::uint64_t>(view_->held());
+    for (const int shard : plant_shard_) c.cluster.owned_plants += view_->Epoch(shard) != 0;
+    c.cluster.acquired = acquired_.load();
+    c.cluster.released = released_.load();
+    c.cluster.commands_withheld = withheld_.load();
+    c.cluster.messages_not_owned = not_owned_.load();
+    c.cluster.epoch_overflow = epoch_overflow_.load();
+  }
   return c;
 }
 
@@ -534,6 +730,26 @@ std::string Server::CountersJson(std::int64_t now_us) const {
                  {"connect_failures", c.transport.connect_failures},
                  {"subscribe_failures", c.transport.subscribe_failures},
                  {"nodelay_failures", c.transport.nodelay_failures}};
+  if (c.cluster.enabled) {
+    const ClusterCounters& k = c.cluster;
+    j["cluster"] = {{"instance_id", config_.cluster->instance_id},
+                    {"may_publish", k.may_publish},
+                    {"owned_shards", k.owned_shards},
+                    {"owned_plants", k.owned_plants},
+                    {"members", k.members},
+                    {"acquired", k.acquired},
+                    {"released", k.released},
+                    {"commands_withheld", k.commands_withheld},
+                    {"messages_not_owned", k.messages_not_owned},
+                    {"epoch_overflow", k.epoch_overflow},
+                    {"lease_grants", k.lease_grants},
+                    {"lease_grant_failures", k.lease_grant_failures},
+                    {"leases_lost", k.leases_lost},
+                    {"keepalive_failures", k.keepalive_failures},
+                    {"poll_failures", k.poll_failures},
+                    {"claim_conflicts", k.claim_conflicts},
+                    {"duplicate_id", k.duplicate_id}};
+  }
   nlohmann::json plants = nlohmann::json::object();
   for (const auto& w : workers_) {
     const Engine& e = w->engine();

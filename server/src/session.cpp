@@ -311,6 +311,14 @@ void PlantSession::OnPublished(const Publication& p, bool ok) {
   }
 }
 
+void PlantSession::Restart(std::int64_t now_us, std::uint64_t first_seq) {
+  loop_ = loop::ServerLoop(LoopConfigOf(config_), first_seq);
+  loop_.StartSchedule(now_us);
+  mirrored_ = loop::LoopCounters{};  // the new loop counts from zero
+  echoed_none_ = false;
+  next_state_us_ = now_us + state_period_us_;
+}
+
 PlantGauges PlantSession::Gauges(std::int64_t now_us) const {
   PlantGauges g;
   const control::DelayEstimator& d = loop_.delay();

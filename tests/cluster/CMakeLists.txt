@@ -22,3 +22,15 @@ set_target_properties(cluster_member PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE
 add_dependencies(cluster_etcd_test cluster_member)
 target_compile_definitions(cluster_etcd_test PRIVATE
   AEMC_CLUSTER_MEMBER_EXE="$<TARGET_FILE:cluster_member>")
+# Three aemc-server processes, 30 plants simulated in the test (loop::PlantStation), one etcd and
+# one mosquitto: ownership, fencing across SIGSTOP/SIGCONT and the take-over after kill -9.
+if(TARGET aemc-server)
+  aemc_add_test(NAME cluster_server_test LABEL cluster TIMEOUT 120
+    SOURCES server_cluster_test.cpp ${PROJECT_SOURCE_DIR}/bench/load_support.cpp
+    LIBS aemc::cluster aemc::test_support aemc::loop aemc::proto_loop aemc::proto aemc::mqtt
+         nlohmann_json::nlohmann_json spdlog::spdlog)
+  target_include_directories(cluster_server_test PRIVATE ${PROJECT_SOURCE_DIR}/bench)
+  target_compile_definitions(cluster_server_test PRIVATE AEMC_ETCD_EXE="${AEMC_ETCD_EXE}"
+    AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>")
+  add_dependencies(cluster_server_test aemc-server)
+endif()

@@ -415,5 +415,57 @@ TEST(ServerMetrics, HttpServesThePathsAndRefusesABusyPort) {
   s.Stop();
 }
 
+// Cluster mode with no etcd to be had: the daemon subscribes to no plant, publishes no command,
+// says so on /metrics and in the counters topic (the same counts), and keeps trying.
+TEST(ServerMetrics, ClusterModeWithoutEtcdServesNothingAndSaysSo) {
+  FakeBroker t;
+  ServerOptions o;
+  o.notify = [](const std::string&) {};
+  json j = ConfigJson({"a", "b"});
+  // Port 1 on loopback: nothing listens there, every etcd call fails at once.
+  j["cluster"] = {{"etcd_endpoints", {"http://127.0.0.1:1"}},
+                  {"shards", 4},
+                  {"request_timeout_ms", 100},
+                  {"poll_interval_ms", 20}};
+  Server s(Config(j), t.Factory(), o);
+  ASSERT_TRUE(s.Start());
+  ASSERT_TRUE(
+      Eventually([&] { return s.counters().cluster.lease_grant_failures >= 3; }, seconds(10)));
+  t.Inject("aemc/v1/plant/a/meas", MeasPayload(1, 1000000));
+  t.Inject("aemc/v1/plant/b/meas", MeasPayload(1, 1000000));
+  for (const mqtt::Message& m : t.Published()) {
+    EXPECT_EQ(m.topic.find("/cmd"), std::string::npos) << m.topic;
+  }
+  const json c = json::parse(s.CountersJson(0))["cluster"];
+  EXPECT_EQ(c["instance_id"], "s1");  // server_id
+  EXPECT_EQ(c["lease_grants"], 0);
+  EXPECT_GE(c["lease_grant_failures"].get<int>(), 3);
+  EXPECT_EQ(c["may_publish"], false);
+  EXPECT_EQ(c["owned_shards"], 0);
+  EXPECT_EQ(c["owned_plants"], 0);
+  EXPECT_EQ(c["acquired"], 0);
+  EXPECT_EQ(c["commands_withheld"], 0);  // nothing delivered, so nothing to withhold
+  const std::string page = RenderMetrics(s, SteadyNowUs());
+  EXPECT_EQ(Sample(page, "aemc_cluster_may_publish"), 0.0);
+  EXPECT_EQ(Sample(page, "aemc_cluster_owned_shards"), 0.0);
+  EXPECT_EQ(Sample(page, "aemc_cluster_owned_plants"), 0.0);
+  EXPECT_EQ(Sample(page, "aemc_cluster_shards_acquired_total"), 0.0);
+  EXPECT_GE(Sample(page, "aemc_cluster_lease_grant_failures_total"), 3.0);
+  EXPECT_EQ(Sample(page, "aemc_measurements_received_total{plant=\"a\"}"), 0.0);
+  EXPECT_NE(s.Ready().reason.find("cluster instance s1 serving 0 of 2 plant(s)"), std::string::npos)
+      << s.Ready().reason;
+  s.Stop();
+}
+
+// Without a cluster section the page has no aemc_cluster_ series.
+TEST(ServerMetrics, NoClusterSeriesWithoutTheSection) {
+  FakeBroker t;
+  ServerOptions o;
+  o.notify = [](const std::string&) {};
+  Server s(Config(), t.Factory(), o);
+  EXPECT_EQ(RenderMetrics(s, SteadyNowUs()).find("aemc_cluster_"), std::string::npos);
+  EXPECT_FALSE(json::parse(s.CountersJson(0)).contains("cluster"));
+}
+
 }  // namespace
 }  // namespace aemc::server

@@ -51,6 +51,9 @@ class Engine {
   /// True for the meas or target topic of one of this engine's plants. Thread-safe (the routes
   /// do not change after construction), no allocation.
   bool Serves(std::string_view topic) const;
+  /// The index of the session whose meas or target topic `topic` is, or npos. Thread-safe
+  /// like Serves().
+  std::size_t SessionOf(std::string_view topic) const;
   /// Counts a message on a topic this engine does not serve (unknown_plant, or unknown_topic
   /// when it is not a plant's meas or target topic at all) and logs one line per 10 s with the
   /// number not logged. Thread-safe without a lock, and allocates nothing unless it logs: the

@@ -28,6 +28,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "aemc/mqtt/transport.h"
@@ -49,6 +50,32 @@ struct ServerOptions {
   std::function<void(const std::string& state)> notify;
 };
 
+/// A cluster instance's ownership (ServerConfig::cluster; all zero without).
+struct ClusterCounters {
+  bool enabled = false;
+  bool may_publish = false;        ///< the lease cannot have expired (publish deadline ahead)
+  std::uint64_t owned_shards = 0;  ///< held now
+  std::uint64_t owned_plants = 0;  ///< declared plants of the held shards
+  std::uint64_t members = 0;       ///< live instances at the last poll
+  std::uint64_t acquired = 0;      ///< shard acquisitions (claimed or adopted)
+  std::uint64_t released = 0;      ///< shard releases, whatever the reason
+  /// Commands not published because the plant's shard was not owned at that moment (not
+  /// held, past the publish deadline, or of an older claim's session).
+  std::uint64_t commands_withheld = 0;
+  /// Messages for a declared plant whose shard is not held (in flight when it was released).
+  std::uint64_t messages_not_owned = 0;
+  /// Acquisitions whose epoch no command seq can carry (beyond cluster::kMaxSeqEpoch): the
+  /// shard is held but its plants get no command.
+  std::uint64_t epoch_overflow = 0;
+  std::uint64_t lease_grants = 0;
+  std::uint64_t lease_grant_failures = 0;
+  std::uint64_t leases_lost = 0;
+  std::uint64_t keepalive_failures = 0;
+  std::uint64_t poll_failures = 0;
+  std::uint64_t claim_conflicts = 0;
+  std::uint64_t duplicate_id = 0;
+};
+
 /// Server-wide counters (plant counters are in each plant's state topic).
 struct ServerCounters {
   std::uint64_t unknown_plant = 0;     ///< messages for a plant id not declared
@@ -56,6 +83,7 @@ struct ServerCounters {
   std::uint64_t queue_dropped = 0;     ///< always 0: no queues (kept for the counters topic)
   std::uint64_t dropped_stopping = 0;  ///< arrived while shutting down
   mqtt::TransportCounters transport;   ///< sums over the workers' connections
+  ClusterCounters cluster;
 };
 
 /// Makes the connection of worker `worker` (0 is the control connection). Called once per
@@ -68,6 +96,16 @@ TransportFactory PahoTransportFactory(mqtt::ClientOptions base);
 
 class PlantSession;
 struct PlantGauges;
+
+}  // namespace aemc::server
+
+namespace aemc::cluster {
+class Ownership;
+class OwnershipView;
+struct ShardEvent;
+}  // namespace aemc::cluster
+
+namespace aemc::server {
 
 class Server {
  public:
@@ -137,6 +175,9 @@ class Server {
   void Notify(const std::string& state) const;
   // The worker owning a declared plant id, or npos.
   std::size_t DeclaredOwner(std::string_view plant_id) const;
+  // Cluster mode: the thread stepping the ownership, and its events (on that thread).
+  void ClusterLoop();
+  void OnShardEvent(const cluster::ShardEvent& e);
 
   ServerConfig config_;
   ServerOptions options_;
@@ -156,6 +197,18 @@ class Server {
   std::vector<ConnectionEvent> connection_events_;
   bool online_published_ = false;  // since the last connection loss of any worker
   bool ready_event_ = false;       // Run() has a READY=1 to send
+
+  // Cluster mode (config_.cluster): the view the workers read, the ownership its thread steps.
+  std::unique_ptr<cluster::OwnershipView> view_;
+  std::unique_ptr<cluster::Ownership> ownership_;
+  std::vector<int> plant_shard_;  // by config plant index
+  std::thread cluster_thread_;
+  mutable std::mutex cluster_mu_;  // guards the fields below
+  std::condition_variable cluster_cv_;
+  bool cluster_stop_ = false;
+  ClusterCounters cluster_snapshot_;  // the ownership's counters after its last step
+  std::atomic<std::uint64_t> acquired_{0}, released_{0}, withheld_{0}, not_owned_{0},
+      epoch_overflow_{0};
 };
 
 /// Steady clock [us], the server's clock for recv, send and command times.

@@ -93,6 +93,10 @@ class PlantSession {
   std::int64_t next_deadline_us() const;
   /// What the transport did with a publication of this session.
   void OnPublished(const Publication& p, bool ok);
+  /// Starts the loop afresh at now_us, as a new session would (estimator, reference, delay
+  /// learner and command history from scratch), its commands numbered from `first_seq`; the
+  /// counters and histograms go on. A cluster instance calls it when it acquires the plant.
+  void Restart(std::int64_t now_us, std::uint64_t first_seq);
 
   /// The state message at now_us (what Tick publishes).
   proto::State MakeState(std::int64_t now_us) const;

@@ -1,0 +1,418 @@
+// Three aemc-server processes sharing 30 plants through one etcd, over one mosquitto (both on
+// loopback ports the test picks). The plants live in the test: each a real loop::PlantStation
+// (the command buffer aemc-plant runs, which takes a command only if its seq is above every seq
+// it accepted) on one MQTT connection, measuring at 10 Hz. Every command a plant receives is
+// logged with its epoch (cluster::EpochOfSeq) and whether the buffer took it, so the checks are
+// made on the plant side:
+//
+//  - settled: each plant's commands of the last second all carry the epoch of its shard's key
+//    in etcd (one owner, the one etcd names), and the shards are spread evenly;
+//  - SIGSTOP of one instance past its lease, then SIGCONT: no plant takes a command of any of
+//    its old claims after it was resumed;
+//  - kill -9 of one instance: each of its plants takes a command of a new claim within the
+//    granted TTL + 1 s of the kill;
+//  - over the whole run, no plant ever takes a command of an older claim than one it has
+//    received before (never two owners at once, as far as a plant can tell).
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "aemc/cluster/etcd_client.h"
+#include "aemc/cluster/fencing.h"
+#include "aemc/cluster/shards.h"
+#include "aemc/loop/plant_station.h"
+#include "aemc/mqtt/paho_transport.h"
+#include "aemc/proto/codec.h"
+#include "aemc/proto/loop_messages.h"
+#include "aemc/proto/topics.h"
+#include "aemc/test/etcd_server.h"
+#include "aemc/test/mosquitto_broker.h"
+#include "aemc/test/subprocess.h"
+#include "load_support.h"
+
+namespace aemc {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using namespace std::chrono_literals;
+
+constexpr int kPlants = 30;
+constexpr int kShards = 32;
+constexpr int kInstances = 3;
+constexpr auto kSamplePeriod = 100ms;  // 10 Hz per plant
+const char* const kPrefix = "aemc/v1";
+
+struct Received {
+  Clock::time_point at;
+  std::int64_t epoch = 0;
+  bool accepted = false;
+};
+
+// The 30 plants: one connection, a sampling thread, a log of every command received.
+class Plants {
+ public:
+  explicit Plants(const std::string& uri) : topics_(kPrefix), t0_(Clock::now()) {
+    for (int i = 0; i < kPlants; ++i) {
+      plants_.emplace_back(load::PlantId(i));
+      index_[topics_.cmd(plants_.back().id)] = static_cast<std::size_t>(i);
+    }
+    mqtt::ClientOptions o;
+    o.uri = uri;
+    o.client_id = "cluster-test-plants";
+    transport_ = mqtt::MakePahoTransport(o);
+    transport_->SetMessageHandler([this](mqtt::Message&& m) { OnCommand(m); });
+    transport_->SetConnectionHandler([](bool, const std::string&) {});
+    transport_->Subscribe(std::string(kPrefix) + "/plant/+/cmd", 0);
+    transport_->Start();
+    if (!transport_->WaitConnected(5s)) throw std::runtime_error("plants: no broker");
+    sampler_ = std::thread([this] { Sample(); });
+  }
+  ~Plants() {
+    stop_ = true;
+    if (sampler_.joinable()) sampler_.join();
+    transport_->Stop(std::nullopt, 1000ms);
+  }
+
+  std::vector<std::vector<Received>> Log() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    std::vector<std::vector<Received>> v;
+    for (const auto& p : plants_) v.push_back(p.log);
+    return v;
+  }
+  const std::string& id(int i) const { return plants_[static_cast<std::size_t>(i)].id; }
+
+ private:
+  struct Plant {
+    explicit Plant(std::string plant_id) : id(std::move(plant_id)) {}
+    std::string id;
+    loop::PlantStation station{Config(), nullptr};
+    double y = 0.05, v = 0.0;  // trivial mass dynamics, as aemc-load's plants
+    std::int64_t last_us = 0;
+    std::vector<Received> log;
+    static loop::StationConfig Config() {
+      loop::StationConfig c;
+      c.buffer.nu = 1;
+      c.buffer.max_horizon = 32;
+      return c;
+    }
+  };
+
+  std::int64_t NowUs() const {
+    return std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - t0_).count();
+  }
+
+  void OnCommand(const mqtt::Message& m) {
+    const auto it = index_.find(m.topic);
+    if (it == index_.end()) return;
+    proto::Limits limits;
+    const auto r = proto::decode_cmd(m.payload, limits);
+    if (!r.ok()) return;
+    std::lock_guard<std::mutex> lock(mu_);
+    Plant& p = plants_[it->second];
+    const plant::SubmitResult res = p.station.OnCommand(proto::ToLoop(r.value()), NowUs());
+    p.log.push_back(Received{Clock::now(), cluster::EpochOfSeq(r.value().seq),
+                             res == plant::SubmitResult::kAccepted});
+  }
+
+  void Sample() {
+    auto next = Clock::now();
+    while (!stop_) {
+      for (auto& p : plants_) {
+        std::string topic, payload;
+        {
+          std::lock_guard<std::mutex> lock(mu_);
+          const std::int64_t now = NowUs();
+          p.station.Advance(now);
+          const double dt = p.last_us > 0 ? static_cast<double>(now - p.last_us) * 1e-6 : 0.0;
+          const double a = p.station.input()[0] / 50.0;
+          p.y += p.v * dt + 0.5 * a * dt * dt;
+          p.v += a * dt;
+          p.last_us = now;
+          payload =
+              proto::encode(proto::ToWire(p.station.Sample(now, control::VecY::Constant(1, p.y))));
+          topic = topics_.meas(p.id);
+        }
+        transport_->Publish(std::move(topic), std::move(payload), 0, false);
+      }
+      next += kSamplePeriod;
+      std::this_thread::sleep_until(next);
+    }
+  }
+
+  proto::Topics topics_;
+  Clock::time_point t0_;
+  mutable std::mutex mu_;  // plants_' stations and logs
+  std::vector<Plant> plants_;
+  std::map<std::string, std::size_t> index_;  // cmd topic -> plant
+  std::unique_ptr<mqtt::Transport> transport_;
+  std::atomic<bool> stop_{false};
+  std::thread sampler_;
+};
+
+struct ShardKey {
+  std::string owner;  // empty: not held
+  std::int64_t epoch = 0;
+};
+
+class ServerCluster : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    etcd_.Start();
+    broker_.Start();
+    etcd_client_ = std::make_unique<cluster::EtcdClient>(
+        cluster::EtcdOptions{{etcd_.endpoint()}, 500ms, 250ms});
+    plants_ = std::make_unique<Plants>(broker_.uri());
+    for (int k = 0; k < kInstances; ++k) StartInstance(k);
+  }
+
+  void TearDown() override {
+    if (HasFailure()) {
+      for (const auto& s : servers_) {
+        const std::string log = s.ReadLog();
+        std::cerr << "---- " << s.log_file() << " (end)\n"
+                  << log.substr(log.size() > 4000 ? log.size() - 4000 : 0) << "\n";
+      }
+    }
+    for (auto& s : servers_) {
+      s.Signal(SIGCONT);
+      s.Kill();
+    }
+    plants_.reset();
+  }
+
+  std::string InstanceId(int k) const { return "s" + std::to_string(k); }
+
+  void StartInstance(int k) {
+    load::ServerConfigParams p;
+    p.server_id = InstanceId(k);
+    p.topic_prefix = kPrefix;
+    p.broker_uri = broker_.uri();
+    p.plants = kPlants;
+    p.workers = 2;
+    p.state_rate_hz = 0.0;
+    p.counters_log_period_s = 1.0;
+    nlohmann::json c = nlohmann::json::parse(load::MakeServerConfig(p));
+    c["cluster"] = {{"etcd_endpoints", {etcd_.endpoint()}},
+                    {"shards", kShards},
+                    {"lease_ttl_s", 2},
+                    {"publish_margin_s", 0.5},
+                    {"request_timeout_ms", 500},
+                    {"poll_interval_ms", 100}};
+    const std::string file = dir_.Write("server" + std::to_string(k) + ".json", c.dump(2));
+    servers_.emplace_back(
+        std::vector<std::string>{AEMC_SERVER_EXE, "--config", file, "--log-level", "info"},
+        dir_.path() + "/server" + std::to_string(k) + ".log");
+  }
+
+  // The shard keys in etcd, by shard.
+  std::vector<ShardKey> Owners() {
+    std::vector<ShardKey> v(kShards);
+    const auto r = etcd_client_->RangePrefix("/aemc/shards/");
+    if (!r.ok()) {
+      ADD_FAILURE() << r.error;
+      return v;
+    }
+    for (const auto& kv : r->kvs) {
+      const int shard = std::stoi(kv.key.substr(std::string("/aemc/shards/").size()));
+      if (shard >= 0 && shard < kShards)
+        v[static_cast<std::size_t>(shard)] = {kv.value, kv.create_revision};
+    }
+    return v;
+  }
+
+  int ShardOfPlant(int i) const { return cluster::ShardOf(plants_->id(i), kShards); }
+
+  // Every shard held by one of `live`, evenly (quotas differ by at most one), and every plant's
+  // commands received in the last 0.5 s all accepted and of its shard's current epoch.
+  bool Settled(const std::set<std::string>& live, std::string* why) {
+    const std::vector<ShardKey> owners = Owners();
+    std::map<std::string, int> count;
+    for (int s = 0; s < kShards; ++s) {
+      const ShardKey& k = owners[static_cast<std::size_t>(s)];
+      if (live.count(k.owner) == 0) {
+        *why = "shard " + std::to_string(s) + " held by \"" + k.owner + "\"";
+        return false;
+      }
+      ++count[k.owner];
+    }
+    int lo = kShards, hi = 0;
+    for (const auto& o : live) {
+      lo = std::min(lo, count[o]);
+      hi = std::max(hi, count[o]);
+    }
+    if (hi - lo > 1) {
+      *why = "uneven spread " + std::to_string(lo) + ".." + std::to_string(hi);
+      return false;
+    }
+    const auto log = plants_->Log();
+    const Clock::time_point since = Clock::now() - 500ms;
+    for (int i = 0; i < kPlants; ++i) {
+      const std::int64_t epoch = owners[static_cast<std::size_t>(ShardOfPlant(i))].epoch;
+      int recent = 0;
+      for (const Received& r : log[static_cast<std::size_t>(i)]) {
+        if (r.at < since) continue;
+        ++recent;
+        if (r.epoch != epoch || !r.accepted) {
+          *why = plants_->id(i) + " got epoch " + std::to_string(r.epoch) + ", etcd has " +
+                 std::to_string(epoch);
+          return false;
+        }
+      }
+      if (recent < 2) {
+        *why = plants_->id(i) + ": " + std::to_string(recent) + " command(s) in 0.5 s";
+        return false;
+      }
+    }
+    return true;
+  }
+
+  void WaitSettled(const std::set<std::string>& live, std::chrono::milliseconds timeout) {
+    const auto deadline = Clock::now() + timeout;
+    std::string why;
+    while (!Settled(live, &why)) {
+      ASSERT_LT(Clock::now(), deadline) << "not settled: " << why;
+      std::this_thread::sleep_for(100ms);
+    }
+  }
+
+  // Once settled: for one more second, each plant's commands come from exactly one claim, the
+  // one etcd names, and at least 5 of them (10 Hz).
+  void CheckExactlyOneOwner() {
+    const Clock::time_point from = Clock::now();
+    std::this_thread::sleep_for(1000ms);
+    const std::vector<ShardKey> owners = Owners();
+    const auto log = plants_->Log();
+    for (int i = 0; i < kPlants; ++i) {
+      std::set<std::int64_t> epochs;
+      int n = 0;
+      for (const Received& r : log[static_cast<std::size_t>(i)]) {
+        if (r.at < from) continue;
+        epochs.insert(r.epoch);
+        n += r.accepted ? 1 : 0;
+      }
+      EXPECT_EQ(epochs,
+                std::set<std::int64_t>{owners[static_cast<std::size_t>(ShardOfPlant(i))].epoch})
+          << plants_->id(i);
+      EXPECT_GE(n, 5) << plants_->id(i);
+    }
+  }
+
+  test::TempDir dir_;
+  test::EtcdServer etcd_{AEMC_ETCD_EXE};
+  test::MosquittoBroker broker_;
+  std::unique_ptr<cluster::EtcdClient> etcd_client_;
+  std::unique_ptr<Plants> plants_;
+  std::vector<test::Subprocess> servers_;
+};
+
+TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseAndTakenOverAfterKill) {
+  const std::set<std::string> all = {"s0", "s1", "s2"};
+  WaitSettled(all, 20000ms);
+  CheckExactlyOneOwner();
+
+  // s0 stopped past its lease (granted 2 s), then resumed.
+  std::set<std::int64_t> s0_epochs;
+  const std::vector<ShardKey> at_pause = Owners();
+  for (const ShardKey& k : at_pause) {
+    if (k.owner == "s0") s0_epochs.insert(k.epoch);
+  }
+  ASSERT_FALSE(s0_epochs.empty());
+  int s0_plants = 0;
+  for (int i = 0; i < kPlants; ++i) {
+    s0_plants += at_pause[static_cast<std::size_t>(ShardOfPlant(i))].owner == "s0" ? 1 : 0;
+  }
+  const Clock::time_point stopped = Clock::now();
+  servers_[0].Signal(SIGSTOP);
+  // Past its lease: etcd has given all its shards to the others (within ~TTL + etcd's 0.5 s
+  // expiry check + a poll; 8 s at most), and they have commanded for half a second since.
+  std::this_thread::sleep_for(2000ms);
+  const auto s0_holds = [&] {
+    for (const ShardKey& k : Owners()) {
+      if (k.owner == "s0") return true;
+    }
+    return false;
+  };
+  while (s0_holds() && Clock::now() - stopped < 8000ms) std::this_thread::sleep_for(100ms);
+  ASSERT_FALSE(s0_holds()) << "s0's shards not taken over 8 s into its pause";
+  std::this_thread::sleep_for(500ms);
+  const Clock::time_point resumed = Clock::now();
+  servers_[0].Signal(SIGCONT);
+  WaitSettled(all, 15000ms);
+  CheckExactlyOneOwner();
+  int taken = 0, received = 0;
+  for (const auto& plant : plants_->Log()) {
+    for (const Received& r : plant) {
+      if (r.at < resumed || s0_epochs.count(r.epoch) == 0) continue;
+      ++received;
+      taken += r.accepted ? 1 : 0;
+    }
+  }
+  EXPECT_EQ(taken, 0) << "commands of s0's old claims taken after SIGCONT";
+  // Withheld at the source too: at most the one command per plant that may have been on its
+  // way out at the SIGSTOP (without the publish-time check, a run here had 271: every queued
+  // measurement answered; the plants refused them all as stale).
+  EXPECT_LE(received, s0_plants) << "s0 published for its old claims after SIGCONT";
+  spdlog::info("after SIGCONT: {} command(s) of s0's old claims reached a plant, {} taken",
+               received, taken);
+
+  // kill -9 s1: each of its plants gets a command of a new claim within TTL + 1 s.
+  const std::vector<ShardKey> before = Owners();
+  const auto log_before = plants_->Log();
+  std::vector<int> orphans;
+  for (int i = 0; i < kPlants; ++i) {
+    if (before[static_cast<std::size_t>(ShardOfPlant(i))].owner == "s1") orphans.push_back(i);
+  }
+  ASSERT_FALSE(orphans.empty());
+  const Clock::time_point killed = Clock::now();
+  servers_[1].Kill();
+  const std::chrono::milliseconds bound = 2000ms + 1000ms;  // granted TTL (2 s) + 1 s
+  std::this_thread::sleep_for(bound + 500ms);
+  const auto log_after = plants_->Log();
+  double worst_s = 0.0;
+  for (int i : orphans) {
+    const std::int64_t old_epoch = before[static_cast<std::size_t>(ShardOfPlant(i))].epoch;
+    std::optional<Clock::time_point> first;
+    for (const Received& r : log_after[static_cast<std::size_t>(i)]) {
+      if (r.at >= killed && r.accepted && r.epoch > old_epoch) {
+        first = r.at;
+        break;
+      }
+    }
+    ASSERT_TRUE(first.has_value()) << plants_->id(i) << " not taken over";
+    const auto took = std::chrono::duration_cast<std::chrono::milliseconds>(*first - killed);
+    worst_s = std::max(worst_s, static_cast<double>(took.count()) / 1000.0);
+    EXPECT_LE(took, bound) << plants_->id(i);
+  }
+  spdlog::info("kill -9: {} plant(s) of s1 taken over, the last {:.2f} s after the kill",
+               orphans.size(), worst_s);
+  WaitSettled({"s0", "s2"}, 10000ms);
+  CheckExactlyOneOwner();
+
+  // The whole run: no plant took a command of an older claim than one it had received.
+  const auto log = plants_->Log();
+  for (int i = 0; i < kPlants; ++i) {
+    std::int64_t newest = 0;
+    for (const Received& r : log[static_cast<std::size_t>(i)]) {
+      if (r.accepted) {
+        EXPECT_GE(r.epoch, newest) << plants_->id(i);
+      }
+      newest = std::max(newest, r.epoch);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace aemc
