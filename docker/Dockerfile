@@ -20,9 +20,10 @@ RUN cmake --preset default -DBUILD_TESTING=OFF -DAEMC_BUILD_BENCH=OFF \
 
 FROM debian:bookworm-slim AS runtime
 ENV DEBIAN_FRONTEND=noninteractive
-# Shared libraries of the binaries: Paho C (Debian), OpenSSL, spdlog and fmt.
+# Shared libraries of the binaries: Paho C (Debian), OpenSSL, spdlog and fmt; libcurl for
+# aemc-server's etcd client (its cluster mode).
 RUN apt-get update && apt-get install -y --no-install-recommends \
-      libpaho-mqtt1.3 libssl3 libspdlog1.10 libfmt9 ca-certificates \
+      libpaho-mqtt1.3 libssl3 libspdlog1.10 libfmt9 libcurl4 ca-certificates \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nologin aemc
 COPY --from=build /src/build/bin/aemc-server /src/build/bin/aemc-plant /src/build/bin/aemc-sim \
