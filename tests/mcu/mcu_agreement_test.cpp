@@ -28,6 +28,7 @@
 #include "aemc/proto/codec.h"
 #include "aemc/proto/loop_messages.h"
 #include "aemc_mcu.h"
+#include "aemc_mcu_codec.h"
 #include "command_stream.h"
 
 namespace aemc {
@@ -503,6 +504,35 @@ TEST(McuScripted, RampAfterTheHorizonThenSafeAtTheValidityEnd) {
   // The same seq again is stale; a time before the latest acts at the latest.
   EXPECT_EQ(aemc_mcu_submit(&core, &m, 100), AEMC_MCU_STALE);
   EXPECT_EQ(aemc_mcu_now_us(&core), 30000);
+}
+
+// docs/protocol.md, "Command seqs in a cluster": seq = (epoch + 4096) * 2^40 + n. The core's
+// rule is unchanged (above every seq accepted); decoded from payloads, so seqs beyond 2^53
+// (epoch 8000000: n = 1 and n = 2 differ by 1) must be read exactly as integers.
+TEST(McuScripted, ClusterSeqsFenceAnOlderClaim) {
+  aemc_mcu_config config;
+  aemc_mcu_config_defaults(&config, 1);
+  aemc_mcu_core core;
+  ASSERT_EQ(aemc_mcu_init(&core, &config), AEMC_MCU_ACCEPTED);
+  const auto seq = [](std::uint64_t epoch, std::uint64_t n) { return ((epoch + 4096) << 40) + n; };
+  const auto offer = [&](std::uint64_t q, std::int64_t at) {
+    const std::string payload = "{\"v\":1,\"seq\":" + std::to_string(q) +
+                                ",\"in_reply_to\":1,\"t_us\":0,\"apply_at_us\":0,\"u\":[1.0],"
+                                "\"valid_us\":100000}";
+    aemc_mcu_cmd c;
+    EXPECT_EQ(aemc_mcu_decode_cmd(payload.data(), payload.size(), &config, &c, nullptr),
+              AEMC_MCU_DECODED)
+        << payload;
+    EXPECT_EQ(c.seq, q);
+    return aemc_mcu_submit(&core, &c, at);
+  };
+  EXPECT_EQ(offer(seq(7, 1), 1000), AEMC_MCU_ACCEPTED);
+  EXPECT_EQ(offer(seq(7, 2), 1100), AEMC_MCU_ACCEPTED);
+  EXPECT_EQ(offer(seq(9, 1), 1200), AEMC_MCU_ACCEPTED);  // the next owner's claim
+  EXPECT_EQ(offer(seq(7, 3), 1300), AEMC_MCU_STALE);     // the old owner, too late
+  EXPECT_EQ(offer(seq(8000000, 1), 1400), AEMC_MCU_ACCEPTED);
+  EXPECT_EQ(offer(seq(8000000, 2), 1500), AEMC_MCU_ACCEPTED);
+  EXPECT_GT(seq(8000000, 2), std::uint64_t{1} << 53);
 }
 
 }  // namespace

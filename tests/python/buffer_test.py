@@ -232,6 +232,29 @@ class StationTest(unittest.TestCase):
         # Stale (a decoded, valid command with an old seq) is the buffer's verdict.
         self.assertEqual(s.on_payload(codec._dumps(ok).encode(), 2000), "stale")
 
+    def test_cluster_seqs_fence_an_older_claim(self):
+        # docs/protocol.md, "Command seqs in a cluster": seq = (epoch + 4096) * 2^40 + n. The
+        # plant's rule is unchanged (above every seq accepted); the payloads go through the codec,
+        # so seqs beyond 2^53 must be parsed exactly (epoch 8000000: n = 1 and n = 2 differ by 1).
+        def seq(epoch, n):
+            return ((epoch + 4096) << 40) + n
+
+        s = self.station()
+
+        def offer(q, at):
+            c = {"v": 1, "seq": q, "in_reply_to": 1, "t_us": 0, "apply_at_us": 0, "u": [1.0],
+                 "valid_us": 100000}
+            return s.on_payload(codec._dumps(c).encode(), at)
+
+        self.assertEqual(offer(seq(7, 1), 1000), "accepted")
+        self.assertEqual(offer(seq(7, 2), 1100), "accepted")
+        self.assertEqual(offer(seq(9, 1), 1200), "accepted")    # the next owner's claim
+        self.assertEqual(offer(seq(7, 3), 1300), "stale")       # the old owner, too late
+        self.assertEqual(offer(seq(8000000, 1), 1400), "accepted")
+        self.assertEqual(offer(seq(8000000, 2), 1500), "accepted")
+        self.assertGreater(seq(8000000, 2), 2 ** 53)
+        self.assertEqual(s.buffer.highest_seq, seq(8000000, 2))
+
     def test_bad_samples_do_not_consume_a_seq(self):
         s = self.station()
         for y in ([float("nan")], [1.0, 2.0], ["1"], [True]):
