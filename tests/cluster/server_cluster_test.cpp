@@ -11,6 +11,8 @@
 //    its old claims after it was resumed;
 //  - kill -9 of one instance: each of its plants takes a command of a new claim within the
 //    granted TTL + 1 s of the kill;
+//  - SIGTERM of one: it exits 0 with its etcd keys gone (released and revoked, not expired) and
+//    the last instance takes every plant;
 //  - over the whole run, no plant ever takes a command of an older claim than one it has
 //    received before (never two owners at once, as far as a plant can tell).
 #include <gtest/gtest.h>
@@ -318,7 +320,7 @@ class ServerCluster : public ::testing::Test {
   std::vector<test::Subprocess> servers_;
 };
 
-TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseAndTakenOverAfterKill) {
+TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm) {
   const std::set<std::string> all = {"s0", "s1", "s2"};
   WaitSettled(all, 20000ms);
   CheckExactlyOneOwner();
@@ -400,6 +402,22 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseAndTakenOverAfterKill) {
                orphans.size(), worst_s);
   WaitSettled({"s0", "s2"}, 10000ms);
   CheckExactlyOneOwner();
+
+  // SIGTERM s2: it releases its shards and revokes its lease on the way out, so etcd has none
+  // of its keys as soon as it has exited (a lease left to expire would keep them for at least
+  // 2 s - 2/3 s after its last keep-alive), and s0 takes them over at its next poll.
+  const Clock::time_point terminated = Clock::now();
+  servers_[2].Signal(SIGTERM);
+  const std::optional<int> code = servers_[2].Wait(5000ms);
+  const auto exit_after =
+      std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - terminated);
+  ASSERT_EQ(code, std::optional<int>(0));
+  const auto members = etcd_client_->RangePrefix("/aemc/members/");
+  ASSERT_TRUE(members.ok()) << members.error;
+  for (const auto& kv : members->kvs) EXPECT_NE(kv.value, "s2") << "member key left behind";
+  for (const ShardKey& k : Owners()) EXPECT_NE(k.owner, "s2") << "shard key left behind";
+  WaitSettled({"s0"}, 10000ms);
+  spdlog::info("SIGTERM: s2 exited {} ms after the signal with its keys gone", exit_after.count());
 
   // The whole run: no plant took a command of an older claim than one it had received.
   const auto log = plants_->Log();
