@@ -2,7 +2,7 @@
 add_library(aemc_control
   src/model.cpp src/discretize.cpp src/poles.cpp src/eso.cpp src/control_law.cpp
   src/reference.cpp src/timing.cpp src/history.cpp src/controller_unit.cpp src/delay.cpp
-  src/certificate.cpp)
+  src/certificate.cpp src/unit_checkpoint.cpp)
 add_library(aemc::control ALIAS aemc_control)
 target_include_directories(aemc_control PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)

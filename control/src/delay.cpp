@@ -169,6 +169,18 @@ double DelayEstimator::loop_delay_s() const {
          1e-6;
 }
 
+void DelayEstimator::Seed(std::int64_t offset_us, std::int64_t loop_delay_us) {
+  Reset();
+  offset_us_ = offset_us;
+  learned_ = true;
+  suspect_ = true;
+  if (loop_delay_us > 0) {
+    delays_[0] = loop_delay_us;
+    next_ = 1 % window_;
+    count_ = 1;
+  }
+}
+
 void DelayEstimator::Reset() {
   for (auto& s : sent_) s.valid = false;
   next_ = 0;

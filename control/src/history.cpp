@@ -311,6 +311,41 @@ void CommandHistory::PruneBefore(std::int64_t t_us) {
   UpdateBest(0, 0);
 }
 
+std::vector<CommandEntry> CommandHistory::Tail(std::int64_t t_us) const {
+  std::size_t first = 0;
+  for (std::size_t i = size_; i-- > 0;) {
+    const Slot& r = begin()[i];
+    if (r.effect_us <= t_us && r.state == CommandEntry::State::kConfirmed) {
+      first = i;
+      break;
+    }
+  }
+  std::vector<CommandEntry> out;
+  out.reserve(size_ - first);
+  for (std::size_t i = first; i < size_; ++i) {
+    const Slot& r = begin()[i];
+    CommandEntry e;
+    e.seq = r.seq;
+    e.ref_us = r.ref_us;
+    e.effect_us = r.effect_us;
+    e.u = r.u;
+    e.valid_us = r.valid_us;
+    e.on_arrival = r.on_arrival;
+    e.state = r.state;
+    e.horizon.resize(nu_, r.horizon_len);
+    if (r.pool >= 0) {
+      e.horizon_dt_us = r.horizon_dt_us;
+      const double* src = pool_.data() + static_cast<std::size_t>(r.pool) *
+                                             static_cast<std::size_t>(nu_) * kMaxHorizon;
+      for (Eigen::Index k = 0; k < r.horizon_len; ++k) {
+        for (int j = 0; j < nu_; ++j) e.horizon(j, k) = src[k * nu_ + j];
+      }
+    }
+    out.push_back(std::move(e));
+  }
+  return out;
+}
+
 VecU CommandHistory::At(std::int64_t t_us) const {
   std::int64_t next = INT64_MAX;
   return Eigen::Map<const VecU>(ValueAt(Active(t_us), t_us, &next), nu_);

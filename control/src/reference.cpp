@@ -23,6 +23,39 @@ ReferenceGenerator::ReferenceGenerator(const ReferenceLimits& limits) : limits_(
   }
 }
 
+ReferenceGenerator::PlanState ReferenceGenerator::plan_state() const {
+  PlanState s;
+  s.limits = limits_;
+  s.target = target_;
+  s.mode = mode_;
+  s.t0_us = t0_us_;
+  s.start = start_;
+  for (int i = 0; i < 3; ++i) {
+    s.seg_dt[i] = seg_dt_[i];
+    s.seg_a[i] = seg_a_[i];
+  }
+  return s;
+}
+
+bool ReferenceGenerator::SetPlanState(const PlanState& s) {
+  bool ok = ValidLimits(s.limits) && std::isfinite(s.target) && std::isfinite(s.start.p) &&
+            std::isfinite(s.start.v) && std::isfinite(s.start.a);
+  for (int i = 0; i < 3; ++i) {
+    ok = ok && std::isfinite(s.seg_dt[i]) && s.seg_dt[i] >= 0.0 && std::isfinite(s.seg_a[i]);
+  }
+  if (!ok) return false;
+  limits_ = s.limits;
+  target_ = s.target;
+  mode_ = s.mode;
+  t0_us_ = s.t0_us;
+  start_ = s.start;
+  for (int i = 0; i < 3; ++i) {
+    seg_dt_[i] = s.seg_dt[i];
+    seg_a_[i] = s.seg_a[i];
+  }
+  return true;
+}
+
 void ReferenceGenerator::Reset(std::int64_t t_us, double p0) {
   target_ = p0;
   mode_ = TargetMode::kPosition;

@@ -416,4 +416,81 @@ bool ServerLoop::Tick(std::int64_t now_us, Command* cmd) {
   return MakeCommand(now_us, newest_seq_, unit_.last_stamp_us(), cmd);
 }
 
+LoopCheckpoint ServerLoop::Snapshot() const {
+  LoopCheckpoint cp;
+  cp.unit = unit_.Snapshot();
+  cp.next_seq = next_seq_;
+  cp.meas_seq = newest_seq_;
+  cp.shift_us = shift_us_;
+  cp.delay_known = delay_.learned() && uplink_min_ != INT64_MAX;
+  if (cp.delay_known) {
+    cp.offset_down_us = delay_.offset_down_us();
+    cp.uplink_min_us = uplink_min_;
+    cp.loop_delay_us = std::llround(delay_.loop_delay_s() * 1e6);
+  }
+  return cp;
+}
+
+control::RestoreResult ServerLoop::Restore(const LoopCheckpoint& cp, const Measurement& next,
+                                           std::int64_t recv_us) {
+  using control::RestoreError;
+  const auto refuse = [](RestoreError e, std::string field, std::string detail) {
+    return control::RestoreResult{e, std::move(field), std::move(detail)};
+  };
+  if (unwrapper_) {
+    return refuse(RestoreError::kOutOfRange, "timing.mode",
+                  "counter: a checkpoint does not carry the counter's unwrapping");
+  }
+  if (next.has_ticks) return refuse(RestoreError::kOutOfRange, "ticks", "a stamp-mode plant");
+  constexpr std::int64_t kMaxShiftUs = 3600LL * 1000000 * 24 * 365;
+  if (cp.shift_us < -kMaxShiftUs || cp.shift_us > kMaxShiftUs) {
+    return refuse(RestoreError::kOutOfRange, "shift_us", std::to_string(cp.shift_us));
+  }
+  if (cp.next_seq == 0) return refuse(RestoreError::kOutOfRange, "seq", "0; seqs start at 1");
+  const std::int64_t now = next.t_us - cp.shift_us;
+  std::int64_t offset = 0;
+  if (cp.delay_known) {
+    // Round trip (both one-way delays), independent of either server's clock.
+    constexpr std::int64_t kMaxTripUs = 3600LL * 1000000;
+    const std::int64_t trip = cp.offset_down_us + cp.uplink_min_us;
+    if (cp.offset_down_us < -kMaxShiftUs || cp.offset_down_us > kMaxShiftUs ||
+        cp.uplink_min_us < -kMaxShiftUs || cp.uplink_min_us > kMaxShiftUs || trip < 0 ||
+        trip > kMaxTripUs) {
+      return refuse(RestoreError::kOutOfRange, "delay.offset_us",
+                    std::to_string(cp.offset_down_us) + " with uplink_us " +
+                        std::to_string(cp.uplink_min_us) + ": their sum (the round trip) " +
+                        "must be in [0, 3600 s]");
+    }
+    if (cp.loop_delay_us < 0 || cp.loop_delay_us > kMaxTripUs) {
+      return refuse(RestoreError::kOutOfRange, "delay.loop_us", std::to_string(cp.loop_delay_us));
+    }
+    offset = trip - (recv_us - now);
+  }
+  control::RestoreResult r = unit_.Restore(cp.unit, now);
+  if (!r.ok()) return r;
+  // Committed: the loop's own state follows the unit's.
+  window_.Clear();
+  run_ = RestartRun{};
+  pending_step_ = PendingStep{};
+  first_stamps_.fill(INT64_MIN);
+  ResetUplink();
+  shift_us_ = cp.shift_us;
+  const std::int64_t newest = unit_.last_stamp_us();
+  if (cp.meas_seq > 0) window_.Insert(cp.meas_seq, newest);
+  newest_seq_ = cp.meas_seq;
+  newest_recv_us_ = recv_us - (now - newest);
+  next_seq_ = std::max(next_seq_, cp.next_seq);
+  if (cp.delay_known) {
+    delay_.Seed(offset, cp.loop_delay_us);
+  } else {
+    delay_.Reset();
+  }
+  unit_resyncs_ = unit_.counters().resyncs;
+  if (target_) {
+    const control::ReferenceGenerator& ref = unit_.reference();
+    if (ref.target() != target_->r || ref.mode() != target_->mode) ApplyTarget(newest);
+  }
+  return r;
+}
+
 }  // namespace aemc::loop

@@ -90,6 +90,9 @@ struct ClosedLoop {
       if (!down.empty() && down.front().first == t) {
         station.OnCommand(down.front().second, t);
         down.pop_front();
+      } else if (!up.empty() && up.front().first == t && before_server &&
+                 !before_server(up.front().second, t)) {
+        up.pop_front();  // the server is down: the sample is lost
       } else if (!up.empty() && up.front().first == t) {
         Command c;
         const MeasResult r = server.OnMeasurement(up.front().second, t, t, &c);
@@ -131,6 +134,8 @@ struct ClosedLoop {
   int not_sent_next_commands = 0;  // never sent, and the server is told
   std::function<void(Measurement*)> tamper;         // changes a sample before it is sent
   std::function<void(const MeasResult&)> on_result;  // sees every server verdict
+  // Sees each sample as it reaches the server (at server time t); false: lost (server down).
+  std::function<bool(const Measurement&, std::int64_t)> before_server;
   std::vector<Command> sent;                          // every command the server produced
   std::uint64_t commands = 0;
   std::uint64_t rejected = 0;

@@ -6,6 +6,7 @@
 #include <functional>
 #include <vector>
 
+#include "aemc/control/checkpoint.h"
 #include "aemc/control/control_law.h"
 #include "aemc/control/eso.h"
 #include "aemc/control/history.h"
@@ -184,6 +185,17 @@ class ControllerUnit {
   /// New target at plant time t_us. False (untouched) if not finite or not initialised.
   bool SetTarget(std::int64_t t_us, double target, TargetMode mode);
   bool SetReferenceLimits(std::int64_t t_us, const ReferenceLimits& limits);
+
+  /// A copy of what the session needs to continue (checkpoint.h); empty history when not
+  /// initialised. Allocates (not for the per-measurement path).
+  UnitCheckpoint Snapshot() const;
+  /// Continues from `cp` (another unit's Snapshot() with the same configuration): the history,
+  /// the commands, the reference plan and the interval are replaced, the counters kept; the
+  /// next Feed() steps from cp's newest stamp. `now_us` is the plant time the session
+  /// continues at (the stamp of the first measurement to feed next): cp must not be newer
+  /// (kFuture) nor older by more than interval.max_interval_s (kStale). All checks run before
+  /// anything changes: a refused checkpoint leaves the unit untouched.
+  RestoreResult Restore(const UnitCheckpoint& cp, std::int64_t now_us);
 
   bool initialized() const { return !history_.empty(); }
   /// Stamp of the newest measurement (plant clock).

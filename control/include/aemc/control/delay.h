@@ -107,6 +107,12 @@ class DelayEstimator {
   double loop_delay_s() const;
   const DelayCounters& counters() const { return counters_; }
   std::size_t trim() const { return trim_; }
+  /// Starts over from an offset learned elsewhere (a session checkpoint, already converted to
+  /// this server's clock) and its loop delay [us]: as Reset(), then the offset is known but in
+  /// doubt (suspect()): commands go on arrival, predicted to the arrival it tells, until trim+1
+  /// exact samples on this server's own clock replace it. An offset of a clock it cannot check
+  /// never schedules a command.
+  void Seed(std::int64_t offset_us, std::int64_t loop_delay_us);
   /// Clears everything but the counters (plant restarted: its clock changed).
   void Reset();
 

@@ -134,6 +134,12 @@ class CommandHistory {
   /// confirmed (an unconfirmed one may still turn out lost, and an older one be in force).
   /// Lower seqs before it are superseded on the plant whatever their real time.
   void PruneBefore(std::int64_t t_us);
+  /// The records a copy of this history needs to model the plant's buffer at plant times >=
+  /// t_us (a session checkpoint): from the newest confirmed record in force at or before t_us
+  /// (all of them if none is), in order. Record()ing them, in order, into an empty history
+  /// with the same safe command and end-of-horizon rule gives the same At and NextChange for
+  /// t >= t_us.
+  std::vector<CommandEntry> Tail(std::int64_t t_us) const;
   /// Value in force at t_us (safe command before the first command and after expiry).
   VecU At(std::int64_t t_us) const;
   /// Next time after t_us at which the value in force may change (INT64_MAX if never).

@@ -39,6 +39,21 @@ class ReferenceGenerator {
   /// Profile at t_us (pure: does not change the plan).
   ReferenceSample At(std::int64_t t_us) const;
 
+  /// The whole plan, exactly (a session checkpoint carries it, ControllerUnit::Snapshot()).
+  struct PlanState {
+    ReferenceLimits limits;
+    double target = 0.0;
+    TargetMode mode = TargetMode::kPosition;
+    std::int64_t t0_us = 0;
+    ReferenceSample start;
+    double seg_dt[3] = {0, 0, 0};
+    double seg_a[3] = {0, 0, 0};
+  };
+  PlanState plan_state() const;
+  /// Restores a plan_state(); false (untouched) unless the limits are finite and > 0 and every
+  /// number is finite, the segment durations >= 0.
+  bool SetPlanState(const PlanState& s);
+
   double target() const { return target_; }
   TargetMode mode() const { return mode_; }
   const ReferenceLimits& limits() const { return limits_; }

@@ -148,6 +148,22 @@ struct LoopCounters {
   std::uint64_t unknown_channel = 0;
 };
 
+/// What a loop needs to continue a plant's session on another (or a restarted) server
+/// without a transient: ServerLoop::Snapshot() and ServerLoop::Restore().
+struct LoopCheckpoint {
+  control::UnitCheckpoint unit;
+  std::uint64_t next_seq = 1;  ///< seq of the next command: the successor numbers above it
+  std::uint64_t meas_seq = 0;  ///< seq of the newest measurement (0: none)
+  std::int64_t shift_us = 0;   ///< plant clock - loop time (clock steps absorbed)
+  /// The learned downlink offset on the sender's clock and the least uplink lag on the same
+  /// clock: their sum (the two one-way delays) does not depend on the clock, so the successor
+  /// gets its own offset from it and its first sample's lag. Without delay_known, nothing.
+  bool delay_known = false;
+  std::int64_t offset_down_us = 0;
+  std::int64_t uplink_min_us = 0;
+  std::int64_t loop_delay_us = 0;  ///< sample to actuation, plant clock (0: not learned)
+};
+
 class ServerLoop {
  public:
   /// Command seqs start at `first_seq` (>= 1; 0 is taken as 1).
@@ -173,6 +189,19 @@ class ServerLoop {
   /// An operator target at server time now_us: applied at the corresponding plant time, or at
   /// the first measurement. False (target kept for later) if it cannot be applied yet.
   bool SetTarget(const Target& t, std::int64_t now_us);
+
+  /// The session's state as a checkpoint (allocates; not for the per-measurement path).
+  LoopCheckpoint Snapshot() const;
+  /// Continues from `cp` at the measurement `next` received at recv_us, which the caller
+  /// feeds to OnMeasurement() right after: the unit restores at next's stamp
+  /// (control::ControllerUnit::Restore checks sizes, finiteness and age), command seqs go on
+  /// above cp's, the clock steps absorbed and the newest measurement seq carry over, and the
+  /// delay learner is seeded (DelayEstimator::Seed) with cp's offset converted to this
+  /// server's clock through next's uplink lag. A target given before is applied if the
+  /// restored reference has another one. Stamp-mode plants only (a counter's unwrapping is
+  /// not carried: kOutOfRange). A refused checkpoint leaves the loop untouched.
+  control::RestoreResult Restore(const LoopCheckpoint& cp, const Measurement& next,
+                                 std::int64_t recv_us);
 
   /// Loop time corresponding to server time now_us (newest stamp + time since it arrived).
   std::int64_t PlantNow(std::int64_t now_us) const;
