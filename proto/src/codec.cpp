@@ -447,6 +447,25 @@ Err meas_body(const json& root, const Limits& limits, Meas& m) {
   return std::nullopt;
 }
 
+// A command's horizon {"dt_us", "u": [[nu values], ...]} at `path`.
+Err read_horizon(const json& h, const std::string& path, const Limits& limits, Horizon& horizon) {
+  if (auto e = expect_object(h, path)) return e;
+  if (auto e = check_keys(h, path, {"dt_us", "u"})) return e;
+  if (auto e = required(h, path, "dt_us", read_int, 1, kI64Max, horizon.dt_us)) return e;
+  const json* u = find(h, "u");
+  if (u == nullptr) return missing(path, "u");
+  const std::string upath = member(path, "u");
+  if (auto e = expect_array(*u, upath)) return e;
+  if (auto e = check_size(*u, upath, 1, limits.max_horizon)) return e;
+  horizon.u.resize(u->size());
+  for (std::size_t i = 0; i < u->size(); ++i) {
+    if (auto e = read_vector((*u)[i], element(upath, i), limits.nu, limits.nu, horizon.u[i])) {
+      return e;
+    }
+  }
+  return std::nullopt;
+}
+
 Err cmd_body(const json& root, const Limits& limits, Cmd& c) {
   if (auto e = check_keys(
           root, "",
@@ -459,22 +478,8 @@ Err cmd_body(const json& root, const Limits& limits, Cmd& c) {
   if (auto e = required(root, "", "apply_at_us", read_int, 0, kI64Max, c.apply_at_us)) return e;
   if (auto e = required(root, "", "u", read_vector, limits.nu, limits.nu, c.u)) return e;
   if (const json* h = find(root, "horizon")) {
-    const std::string path = "horizon";
-    if (auto e = expect_object(*h, path)) return e;
-    if (auto e = check_keys(*h, path, {"dt_us", "u"})) return e;
     Horizon horizon;
-    if (auto e = required(*h, path, "dt_us", read_int, 1, kI64Max, horizon.dt_us)) return e;
-    const json* u = find(*h, "u");
-    if (u == nullptr) return missing(path, "u");
-    const std::string upath = member(path, "u");
-    if (auto e = expect_array(*u, upath)) return e;
-    if (auto e = check_size(*u, upath, 1, limits.max_horizon)) return e;
-    horizon.u.resize(u->size());
-    for (std::size_t i = 0; i < u->size(); ++i) {
-      if (auto e = read_vector((*u)[i], element(upath, i), limits.nu, limits.nu, horizon.u[i])) {
-        return e;
-      }
-    }
+    if (auto e = read_horizon(*h, "horizon", limits, horizon)) return e;
     c.horizon = std::move(horizon);
   }
   if (auto e = required(root, "", "valid_us", read_int, 1, kI64Max, c.valid_us)) return e;
@@ -600,6 +605,162 @@ Err status_body(const json& root, Status& s) {
   return std::nullopt;
 }
 
+Err read_bool(const json& j, const std::string& path, bool& out) {
+  if (!j.is_boolean()) return fail(Reject::kWrongType, path, "expected boolean, got " + got(j));
+  out = j.get<bool>();
+  return std::nullopt;
+}
+
+Err read_channel(const json& j, const std::string& path, std::uint32_t& out) {
+  std::uint64_t v = 0;
+  if (auto e = read_uint(j, path, 15, v)) return e;
+  out = static_cast<std::uint32_t>(v);
+  return std::nullopt;
+}
+
+// A string field that must be one of `names`; *index receives its position.
+Err read_enum(const json& obj, const std::string& path, std::string_view key,
+              std::initializer_list<std::string_view> names, std::size_t& index) {
+  const json* j = find(obj, key);
+  if (j == nullptr) return missing(path, key);
+  const std::string f = member(path, key);
+  if (!j->is_string()) return fail(Reject::kWrongType, f, "expected string, got " + got(*j));
+  const auto& s = j->get_ref<const std::string&>();
+  std::size_t i = 0;
+  std::string all;
+  for (const auto n : names) {
+    if (s == n) {
+      index = i;
+      return std::nullopt;
+    }
+    all += (i++ ? ", \"" : "\"") + std::string(n) + "\"";
+  }
+  return fail(Reject::kOutOfRange, f, show(*j) + " is not one of " + all);
+}
+
+constexpr const char* kCommandStates[] = {"planned", "confirmed", "lost"};
+
+Err checkpoint_entry(const json& j, const std::string& path, Checkpoint::Entry& h) {
+  if (auto e = expect_object(j, path)) return e;
+  if (auto e = check_keys(j, path, {"t_us", "ch", "y", "x", "p", "e", "e_ch", "T_s"})) return e;
+  if (auto e = required(j, path, "t_us", read_int, kI64Min, kI64Max, h.t_us)) return e;
+  if (auto e = required(j, path, "ch", read_channel, h.ch)) return e;
+  if (auto e = required(j, path, "y", read_number, Bound::kAny, h.y)) return e;
+  if (auto e = required(j, path, "x", read_vector, std::size_t{1}, kCheckpointMaxStates, h.x)) {
+    return e;
+  }
+  if (auto e = required(j, path, "p", read_number, Bound::kAny, h.p)) return e;
+  if (auto e = required(j, path, "e", read_number, Bound::kAny, h.e)) return e;
+  if (auto e = required(j, path, "e_ch", read_channel, h.e_ch)) return e;
+  if (auto e = required(j, path, "T_s", read_number, Bound::kNonNegative, h.T_s)) return e;
+  return std::nullopt;
+}
+
+Err checkpoint_ref(const json& j, const std::string& path, Checkpoint::Reference& r) {
+  if (auto e = expect_object(j, path)) return e;
+  if (auto e = check_keys(
+          j, path, {"t0_us", "p", "v", "a", "dt", "acc", "target", "mode", "v_max", "a_max"})) {
+    return e;
+  }
+  if (auto e = required(j, path, "t0_us", read_int, kI64Min, kI64Max, r.t0_us)) return e;
+  if (auto e = required(j, path, "p", read_number, Bound::kAny, r.p)) return e;
+  if (auto e = required(j, path, "v", read_number, Bound::kAny, r.v)) return e;
+  if (auto e = required(j, path, "a", read_number, Bound::kAny, r.a)) return e;
+  if (auto e = required(j, path, "dt", read_vector, std::size_t{3}, std::size_t{3}, r.dt)) return e;
+  for (std::size_t i = 0; i < r.dt.size(); ++i) {
+    if (r.dt[i] < 0.0) {
+      return fail(Reject::kOutOfRange, element(member(path, "dt"), i),
+                  std::to_string(r.dt[i]) + " is negative; must be >= 0");
+    }
+  }
+  if (auto e = required(j, path, "acc", read_vector, std::size_t{3}, std::size_t{3}, r.acc)) {
+    return e;
+  }
+  if (auto e = required(j, path, "target", read_number, Bound::kAny, r.target)) return e;
+  std::size_t mode = 0;
+  if (auto e = read_enum(j, path, "mode", {"position", "velocity"}, mode)) return e;
+  r.mode = mode == 1 ? Target::Mode::kVelocity : Target::Mode::kPosition;
+  if (auto e = required(j, path, "v_max", read_number, Bound::kPositive, r.v_max)) return e;
+  if (auto e = required(j, path, "a_max", read_number, Bound::kPositive, r.a_max)) return e;
+  return std::nullopt;
+}
+
+Err checkpoint_cmd(const json& j, const std::string& path, const Limits& limits,
+                   Checkpoint::Command& c) {
+  if (auto e = expect_object(j, path)) return e;
+  if (auto e = check_keys(
+          j, path,
+          {"seq", "ref_us", "effect_us", "u", "horizon", "valid_us", "on_arrival", "state"})) {
+    return e;
+  }
+  if (auto e = required(j, path, "seq", read_uint, kU64Max, c.seq)) return e;
+  if (auto e = required(j, path, "ref_us", read_int, kI64Min, kI64Max, c.ref_us)) return e;
+  if (auto e = required(j, path, "effect_us", read_int, kI64Min, kI64Max, c.effect_us)) return e;
+  if (auto e = required(j, path, "u", read_vector, limits.nu, limits.nu, c.u)) return e;
+  if (const json* h = find(j, "horizon")) {
+    Horizon horizon;
+    if (auto e = read_horizon(*h, member(path, "horizon"), limits, horizon)) return e;
+    c.horizon = std::move(horizon);
+  }
+  if (auto e = required(j, path, "valid_us", read_int, 0, kI64Max, c.valid_us)) return e;
+  if (auto e = required(j, path, "on_arrival", read_bool, c.on_arrival)) return e;
+  std::size_t state = 0;
+  if (auto e = read_enum(j, path, "state",
+                         {kCommandStates[0], kCommandStates[1], kCommandStates[2]}, state)) {
+    return e;
+  }
+  c.state = static_cast<Checkpoint::Command::State>(state);
+  return std::nullopt;
+}
+
+Err checkpoint_body(const json& root, const Limits& limits, Checkpoint& c) {
+  if (auto e = check_keys(
+          root, "",
+          {"v", "t_us", "seq", "meas_seq", "shift_us", "T_s", "hist", "ref", "cmds", "delay"})) {
+    return e;
+  }
+  if (auto e = required(root, "", "t_us", read_int, kI64Min, kI64Max, c.t_us)) return e;
+  if (auto e = required(root, "", "seq", read_uint, kU64Max, c.seq)) return e;
+  if (c.seq == 0) return fail(Reject::kOutOfRange, "seq", "0 is outside [1, 2^64 - 1]");
+  if (auto e = required(root, "", "meas_seq", read_uint, kU64Max, c.meas_seq)) return e;
+  if (auto e = required(root, "", "shift_us", read_int, kI64Min, kI64Max, c.shift_us)) return e;
+  if (auto e = required(root, "", "T_s", read_number, Bound::kNonNegative, c.T_s)) return e;
+  const json* hist = find(root, "hist");
+  if (hist == nullptr) return missing("", "hist");
+  if (auto e = expect_array(*hist, "hist")) return e;
+  if (auto e = check_size(*hist, "hist", 1, kCheckpointMaxHistory)) return e;
+  c.hist.resize(hist->size());
+  for (std::size_t i = 0; i < hist->size(); ++i) {
+    if (auto e = checkpoint_entry((*hist)[i], element("hist", i), c.hist[i])) return e;
+  }
+  const json* ref = find(root, "ref");
+  if (ref == nullptr) return missing("", "ref");
+  if (auto e = checkpoint_ref(*ref, "ref", c.ref)) return e;
+  const json* cmds = find(root, "cmds");
+  if (cmds == nullptr) return missing("", "cmds");
+  if (auto e = expect_array(*cmds, "cmds")) return e;
+  if (auto e = check_size(*cmds, "cmds", 0, kCheckpointMaxCommands)) return e;
+  c.cmds.resize(cmds->size());
+  for (std::size_t i = 0; i < cmds->size(); ++i) {
+    if (auto e = checkpoint_cmd((*cmds)[i], element("cmds", i), limits, c.cmds[i])) return e;
+  }
+  if (const json* d = find(root, "delay")) {
+    const std::string path = "delay";
+    if (auto e = expect_object(*d, path)) return e;
+    if (auto e = check_keys(*d, path, {"offset_us", "uplink_us", "loop_us"})) return e;
+    Checkpoint::Delay delay;
+    if (auto e = required(*d, path, "offset_us", read_int, kI64Min, kI64Max, delay.offset_us)) {
+      return e;
+    }
+    if (auto e = required(*d, path, "uplink_us", read_int, kI64Min, kI64Max, delay.uplink_us)) {
+      return e;
+    }
+    if (auto e = required(*d, path, "loop_us", read_int, 0, kI64Max, delay.loop_us)) return e;
+    c.delay = delay;
+  }
+  return std::nullopt;
+}
+
 json eigen_json(const std::vector<std::complex<double>>& eig) {
   json a = json::array();
   for (const auto& z : eig) a.push_back(json::array({z.real(), z.imag()}));
@@ -699,6 +860,52 @@ std::string encode(const Status& s) {
   if (s.version) j["version"] = *s.version;
   if (s.plants) j["plants"] = *s.plants;
   if (s.t_us) j["t_us"] = *s.t_us;
+  return dump(j);
+}
+
+DecodeResult<Checkpoint> decode_checkpoint(std::string_view payload, const Limits& limits) {
+  return decode_with<Checkpoint>(payload, limits, [&](const json& root, Checkpoint& c) {
+    return checkpoint_body(root, limits, c);
+  });
+}
+
+std::string encode(const Checkpoint& c) {
+  json hist = json::array();
+  for (const Checkpoint::Entry& h : c.hist) {
+    hist.push_back({{"t_us", h.t_us},
+                    {"ch", h.ch},
+                    {"y", h.y},
+                    {"x", h.x},
+                    {"p", h.p},
+                    {"e", h.e},
+                    {"e_ch", h.e_ch},
+                    {"T_s", h.T_s}});
+  }
+  const Checkpoint::Reference& r = c.ref;
+  json ref = {
+      {"t0_us", r.t0_us}, {"p", r.p},        {"v", r.v},           {"a", r.a},
+      {"dt", r.dt},       {"acc", r.acc},    {"target", r.target}, {"mode", to_string(r.mode)},
+      {"v_max", r.v_max}, {"a_max", r.a_max}};
+  json cmds = json::array();
+  for (const Checkpoint::Command& k : c.cmds) {
+    json j = {{"seq", k.seq},
+              {"ref_us", k.ref_us},
+              {"effect_us", k.effect_us},
+              {"u", k.u},
+              {"valid_us", k.valid_us},
+              {"on_arrival", k.on_arrival},
+              {"state", kCommandStates[static_cast<int>(k.state)]}};
+    if (k.horizon) j["horizon"] = {{"dt_us", k.horizon->dt_us}, {"u", k.horizon->u}};
+    cmds.push_back(std::move(j));
+  }
+  json j = {{"v", kVersion},           {"t_us", c.t_us},         {"seq", c.seq},
+            {"meas_seq", c.meas_seq},  {"shift_us", c.shift_us}, {"T_s", c.T_s},
+            {"hist", std::move(hist)}, {"ref", std::move(ref)},  {"cmds", std::move(cmds)}};
+  if (c.delay) {
+    j["delay"] = {{"offset_us", c.delay->offset_us},
+                  {"uplink_us", c.delay->uplink_us},
+                  {"loop_us", c.delay->loop_us}};
+  }
   return dump(j);
 }
 

@@ -1,6 +1,8 @@
 // Member-wise equality of the protocol messages (round-trip checks in tests and the fuzzer).
 #include "aemc/proto/messages.h"
 
+#include <algorithm>
+
 namespace aemc::proto {
 
 bool operator==(const Applied& a, const Applied& b) { return a.seq == b.seq && a.t_us == b.t_us; }
@@ -34,6 +36,31 @@ bool operator==(const State& a, const State& b) {
 
 bool operator==(const Status& a, const Status& b) {
   return a.state == b.state && a.version == b.version && a.plants == b.plants && a.t_us == b.t_us;
+}
+
+bool operator==(const Checkpoint& a, const Checkpoint& b) {
+  const auto entry = [](const Checkpoint::Entry& x, const Checkpoint::Entry& y) {
+    return x.t_us == y.t_us && x.ch == y.ch && x.y == y.y && x.x == y.x && x.p == y.p &&
+           x.e == y.e && x.e_ch == y.e_ch && x.T_s == y.T_s;
+  };
+  const auto cmd = [](const Checkpoint::Command& x, const Checkpoint::Command& y) {
+    return x.seq == y.seq && x.ref_us == y.ref_us && x.effect_us == y.effect_us && x.u == y.u &&
+           x.horizon == y.horizon && x.valid_us == y.valid_us && x.on_arrival == y.on_arrival &&
+           x.state == y.state;
+  };
+  const Checkpoint::Reference& r = a.ref;
+  const Checkpoint::Reference& q = b.ref;
+  const bool ref = r.t0_us == q.t0_us && r.p == q.p && r.v == q.v && r.a == q.a && r.dt == q.dt &&
+                   r.acc == q.acc && r.target == q.target && r.mode == q.mode &&
+                   r.v_max == q.v_max && r.a_max == q.a_max;
+  const bool delay = a.delay.has_value() == b.delay.has_value() &&
+                     (!a.delay || (a.delay->offset_us == b.delay->offset_us &&
+                                   a.delay->uplink_us == b.delay->uplink_us &&
+                                   a.delay->loop_us == b.delay->loop_us));
+  return a.t_us == b.t_us && a.seq == b.seq && a.meas_seq == b.meas_seq &&
+         a.shift_us == b.shift_us && a.T_s == b.T_s && ref && delay &&
+         std::equal(a.hist.begin(), a.hist.end(), b.hist.begin(), b.hist.end(), entry) &&
+         std::equal(a.cmds.begin(), a.cmds.end(), b.cmds.begin(), b.cmds.end(), cmd);
 }
 
 }  // namespace aemc::proto

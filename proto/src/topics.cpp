@@ -13,8 +13,8 @@ bool is_id_char(char c) {
          c == '-';
 }
 
-constexpr TopicKind kKinds[] = {TopicKind::kMeas, TopicKind::kCmd, TopicKind::kTarget,
-                                TopicKind::kState, TopicKind::kStatus};
+constexpr TopicKind kKinds[] = {TopicKind::kMeas,  TopicKind::kCmd,    TopicKind::kTarget,
+                                TopicKind::kState, TopicKind::kStatus, TopicKind::kCheckpoint};
 
 void require_id(std::string_view id, const char* what) {
   if (!is_valid_id(id)) {
@@ -37,6 +37,8 @@ const char* to_string(TopicKind kind) noexcept {
       return "state";
     case TopicKind::kStatus:
       return "status";
+    case TopicKind::kCheckpoint:
+      return "checkpoint";
   }
   return "unknown";
 }

@@ -23,7 +23,7 @@ import sys
 
 import jsonschema
 
-SCHEMAS = ("meas", "cmd", "target", "state", "status")
+SCHEMAS = ("meas", "cmd", "target", "state", "status", "checkpoint")
 MIN_PER_VERDICT = 5  # each schema needs this many accepted and rejected examples
 
 

@@ -679,3 +679,112 @@ TEST(ProtoCodecEncode, ViolatedPreconditionsGiveRejectedPayloadsNotCrashes) {
 
 }  // namespace
 }  // namespace aemc::proto
+
+namespace aemc::proto {
+namespace {
+
+// ---------------------------------------------------------------------------------------------
+// Checkpoint: round trip, canonical form and errors naming the field.
+
+Checkpoint SampleCheckpoint() {
+  Checkpoint c;
+  c.t_us = -5;
+  c.seq = 1765800000123456ULL;
+  c.meas_seq = 412;
+  c.shift_us = 250000;
+  c.T_s = 0.04;
+  Checkpoint::Entry e;
+  e.t_us = 987670000;
+  e.y = 4.98;
+  e.x = {4.97, 1.0 / 3.0, -0.02};
+  e.e = 0.01;
+  e.T_s = 0.04;
+  c.hist = {e, e};
+  c.hist[1].t_us += 40000;
+  c.hist[1].ch = 1;
+  c.hist[1].e_ch = 1;
+  c.hist[1].p = 0.5;
+  c.ref.dt = {2, 28, 2};
+  c.ref.acc = {0.5, 0, -0.5};
+  c.ref.target = 30;
+  c.ref.mode = Target::Mode::kVelocity;
+  c.ref.v_max = 1;
+  c.ref.a_max = 0.5;
+  Checkpoint::Command k;
+  k.seq = c.seq - 1;
+  k.ref_us = 988500000;
+  k.effect_us = 988510000;
+  k.u = {0.3};
+  k.valid_us = 1000000;
+  k.on_arrival = true;
+  k.state = Checkpoint::Command::State::kConfirmed;
+  c.cmds = {k, k};
+  c.cmds[1].seq = c.seq;
+  c.cmds[1].state = Checkpoint::Command::State::kLost;
+  c.cmds[1].horizon = Horizon{40000, {{1.5}, {-2.25}}};
+  c.delay = Checkpoint::Delay{-6612345678, 6612760000, 830000};
+  return c;
+}
+
+TEST(ProtoCodecRoundTrip, Checkpoint) {
+  const Checkpoint c = SampleCheckpoint();
+  const std::string p = encode(c);
+  const auto r = decode_checkpoint(p, kOneByOne);
+  ASSERT_TRUE(r.ok()) << to_string(r.error());
+  EXPECT_EQ(r.value(), c);
+  EXPECT_EQ(encode(r.value()), p);  // canonical
+  Checkpoint bare = c;
+  bare.delay.reset();
+  bare.cmds.clear();
+  const auto rb = decode_checkpoint(encode(bare), kOneByOne);
+  ASSERT_TRUE(rb.ok());
+  EXPECT_EQ(rb.value(), bare);
+  EXPECT_EQ(encode(bare).find("delay"), std::string::npos);
+}
+
+TEST(ProtoCodecReject, CheckpointErrorsNameTheField) {
+  const std::string good = encode(SampleCheckpoint());
+  struct Case {
+    std::string from, to;
+    Reject reason;
+    const char* field;
+  };
+  const std::vector<Case> cases = {
+      {R"(,"seq":1765800000123456,"shift_us")", R"(,"seq":0,"shift_us")", Reject::kOutOfRange,
+       "seq"},
+      {R"("ch":1,)", R"("ch":16,)", Reject::kOutOfRange, "hist[1].ch"},
+      {R"("x":[4.97,)", R"("x":["a",)", Reject::kWrongType, "hist[0].x[0]"},
+      {R"("dt":[2.0,28.0,2.0])", R"("dt":[2.0,-28.0,2.0])", Reject::kOutOfRange, "ref.dt[1]"},
+      {R"("dt":[2.0,28.0,2.0])", R"("dt":[2.0,28.0])", Reject::kWrongSize, "ref.dt"},
+      {R"("mode":"velocity")", R"("mode":"sideways")", Reject::kOutOfRange, "ref.mode"},
+      {R"("a_max":0.5)", R"("a_max":0)", Reject::kOutOfRange, "ref.a_max"},
+      {R"("state":"lost")", R"("state":"gone")", Reject::kOutOfRange, "cmds[1].state"},
+      {R"("on_arrival":true)", R"("on_arrival":1)", Reject::kWrongType, "cmds[0].on_arrival"},
+      {R"("u":[0.3],"valid_us")", R"("u":[0.3,1.0],"valid_us")", Reject::kWrongSize, "cmds[0].u"},
+      {R"("dt_us":40000)", R"("dt_us":0)", Reject::kOutOfRange, "cmds[1].horizon.dt_us"},
+      {R"("loop_us":830000)", R"("loop_us":-1)", Reject::kOutOfRange, "delay.loop_us"},
+      {R"("T_s":0.04,"cmds")", R"("T_s":-0.04,"cmds")", Reject::kOutOfRange, "T_s"},
+      {R"("t_us":-5,)", R"("t_us":-5,"owner":"x",)", Reject::kUnknownField, "owner"},
+  };
+  for (const Case& c : cases) {
+    const std::size_t at = good.find(c.from);
+    ASSERT_NE(at, std::string::npos) << c.from << " in " << good;
+    std::string bad = good;
+    bad.replace(at, c.from.size(), c.to);
+    const auto r = decode_checkpoint(bad, kOneByOne);
+    ASSERT_FALSE(r.ok()) << c.to;
+    EXPECT_EQ(r.error().reason, c.reason) << c.to << ": " << to_string(r.error());
+    EXPECT_EQ(r.error().field, c.field) << c.to << ": " << to_string(r.error());
+  }
+  // Three history entries, and no history at all.
+  const Checkpoint s = SampleCheckpoint();
+  Checkpoint three = s;
+  three.hist.push_back(s.hist[1]);
+  EXPECT_EQ(decode_checkpoint(encode(three), kOneByOne).error().field, "hist");
+  Checkpoint none = s;
+  none.hist.clear();
+  EXPECT_EQ(decode_checkpoint(encode(none), kOneByOne).error().reason, Reject::kWrongSize);
+}
+
+}  // namespace
+}  // namespace aemc::proto

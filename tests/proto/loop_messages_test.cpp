@@ -47,3 +47,55 @@ TEST(LoopMessages, AHorizonBeyondTheCapacityBecomesARejectedCommand) {
 
 }  // namespace
 }  // namespace aemc::proto
+
+namespace aemc::proto {
+namespace {
+
+// A loop checkpoint survives the wire exactly: ToWire, encode, decode, ToLoop, ToWire again.
+TEST(LoopMessages, CheckpointSurvivesTheWire) {
+  loop::LoopCheckpoint c;
+  c.next_seq = 99;
+  c.meas_seq = 7;
+  c.shift_us = -3;
+  c.delay_known = true;
+  c.offset_down_us = -100;
+  c.uplink_min_us = 400;
+  c.loop_delay_us = 250;
+  c.unit.last_T_s = 0.04;
+  control::HistoryEntry h;
+  h.t_us = 1000;
+  h.y = 0.25;
+  h.state.x = control::VecX::Constant(3, 1.0 / 3.0);
+  h.state.e = -0.125;
+  h.T_s = 0.04;
+  c.unit.history = {h};
+  c.unit.reference.target = 2.0;
+  c.unit.reference.seg_dt[1] = 1.5;
+  control::CommandEntry e;
+  e.seq = 98;
+  e.ref_us = 1100;
+  e.effect_us = 1150;
+  e.u = control::VecU::Constant(1, 0.7);
+  e.horizon.resize(1, 2);
+  e.horizon << 0.5, 0.25;
+  e.horizon_dt_us = 40000;
+  e.valid_us = 300000;
+  e.state = control::CommandEntry::State::kConfirmed;
+  c.unit.commands = {e};
+  Checkpoint wire;
+  ToWire(c, 5, &wire);
+  const auto r = decode_checkpoint(encode(wire), Limits{});
+  ASSERT_TRUE(r.ok()) << to_string(r.error());
+  loop::LoopCheckpoint back;
+  ToLoop(r.value(), &back);
+  Checkpoint again;
+  ToWire(back, 5, &again);
+  EXPECT_EQ(again, wire);
+  EXPECT_EQ(back.unit.history[0].state.x, h.state.x);
+  EXPECT_EQ(back.unit.commands[0].horizon, e.horizon);
+  EXPECT_EQ(back.unit.commands[0].state, e.state);
+  EXPECT_EQ(back.offset_down_us, -100);
+}
+
+}  // namespace
+}  // namespace aemc::proto

@@ -46,6 +46,7 @@ Verdict decode(const std::string& schema, const std::string& payload) {
   if (schema == "target") return verdict(aemc::proto::decode_target(payload, limits));
   if (schema == "state") return verdict(aemc::proto::decode_state(payload, limits));
   if (schema == "status") return verdict(aemc::proto::decode_status(payload, limits));
+  if (schema == "checkpoint") return verdict(aemc::proto::decode_checkpoint(payload, limits));
   std::cerr << "unknown schema " << schema << "\n";
   std::exit(2);
 }
@@ -57,6 +58,10 @@ bool size_dependent(const Verdict& v) {
   if (v.error.reason == Reject::kTooLarge) return true;
   if (v.error.reason != Reject::kWrongSize) return false;
   const std::string& f = v.error.field;
+  if (f.rfind("cmds[", 0) == 0) {  // a checkpoint's command: cmds[i].u, cmds[i].horizon.u
+    const std::string rest = f.substr(f.find(']') + 1);
+    return rest == ".u" || rest.rfind(".horizon.u", 0) == 0;
+  }
   return f == "y" || f == "u" || f.rfind("horizon.u", 0) == 0;
 }
 
@@ -321,6 +326,22 @@ void hand_written(Writer& w) {
   w.expect("state", false, "r_ref_scalar", state_head + R"(,"r_ref":1})");
   w.expect("state", false, "r_ref_string", state_head + R"(,"r_ref":["1"]})");
   w.expect("state", false, "r_ref_overflow", state_head + R"(,"r_ref":[1e999]})");
+  const std::string ck_head =
+      R"({"v":1,"t_us":0,"seq":1,"meas_seq":0,"shift_us":0,"T_s":0,)"
+      R"("ref":{"t0_us":0,"p":0,"v":0,"a":0,"dt":[0,0,0],"acc":[0,0,0],"target":0,)"
+      R"("mode":"position","v_max":1,"a_max":1},"cmds":[],)";
+  const std::string entry = R"({"t_us":0,"ch":0,"y":0,"x":[0],"p":0,"e":0,"e_ch":0,"T_s":0})";
+  w.expect("checkpoint", true, "hist_two", ck_head + R"("hist":[)" + entry + "," + entry + "]}");
+  w.expect("checkpoint", false, "hist_three",
+           ck_head + R"("hist":[)" + entry + "," + entry + "," + entry + "]}");
+  w.expect("checkpoint", false, "hist_empty", ck_head + R"("hist":[]})");
+  w.expect("checkpoint", false, "seq_zero",
+           R"({"v":1,"t_us":0,"seq":0,"meas_seq":0,"shift_us":0,"T_s":0,"hist":[)" + entry +
+               R"(],"ref":{"t0_us":0,"p":0,"v":0,"a":0,"dt":[0,0,0],"acc":[0,0,0],"target":0,)"
+               R"("mode":"position","v_max":1,"a_max":1},"cmds":[]})");
+  w.expect("checkpoint", false, "x_nine",
+           ck_head + R"("hist":[{"t_us":0,"ch":0,"y":0,"x":[0,0,0,0,0,0,0,0,0],"p":0,"e":0,)"
+                     R"("e_ch":0,"T_s":0}]})");
 }
 
 }  // namespace
@@ -351,6 +372,24 @@ int main(int argc, char** argv) {
       {"state", R"({"v":1,"t_us":-5,"plant_t_us":0,"x_hat":[1],"d_hat":[],"T_s":0,)"
                 R"("eig_obs":[],"eig_ctl":[],"delay_s":null,"counters":{}})"},
       {"status", R"({"v":1,"state":"offline"})"},
+      {"checkpoint",
+       R"({"v":1,"t_us":-3,"seq":7,"meas_seq":5,"shift_us":0,"T_s":0.04,)"
+       R"("hist":[{"t_us":1000,"ch":0,"y":0.5,"x":[0.5,0.1,-0.2],"p":0,"e":0.01,"e_ch":0,)"
+       R"("T_s":0.04},{"t_us":41000,"ch":1,"y":0.6,"x":[0.6,0.1,-0.2],"p":0.5,"e":-0.01,)"
+       R"("e_ch":1,"T_s":0.04}],)"
+       R"("ref":{"t0_us":0,"p":0,"v":0,"a":0,"dt":[1,2,1],"acc":[1,0,-1],"target":10,)"
+       R"("mode":"position","v_max":1,"a_max":1},)"
+       R"("cmds":[{"seq":6,"ref_us":900,"effect_us":950,"u":[1,2],"valid_us":1000000,)"
+       R"("on_arrival":true,"state":"confirmed"},{"seq":7,"ref_us":1900,"effect_us":1900,)"
+       R"("u":[1,2],"horizon":{"dt_us":40000,"u":[[1,2],[3,4]]},"valid_us":0,)"
+       R"("on_arrival":false,"state":"planned"}],)"
+       R"("delay":{"offset_us":-5,"uplink_us":12,"loop_us":830000}})"},
+      {"checkpoint",
+       R"({"v":1,"t_us":5,"seq":1,"meas_seq":0,"shift_us":-7,"T_s":0,)"
+       R"("hist":[{"t_us":0,"ch":0,"y":0,"x":[0],"p":0,"e":0,"e_ch":0,"T_s":0}],)"
+       R"("ref":{"t0_us":0,"p":0,"v":0,"a":0,"dt":[0,0,0],"acc":[0,0,0],"target":0,)"
+       R"("mode":"velocity","v_max":1,"a_max":2},"cmds":[{"seq":1,"ref_us":0,"effect_us":0,)"
+       R"("u":[0,0],"valid_us":1,"on_arrival":false,"state":"lost"}]})"},
       {"status", R"({"v":1,"state":"online","version":"0.1.0","plants":["p1","rotary-2"],)"
                  R"("t_us":3})"},
   };

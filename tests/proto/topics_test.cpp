@@ -59,7 +59,7 @@ TEST(ProtoTopics, ValidIds) {
 
 TEST(ProtoTopics, ParsesEveryKind) {
   for (const TopicKind k : {TopicKind::kMeas, TopicKind::kCmd, TopicKind::kTarget,
-                            TopicKind::kState, TopicKind::kStatus}) {
+                            TopicKind::kState, TopicKind::kStatus, TopicKind::kCheckpoint}) {
     const std::string topic = std::string("aemc/v1/plant/p_1/") + to_string(k);
     const auto p = parse_plant_topic(topic, "aemc/v1");
     ASSERT_TRUE(p.has_value()) << topic;
@@ -67,6 +67,7 @@ TEST(ProtoTopics, ParsesEveryKind) {
     EXPECT_EQ(p->kind, k);
     EXPECT_EQ(Topics().plant("p_1", k), topic);
   }
+  EXPECT_EQ(Topics().checkpoint("p_1"), "aemc/v1/plant/p_1/checkpoint");
 }
 
 TEST(ProtoTopics, ParseRejectsEverythingElse) {

@@ -38,6 +38,10 @@ DecodeResult<Cmd> decode_cmd(std::string_view payload, const Limits& limits);
 DecodeResult<Target> decode_target(std::string_view payload, const Limits& limits = Limits{});
 DecodeResult<State> decode_state(std::string_view payload, const Limits& limits = Limits{});
 DecodeResult<Status> decode_status(std::string_view payload, const Limits& limits = Limits{});
+/// Checkpoint: Limits::nu sizes the commands' u and horizon entries; x sizes are checked by the
+/// receiving loop (at most kCheckpointMaxStates here). Its payloads are larger than a
+/// measurement's: give a max_payload_bytes that fits kCheckpointMaxCommands commands.
+DecodeResult<Checkpoint> decode_checkpoint(std::string_view payload, const Limits& limits);
 
 /// decode_meas() into a message the caller keeps between calls: true and *out overwritten (y
 /// reuses its capacity, so no allocation once it holds limits.ny values) when the payload is
@@ -61,6 +65,7 @@ std::string encode(const Cmd& c);
 std::string encode(const Target& t);
 std::string encode(const State& s);
 std::string encode(const Status& s);
+std::string encode(const Checkpoint& c);
 /// encode(c) written over *out: no allocation when out's capacity suffices.
 void encode(const Cmd& c, std::string* out);
 

@@ -91,7 +91,71 @@ struct Status {
   std::optional<std::int64_t> t_us;                ///< Time of the status, sender's clock [us].
 };
 
+/// Most state entries, history entries and commands a checkpoint may carry (the codec's
+/// bounds; the receiving loop checks them against its own configuration).
+inline constexpr std::size_t kCheckpointMaxStates = 8;
+inline constexpr std::size_t kCheckpointMaxHistory = 2;
+inline constexpr std::size_t kCheckpointMaxCommands = 256;
+
+/// A session checkpoint, server -> its successor, topic {prefix}/plant/{id}/checkpoint
+/// (retained, with MQTT 5 message expiry): what a new owner of the plant needs to continue its
+/// control without a transient (docs/protocol.md "Checkpoint"). Plant times are on the loop's
+/// time axis (the plant clock less `shift_us`).
+struct Checkpoint {
+  /// One entry of the measurement history: the observer state right after a measurement.
+  struct Entry {
+    std::int64_t t_us = 0;   ///< Stamp [us], loop time.
+    std::uint32_t ch = 0;    ///< Sensor channel of the measurement, < 16.
+    double y = 0.0;          ///< Its value.
+    std::vector<double> x;   ///< A priori estimate at t_us: states, then disturbances.
+    double p = 0.0;          ///< Dynamic ESO noise state (0 for the static ESO).
+    double e = 0.0;          ///< Pending innovation.
+    std::uint32_t e_ch = 0;  ///< Channel of the pending innovation, < 16.
+    double T_s = 0.0;        ///< Interval to the previous entry [s], >= 0.
+  };
+  /// The reference generator's plan: from (p, v, a) at t0_us, segments of duration dt[i] [s]
+  /// and acceleration acc[i], towards target under v_max, a_max.
+  struct Reference {
+    std::int64_t t0_us = 0;
+    double p = 0.0, v = 0.0, a = 0.0;
+    std::vector<double> dt, acc;  ///< 3 each; dt >= 0
+    double target = 0.0;
+    Target::Mode mode = Target::Mode::kPosition;
+    double v_max = 1.0, a_max = 1.0;  ///< > 0
+  };
+  /// One command of the history tail, as the plant's buffer applies it.
+  struct Command {
+    enum class State { kPlanned, kConfirmed, kLost };
+    std::uint64_t seq = 0;
+    std::int64_t ref_us = 0;     ///< Reference time (horizon and validity count from it).
+    std::int64_t effect_us = 0;  ///< When it took (or is planned to take) effect.
+    std::vector<double> u;       ///< Size Limits::nu.
+    std::optional<Horizon> horizon;
+    std::int64_t valid_us = 0;  ///< >= 0; 0 = never expires
+    bool on_arrival = false;    ///< Sent with apply_at = 0.
+    State state = State::kPlanned;
+  };
+  /// The delay learner's offset (downlink, on the sender's server clock) and least uplink lag
+  /// (same clock), whose sum is clock-free, and the loop delay [us] (plant clock).
+  struct Delay {
+    std::int64_t offset_us = 0;
+    std::int64_t uplink_us = 0;
+    std::int64_t loop_us = 0;  ///< >= 0
+  };
+  std::int64_t t_us = 0;       ///< Publish time, sender's server clock [us].
+  std::uint64_t seq = 1;       ///< Seq of the sender's next command, >= 1.
+  std::uint64_t meas_seq = 0;  ///< Seq of the newest measurement.
+  std::int64_t shift_us = 0;   ///< Plant clock - loop time [us].
+  double T_s = 0.0;            ///< Interval the newest command gains were designed for.
+  std::vector<Entry> hist;     ///< 1..kCheckpointMaxHistory, oldest first.
+  Reference ref;
+  std::vector<Command> cmds;   ///< 0..kCheckpointMaxCommands, in effect order.
+  std::optional<Delay> delay;  ///< Absent until the delay is learned.
+};
+
 /// Member-wise equality (doubles compared with ==, so 0.0 == -0.0).
+bool operator==(const Checkpoint& a, const Checkpoint& b);
+inline bool operator!=(const Checkpoint& a, const Checkpoint& b) { return !(a == b); }
 bool operator==(const Applied& a, const Applied& b);
 bool operator==(const Meas& a, const Meas& b);
 bool operator==(const Horizon& a, const Horizon& b);

@@ -11,9 +11,9 @@ namespace aemc::proto {
 inline constexpr std::string_view kDefaultPrefix = "aemc/v1";
 
 /// The per-plant topics, {prefix}/plant/{id}/{kind}.
-enum class TopicKind { kMeas, kCmd, kTarget, kState, kStatus };
+enum class TopicKind { kMeas, kCmd, kTarget, kState, kStatus, kCheckpoint };
 
-/// Last topic level: "meas", "cmd", "target", "state", "status".
+/// Last topic level: "meas", "cmd", "target", "state", "status", "checkpoint".
 const char* to_string(TopicKind kind) noexcept;
 
 /// True for a plant or server id: 1 to 64 characters from [A-Za-z0-9_-].
@@ -51,6 +51,10 @@ class Topics {
   std::string state(std::string_view plant_id) const { return plant(plant_id, TopicKind::kState); }
   std::string status(std::string_view plant_id) const {
     return plant(plant_id, TopicKind::kStatus);
+  }
+  /// The session checkpoint (retained, with message expiry; docs/protocol.md "Checkpoint").
+  std::string checkpoint(std::string_view plant_id) const {
+    return plant(plant_id, TopicKind::kCheckpoint);
   }
 
   /// {prefix}/server/{server_id}/status. @throws std::invalid_argument if the id is not valid.

@@ -5,6 +5,7 @@
 #pragma once
 
 #include "aemc/loop/messages.h"
+#include "aemc/loop/server_loop.h"
 #include "aemc/proto/messages.h"
 
 namespace aemc::proto {
@@ -22,6 +23,13 @@ void ToWire(const loop::Measurement& m, Meas* out);
 /// their storage from command to command; `spare` (optional) keeps it while commands come
 /// without a horizon, so switching never allocates either.
 void ToWire(const loop::Command& c, Cmd* out, Horizon* spare = nullptr);
+
+/// A loop checkpoint for the wire (`t_us`: the publish time, server clock).
+void ToWire(const loop::LoopCheckpoint& c, std::int64_t t_us, Checkpoint* out);
+/// A decoded checkpoint into the loop's form. @pre the codec's bounds (kCheckpointMaxStates,
+/// Limits::nu <= control::kMaxInputs, max_horizon <= control::kMaxHorizon). Sizes against the
+/// plant's configuration are the loop's to check (ServerLoop::Restore).
+void ToLoop(const Checkpoint& c, loop::LoopCheckpoint* out);
 
 inline loop::Command ToLoop(const Cmd& c) {
   loop::Command out;
