@@ -140,7 +140,8 @@ RestoreResult Check(const UnitCheckpoint& cp, const ControllerConfig& c, std::in
   if (age_s > c.interval.max_interval_s) {
     return Refuse(
         RestoreError::kStale, "history[" + std::to_string(nh - 1) + "].t_us",
-        Num(age_s) + " s old, beyond interval.max_interval_s = " + Num(c.interval.max_interval_s));
+        std::to_string(newest) + " is " + std::to_string(now_us - newest) +
+            " us before now, beyond interval.max_interval_s = " + Num(c.interval.max_interval_s));
   }
   return RestoreResult{};
 }

@@ -280,6 +280,14 @@ ServerConfig Parse(const json& j) {
     m.RejectUnknown();
     c.metrics = mc;
   }
+  if (f.Has("checkpoint")) {
+    JsonFields k = f.Object("checkpoint");
+    CheckpointConfig& ck = c.checkpoint;
+    ck.rate_hz = k.Number("rate_hz", ck.rate_hz, 0.0, 100.0);
+    ck.expiry_s = k.Number("expiry_s", ck.expiry_s, 1.0, 86400.0);
+    ck.wait_s = k.Number("wait_s", ck.wait_s, 0.0, 60.0);
+    k.RejectUnknown();
+  }
   if (!f.Has("plants")) f.Fail("plants", "required array of plant declarations is missing");
   const json& plants = f.Raw("plants");
   if (!plants.is_array() || plants.empty()) {

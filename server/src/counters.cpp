@@ -81,6 +81,24 @@ const char* Name(Counter c) noexcept {
       return "commands_not_applied";
     case Counter::kClockSteps:
       return "clock_steps";
+    case Counter::kCheckpointsPublished:
+      return "checkpoints_published";
+    case Counter::kCheckpointsRestored:
+      return "checkpoints_restored";
+    case Counter::kCheckpointsRejected:
+      return "checkpoints_rejected";
+    case Counter::kCheckpointsRefusedWrongSize:
+      return "checkpoints_refused_wrong_size";
+    case Counter::kCheckpointsRefusedNonFinite:
+      return "checkpoints_refused_non_finite";
+    case Counter::kCheckpointsRefusedOutOfRange:
+      return "checkpoints_refused_out_of_range";
+    case Counter::kCheckpointsRefusedOrder:
+      return "checkpoints_refused_order";
+    case Counter::kCheckpointsRefusedStale:
+      return "checkpoints_refused_stale";
+    case Counter::kCheckpointsRefusedFuture:
+      return "checkpoints_refused_future";
     case Counter::kCount:
       break;
   }
@@ -152,6 +170,26 @@ Counter CounterFor(control::EchoVerdict verdict) noexcept {
       return Counter::kEchoRefusedAcrossClockStep;
     case control::EchoVerdict::kOk:
     case control::EchoVerdict::kUnknown:
+      break;
+  }
+  return Counter::kCount;
+}
+
+Counter CounterFor(control::RestoreError error) noexcept {
+  switch (error) {
+    case control::RestoreError::kWrongSize:
+      return Counter::kCheckpointsRefusedWrongSize;
+    case control::RestoreError::kNonFinite:
+      return Counter::kCheckpointsRefusedNonFinite;
+    case control::RestoreError::kOutOfRange:
+      return Counter::kCheckpointsRefusedOutOfRange;
+    case control::RestoreError::kOrder:
+      return Counter::kCheckpointsRefusedOrder;
+    case control::RestoreError::kStale:
+      return Counter::kCheckpointsRefusedStale;
+    case control::RestoreError::kFuture:
+      return Counter::kCheckpointsRefusedFuture;
+    case control::RestoreError::kOk:
       break;
   }
   return Counter::kCount;

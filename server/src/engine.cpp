@@ -48,8 +48,13 @@ Engine::Engine(const ServerConfig& config, const std::vector<std::size_t>& plant
     sessions_.push_back(std::make_unique<PlantSession>(
         p, topics_, sessions_.size(), config.state_rate_hz, start_us, first_command_seq));
     by_id_.emplace_back(p.id, sessions_.size() - 1);
-    routes_.push_back(Route{topics_.meas(p.id), sessions_.size() - 1, true});
-    routes_.push_back(Route{topics_.target(p.id), sessions_.size() - 1, false});
+    routes_.push_back(Route{topics_.meas(p.id), sessions_.size() - 1, Route::Kind::kMeas});
+    routes_.push_back(Route{topics_.target(p.id), sessions_.size() - 1, Route::Kind::kTarget});
+    if (config.checkpoint.rate_hz > 0.0) {
+      sessions_.back()->EnableCheckpoints(config.checkpoint, start_us);
+      routes_.push_back(
+          Route{topics_.checkpoint(p.id), sessions_.size() - 1, Route::Kind::kCheckpoint});
+    }
   }
   std::sort(by_id_.begin(), by_id_.end());
   std::sort(routes_.begin(), routes_.end(),
@@ -81,10 +86,16 @@ void Engine::Handle(std::string_view topic, std::string_view payload, std::int64
                     std::int64_t now_us, bool retained, Outbox* out) {
   if (const Route* route = FindRoute(topic)) {
     PlantSession& s = *sessions_[route->session];
-    if (route->meas) {
-      s.OnMeasurement(payload, retained, recv_us, now_us, out);
-    } else {
-      s.OnTarget(payload, now_us);
+    switch (route->kind) {
+      case Route::Kind::kMeas:
+        s.OnMeasurement(payload, retained, recv_us, now_us, out);
+        break;
+      case Route::Kind::kTarget:
+        s.OnTarget(payload, now_us);
+        break;
+      case Route::Kind::kCheckpoint:
+        s.OnCheckpoint(payload, now_us);
+        break;
     }
     return;
   }

@@ -171,6 +171,10 @@ CounterSpec SpecOf(Counter c) {
   if (c == Counter::kDuplicates) {
     return {"aemc_measurements_total", kMeasHelp, "result", "duplicate_seq"};
   }
+  if (StartsWith(name, "checkpoints_refused_", &rest)) {
+    return {"aemc_checkpoints_refused_total",
+            "Session checkpoints the loop refused (state untouched), by reason", "reason", rest};
+  }
   if (StartsWith(name, "echo_refused_", &rest)) {
     return {"aemc_echoes_refused_total",
             "Echoes the plausibility gate refused (the measurement was used), by reason", "reason",
@@ -202,6 +206,13 @@ CounterSpec SpecOf(Counter c) {
                    "Scheduled commands found overdue (the delay re-learned from probes)");
     case Counter::kClockSteps:
       return Plain("aemc_plant_clock_steps_total", "Forward plant clock steps absorbed");
+    case Counter::kCheckpointsPublished:
+      return Plain("aemc_checkpoints_published_total", "Session checkpoints handed to the broker");
+    case Counter::kCheckpointsRestored:
+      return Plain("aemc_checkpoints_restored_total", "Sessions warmed from a checkpoint");
+    case Counter::kCheckpointsRejected:
+      return Plain("aemc_checkpoints_rejected_total",
+                   "Checkpoint payloads the codec refused (state untouched)");
     default:
       break;
   }

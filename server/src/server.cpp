@@ -81,6 +81,12 @@ class Server::Worker {
     });
     transport_->SetSubscribedHandler([this] { server_.OnSubscribed(index_); });
     const proto::Topics& topics = engine_.topics();
+    // Checkpoints first: a retained one then arrives before the plant's first measurement.
+    if (server_.config_.checkpoint.rate_hz > 0.0) {
+      for (std::size_t i = 0; i < engine_.size(); ++i) {
+        transport_->Subscribe(engine_.session(i).checkpoint_topic(), 0);
+      }
+    }
     if (watch_all) {
       transport_->Subscribe(topics.plant_filter(proto::TopicKind::kMeas), 0);
       transport_->Subscribe(topics.plant_filter(proto::TopicKind::kTarget), 1);

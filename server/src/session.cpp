@@ -39,6 +39,7 @@ PlantSession::PlantSession(const PlantConfig& config, const proto::Topics& topic
       cmd_topic_(topics.cmd(config.id)),
       state_topic_(topics.state(config.id)),
       loop_(LoopConfigOf(config), first_seq) {
+  checkpoint_topic_ = topics.checkpoint(config.id);
   limits_.max_payload_bytes = config_.max_payload_bytes;
   limits_.ny = 1;
   limits_.nu = 1;
@@ -176,6 +177,66 @@ void PlantSession::SyncCounters() {
   mirrored_ = c;
 }
 
+void PlantSession::EnableCheckpoints(const CheckpointConfig& config, std::int64_t start_us) {
+  checkpoint_period_us_ = PeriodUs(config.rate_hz);
+  next_checkpoint_us_ = start_us + checkpoint_period_us_;
+  checkpoint_accept_until_us_ = start_us + std::llround(config.wait_s * 1e6);
+  checkpoint_expiry_s_ = static_cast<std::uint32_t>(std::max(1.0, std::ceil(config.expiry_s)));
+}
+
+namespace {
+// A checkpoint carries up to kCheckpointMaxCommands commands, each with a horizon: far more
+// than a measurement's max_payload_bytes.
+constexpr std::size_t kCheckpointMaxPayloadBytes = 1 << 20;
+}  // namespace
+
+void PlantSession::OnCheckpoint(std::string_view payload, std::int64_t now_us) {
+  // After the window or the first measurement (which closes it): a later checkpoint, e.g.
+  // this session's own coming back, is no state to start from.
+  if (checkpoint_period_us_ == 0 || now_us > checkpoint_accept_until_us_) return;
+  proto::Limits limits = limits_;
+  limits.max_payload_bytes = kCheckpointMaxPayloadBytes;
+  limits.nu = static_cast<std::size_t>(config_.controller.model.nu);
+  limits.max_horizon = static_cast<std::size_t>(control::kMaxHorizon);
+  proto::DecodeResult<proto::Checkpoint> r = proto::decode_checkpoint(payload, limits);
+  if (!r.ok()) {
+    Reject(Counter::kCheckpointsRejected, now_us,
+           [&] { return "checkpoint: " + proto::to_string(r.error()); });
+    return;
+  }
+  loop::LoopCheckpoint cp;
+  proto::ToLoop(r.value(), &cp);
+  pending_checkpoint_ = std::move(cp);
+  spdlog::info(
+      "plant {}: checkpoint received (command seq {}, newest stamp {} us): restoring "
+      "at the first measurement",
+      config_.id, r.value().seq, r.value().hist.back().t_us);
+}
+
+void PlantSession::RestorePending(std::int64_t recv_us, std::int64_t now_us) {
+  const control::RestoreResult r = loop_.Restore(*pending_checkpoint_, meas_, recv_us);
+  pending_checkpoint_.reset();
+  if (!r.ok()) {
+    Reject(CounterFor(r.error), now_us, [&] {
+      return "checkpoint refused (" + std::string(control::to_string(r.error)) + "): " + r.field +
+             ": " + r.detail + "; starting cold";
+    });
+    return;
+  }
+  counters_.Add(Counter::kCheckpointsRestored);
+  spdlog::info(
+      "plant {}: session warmed from the checkpoint (estimate at {} us, next command "
+      "seq {})",
+      config_.id, loop_.unit().last_stamp_us(), loop_.next_command_seq());
+}
+
+std::optional<proto::Checkpoint> PlantSession::MakeCheckpoint(std::int64_t now_us) const {
+  if (!loop_.unit().initialized()) return std::nullopt;
+  proto::Checkpoint c;
+  proto::ToWire(loop_.Snapshot(), now_us, &c);
+  return c;
+}
+
 void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::int64_t recv_us,
                                  std::int64_t now_us, Outbox* out) {
   counters_.Add(Counter::kReceived);
@@ -198,6 +259,10 @@ void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::i
     return;
   }
   proto::ToLoop(wire_meas_, &meas_);
+  if (checkpoint_period_us_ > 0) {
+    if (pending_checkpoint_ && !loop_.unit().initialized()) RestorePending(recv_us, now_us);
+    checkpoint_accept_until_us_ = std::min(checkpoint_accept_until_us_, now_us - 1);
+  }
 
   const loop::MeasResult r = loop_.OnMeasurement(meas_, recv_us, now_us, &cmd_);
   SyncCounters();
@@ -281,6 +346,22 @@ void PlantSession::Publish(const loop::Command& c, Outbox* out) {
 
 void PlantSession::Tick(std::int64_t now_us, Outbox* out) {
   if (loop_.Tick(now_us, &cmd_)) Publish(cmd_, out);
+  if (checkpoint_period_us_ > 0 && now_us >= next_checkpoint_us_) {
+    // Periodic (it allocates): retained with expiry, so a successor finds the newest one and
+    // a dead owner's last one goes away.
+    if (const std::optional<proto::Checkpoint> c = MakeCheckpoint(now_us)) {
+      Publication& p = out->Add();
+      p.kind = Publication::Kind::kCheckpoint;
+      p.plant = index_;
+      p.message.topic.assign(checkpoint_topic_);
+      p.message.payload = proto::encode(*c);
+      p.message.qos = 0;
+      p.message.retained = true;
+      p.message.message_expiry_s = checkpoint_expiry_s_;
+    }
+    next_checkpoint_us_ += checkpoint_period_us_;
+    if (next_checkpoint_us_ <= now_us) next_checkpoint_us_ = now_us + checkpoint_period_us_;
+  }
   if (state_period_us_ > 0 && now_us >= next_state_us_) {
     // Periodic, not per measurement: the state's encoding may allocate.
     Publication& p = out->Add();
@@ -296,6 +377,7 @@ void PlantSession::Tick(std::int64_t now_us, Outbox* out) {
 std::int64_t PlantSession::next_deadline_us() const {
   std::int64_t t = loop_.next_command_us();
   if (state_period_us_ > 0) t = std::min(t, next_state_us_);
+  if (checkpoint_period_us_ > 0) t = std::min(t, next_checkpoint_us_);
   return t;
 }
 
@@ -308,6 +390,8 @@ void PlantSession::OnPublished(const Publication& p, bool ok) {
     if (kind == Publication::Kind::kCommand) loop_.OnCommandNotSent(p.seq);
   } else if (kind == Publication::Kind::kCommand) {
     counters_.Add(Counter::kCommandsSent);
+  } else if (kind == Publication::Kind::kCheckpoint) {
+    counters_.Add(Counter::kCheckpointsPublished);
   }
 }
 

@@ -2,10 +2,13 @@
 // the loop (own clock, constant delays, the real plant station).
 #pragma once
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <queue>
@@ -16,6 +19,7 @@
 #include "aemc/proto/codec.h"
 #include "aemc/proto/loop_messages.h"
 #include "aemc/server/config.h"
+#include "aemc/server/engine.h"
 
 namespace aemc::server::testing {
 
@@ -147,6 +151,68 @@ class LoopSim {
   loop::PlantStation station_;
   std::priority_queue<InFlight, std::vector<InFlight>, std::greater<InFlight>> in_flight_;
   std::uint64_t order_ = 0;
+};
+
+/// An engine and a simulated plant, closing the loop through the encoded commands; the timed
+/// work (Tick) as the worker runs it, and the checkpoints published on the way.
+struct EngineLoop {
+  explicit EngineLoop(const ServerConfig& c, std::uint64_t first_seq = 1)
+      : config(c), engine(std::make_unique<Engine>(c, 0, first_seq)) {}
+
+  /// The server process restarts: a new engine (sessions from scratch) on the same plant.
+  void RestartServer(std::int64_t now_us, std::uint64_t first_seq) {
+    engine = std::make_unique<Engine>(config, now_us, first_seq);
+  }
+
+  std::vector<Publication> Deliver(const LoopSim::Sample& s) {
+    return Inject("aemc/v1/plant/p1/meas", s.payload, s.recv_us);
+  }
+
+  std::vector<Publication> Inject(const std::string& topic, const std::string& payload,
+                                  std::int64_t now_us, bool retained = false) {
+    out.Clear();
+    engine->Handle(topic, payload, now_us, now_us, retained, &out);
+    Take(out);
+    return std::vector<Publication>(out.begin(), out.end());
+  }
+
+  std::vector<Publication> Step() { return Deliver(sim.Next()); }
+
+  /// One sample delivered, then the timed work due at its arrival.
+  void StepAndTick() {
+    const LoopSim::Sample s = sim.Next();
+    Deliver(s);
+    out.Clear();
+    engine->Tick(s.recv_us, &out);
+    Take(out);
+  }
+
+  template <typename Publications>
+  void Take(const Publications& published) {
+    for (const Publication& p : published) {
+      engine->OnPublished(p, true);
+      if (p.kind == Publication::Kind::kCheckpoint) {
+        checkpoints.push_back(p.message);
+        at_checkpoint.emplace_back(session().next_command_seq(), session().unit().last_stamp_us());
+      }
+      if (p.kind != Publication::Kind::kCommand) continue;
+      auto c = proto::decode_cmd(p.message.payload, proto::Limits{});
+      ASSERT_TRUE(c.ok()) << p.message.payload;
+      sim.OnCommand(c.value());
+      cmds.push_back(c.value());
+    }
+  }
+
+  PlantSession& session() { return engine->session(0); }
+
+  ServerConfig config;
+  std::unique_ptr<Engine> engine;
+  LoopSim sim;
+  std::vector<proto::Cmd> cmds;
+  std::vector<mqtt::Message> checkpoints;
+  /// The session's next command seq and newest stamp when each checkpoint was made.
+  std::vector<std::pair<std::uint64_t, std::int64_t>> at_checkpoint;
+  Outbox out;  // reused, as the server's worker does
 };
 
 }  // namespace aemc::server::testing

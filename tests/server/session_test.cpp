@@ -28,50 +28,7 @@ std::map<std::string, std::uint64_t> CounterMap(const PlantSession& s) {
   return m;
 }
 
-// An engine and a simulated plant, closing the loop through the encoded commands.
-struct Loop {
-  explicit Loop(const ServerConfig& c, std::uint64_t first_seq = 1)
-      : config(c), engine(std::make_unique<Engine>(c, 0, first_seq)) {}
-
-  /// The server process restarts: a new engine (sessions from scratch) on the same plant.
-  void RestartServer(std::int64_t now_us, std::uint64_t first_seq) {
-    engine = std::make_unique<Engine>(config, now_us, first_seq);
-  }
-
-  std::vector<Publication> Deliver(const LoopSim::Sample& s) {
-    return Inject(kMeasTopic, s.payload, s.recv_us);
-  }
-
-  std::vector<Publication> Inject(const std::string& topic, const std::string& payload,
-                                  std::int64_t now_us, bool retained = false) {
-    out.Clear();
-    engine->Handle(topic, payload, now_us, now_us, retained, &out);
-    Take(out);
-    return std::vector<Publication>(out.begin(), out.end());
-  }
-
-  std::vector<Publication> Step() { return Deliver(sim.Next()); }
-
-  template <typename Publications>
-  void Take(const Publications& published) {
-    for (const Publication& p : published) {
-      engine->OnPublished(p, true);
-      if (p.kind != Publication::Kind::kCommand) continue;
-      auto c = proto::decode_cmd(p.message.payload, proto::Limits{});
-      ASSERT_TRUE(c.ok()) << p.message.payload;
-      sim.OnCommand(c.value());
-      cmds.push_back(c.value());
-    }
-  }
-
-  PlantSession& session() { return engine->session(0); }
-
-  ServerConfig config;
-  std::unique_ptr<Engine> engine;
-  LoopSim sim;
-  std::vector<proto::Cmd> cmds;
-  Outbox out;  // reused, as the server's worker does
-};
+using Loop = testing::EngineLoop;
 
 TEST(ServerSession, MeasurementGivesACommandWithEveryField) {
   Loop loop(Config());

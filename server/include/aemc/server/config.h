@@ -76,6 +76,18 @@ struct MetricsConfig {
   std::string field = "metrics.listen";
 };
 
+/// Session checkpoints for a warm hand-over (docs/protocol.md "Checkpoint").
+struct CheckpointConfig {
+  /// [0, 100] Hz: each plant's retained checkpoint; 0 = off (none published, none restored).
+  double rate_hz = 0.0;
+  /// [1, 86400] s: MQTT 5 message expiry of each checkpoint, so a dead owner's last one
+  /// disappears from the broker.
+  double expiry_s = 10.0;
+  /// [0, 60] s: how long after its start a session accepts a checkpoint (it restores from it at
+  /// its first measurement); later ones, including its own, are ignored.
+  double wait_s = 2.0;
+};
+
 struct ServerConfig {
   std::string server_id;
   std::string topic_prefix = "aemc/v1";
@@ -89,6 +101,7 @@ struct ServerConfig {
   bool watch_undeclared_plants = false;
   std::vector<PlantConfig> plants;      ///< at least one, ids unique
   std::optional<MetricsConfig> metrics;  ///< absent: no HTTP endpoint
+  CheckpointConfig checkpoint;           ///< absent: off
 };
 
 /// Parses and validates a configuration. Unknown fields are errors.

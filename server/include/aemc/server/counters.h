@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <functional>
 
+#include "aemc/control/checkpoint.h"
 #include "aemc/control/delay.h"
 #include "aemc/control/types.h"
 #include "aemc/proto/reject.h"
@@ -58,6 +59,17 @@ enum class Counter : std::uint8_t {
   kEchoRefusedAcrossClockStep,
   kCommandsNotApplied,  ///< a scheduled command overdue: the delay re-learned from probes
   kClockSteps,          ///< forward plant clock steps absorbed
+  // Session checkpoints (docs/protocol.md "Checkpoint").
+  kCheckpointsPublished,  ///< checkpoints handed to the broker connection
+  kCheckpointsRestored,   ///< the session was warmed from a checkpoint
+  kCheckpointsRejected,   ///< checkpoint payloads the codec refused (logged with the field)
+  // Decoded checkpoints the loop refused (checkpoints_refused_<control::to_string(error)>).
+  kCheckpointsRefusedWrongSize,
+  kCheckpointsRefusedNonFinite,
+  kCheckpointsRefusedOutOfRange,
+  kCheckpointsRefusedOrder,
+  kCheckpointsRefusedStale,
+  kCheckpointsRefusedFuture,
   kCount
 };
 
@@ -70,6 +82,9 @@ Counter CounterFor(proto::Reject reason) noexcept;
 Counter CounterFor(control::Status status) noexcept;
 /// The counter of an echo the gate refused (kOk and kUnknown map to kCount).
 Counter CounterFor(control::EchoVerdict verdict) noexcept;
+
+/// The counter of a refused restore (kOk maps to kCount).
+Counter CounterFor(control::RestoreError error) noexcept;
 
 /// Relaxed atomics: exact counts, no ordering with anything else.
 class PlantCounters {

@@ -48,7 +48,8 @@ class Engine {
     return std::vector<Publication>(out.begin(), out.end());
   }
 
-  /// True for the meas or target topic of one of this engine's plants. Thread-safe (the routes
+  /// True for the meas, target or (checkpoints on) checkpoint topic of one of this engine's
+  /// plants. Thread-safe (the routes
   /// do not change after construction), no allocation.
   bool Serves(std::string_view topic) const;
   /// Counts a message on a topic this engine does not serve (unknown_plant, or unknown_topic
@@ -84,9 +85,10 @@ class Engine {
   // The meas and target topics of every session, sorted by topic: a declared plant's message
   // is routed by one look-up of its whole topic, with no parsing (and no copy of the id).
   struct Route {
+    enum class Kind : std::uint8_t { kMeas, kTarget, kCheckpoint };
     std::string topic;
     std::size_t session = 0;
-    bool meas = false;  // else target
+    Kind kind = Kind::kMeas;
   };
   std::vector<Route> routes_;
   const Route* FindRoute(std::string_view topic) const;

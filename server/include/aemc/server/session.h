@@ -26,7 +26,7 @@ namespace aemc::server {
 
 /// Something to publish.
 struct Publication {
-  enum class Kind : std::uint8_t { kCommand, kState };
+  enum class Kind : std::uint8_t { kCommand, kState, kCheckpoint };
   Kind kind = Kind::kCommand;
   std::size_t plant = 0;  ///< index of the session in its Engine
   std::uint64_t seq = 0;  ///< kCommand: the command's seq
@@ -77,6 +77,23 @@ class PlantSession {
   /// @throws std::invalid_argument from the controller.
   PlantSession(const PlantConfig& config, const proto::Topics& topics, std::size_t index,
                double state_rate_hz, std::int64_t start_us, std::uint64_t first_seq = 1);
+
+  /// Session checkpoints (config.checkpoint; rate_hz 0 = off, which is the state without this
+  /// call): from now on a checkpoint is published every 1 / rate_hz while the controller is
+  /// initialised, retained with expiry_s, and one that arrives before wait_s has passed is
+  /// restored at the first measurement (if the session has not started cold by then).
+  void EnableCheckpoints(const CheckpointConfig& config, std::int64_t start_us);
+  bool checkpoints_enabled() const { return checkpoint_period_us_ > 0; }
+  const std::string& checkpoint_topic() const { return checkpoint_topic_; }
+  /// A message on {prefix}/plant/{id}/checkpoint. Inside the wait window and before the
+  /// first measurement: decoded (a bad payload is counted, checkpoints_rejected, and logged
+  /// with its field) and kept for the first measurement, which restores it
+  /// (checkpoints_restored, or checkpoints_refused_<reason> and a cold start) and closes the
+  /// window. After the window (e.g. its own checkpoints coming back): ignored. Never throws;
+  /// nothing else changes.
+  void OnCheckpoint(std::string_view payload, std::int64_t now_us);
+  /// The checkpoint Tick publishes (nullopt while the controller is not initialised).
+  std::optional<proto::Checkpoint> MakeCheckpoint(std::int64_t now_us) const;
 
   /// A message on {prefix}/plant/{id}/meas. Adds the command (on-measurement mode) to *out.
   /// Never throws. A rejected measurement changes nothing but the counters (and the count of
@@ -158,6 +175,16 @@ class PlantSession {
 
   std::int64_t state_period_us_ = 0;  // 0 = off
   std::int64_t next_state_us_ = 0;
+
+  // Checkpoints: publishing period (0 = off), next publication, end of the window in which
+  // one is accepted, the MQTT expiry, and the one waiting for the first measurement.
+  std::string checkpoint_topic_;
+  std::int64_t checkpoint_period_us_ = 0;
+  std::int64_t next_checkpoint_us_ = 0;
+  std::int64_t checkpoint_accept_until_us_ = 0;
+  std::uint32_t checkpoint_expiry_s_ = 0;
+  std::optional<loop::LoopCheckpoint> pending_checkpoint_;
+  void RestorePending(std::int64_t recv_us, std::int64_t now_us);
 
   std::int64_t log_allowed_us_ = 0;  // rate limit for rejection logs
   std::uint64_t log_suppressed_ = 0;
