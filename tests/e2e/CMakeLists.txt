@@ -22,3 +22,12 @@ if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim)
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/fused)
   set_tests_properties(integration_fused PROPERTIES LABELS integration TIMEOUT 90 RUN_SERIAL ON)
 endif()
+# Warm hand-over: aemc-server killed twice, restarted cold and then warm from the retained
+# session checkpoint (tests/e2e/handover.py).
+if(TARGET aemc-server AND TARGET aemc-plant)
+  add_test(NAME integration_checkpoint_restart
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/handover.py
+            --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/handover)
+  set_tests_properties(integration_checkpoint_restart PROPERTIES LABELS integration TIMEOUT 90
+                       RUN_SERIAL ON)
+endif()
