@@ -59,6 +59,8 @@ void check_all(std::string_view input, const Limits& limits) {
                [](std::string_view p, const Limits& l) { return decode_state(p, l); });
   check<Status>("status", input, limits,
                 [](std::string_view p, const Limits& l) { return decode_status(p, l); });
+  check<Checkpoint>("checkpoint", input, limits,
+                    [](std::string_view p, const Limits& l) { return decode_checkpoint(p, l); });
 }
 
 }  // namespace
