@@ -118,18 +118,19 @@ bool LoopMatrix(const ControllerConfig& config, const Eso& eso, const ControlLaw
   DiscreteModel plant, obs;
   Discretize(m, T, Discretization::kZoh, &plant);
   Discretize(m, T, config.eso.discretization, &obs);
-  // u = -Kx xh.
-  Eigen::RowVectorXd Kx(n);
-  Kx.head(nc) = kg.K;
+  // u = -Kx xh (nu x n; one row per input).
+  const int nu = m.nu;
+  const Eigen::MatrixXd K = kg.K;
+  Eigen::MatrixXd Kx(nu, n);
+  Kx.leftCols(nc) = K;
   if (m.nd > 0) {
-    const Eigen::MatrixXd kq =
-        Eigen::MatrixXd(kg.K) * Eigen::MatrixXd(law.rejection().Q) + Eigen::MatrixXd(law.rejection().M);
-    Kx.tail(m.nd) = kq.row(0);
+    Kx.rightCols(m.nd) =
+        K * Eigen::MatrixXd(law.rejection().Q) + Eigen::MatrixXd(law.rejection().M);
   }
   const Eigen::RowVectorXd c = m.C.row(eso.channel_row(ch));
   const Eigen::RowVectorXd cc = c.head(nc);
-  const Eigen::VectorXd Gc = plant.Gamma.topRows(nc).col(0);
-  const Eigen::VectorXd Ge = obs.Gamma.col(0);
+  const Eigen::MatrixXd Gc = plant.Gamma.topRows(nc);
+  const Eigen::MatrixXd Ge = obs.Gamma;
   const Eigen::VectorXd L = eg.L;
   // In (x_c, eps = E x_c - xh, p) coordinates, E = [I; 0] (a similarity of (x_c, xh, p)):
   //   x+   = (Phi_c - G_c K) x + G_c Kx eps
@@ -142,8 +143,8 @@ bool LoopMatrix(const ControllerConfig& config, const Eso& eso, const ControlLaw
   // The command's dependence on (eps, p): u = -K x + Ku_eps eps + Ku_p p. Predictor form:
   // Ku_eps = Kx, Ku_p = 0. Filtered: e = c eps, so u = -Kx (xh + M c eps + Mp p) gives
   // Ku_eps = Kx (I - M c), Ku_p = -Kx Mp.
-  Eigen::RowVectorXd Ku_eps = Kx;
-  double Ku_p = 0.0;
+  Eigen::MatrixXd Ku_eps = Kx;
+  Eigen::VectorXd Ku_p = Eigen::VectorXd::Zero(nu);
   if (config.estimate_for_command == CommandEstimate::kFiltered) {
     EsoState unit_e, unit_p;
     unit_e.x = unit_p.x = VecX::Zero(n);
@@ -152,19 +153,19 @@ bool LoopMatrix(const ControllerConfig& config, const Eso& eso, const ControlLaw
     VecX M, Mp;
     if (eso.Filter(obs, eg, unit_e, &M) && eso.Filter(obs, eg, unit_p, &Mp)) {
       Ku_eps = Kx - (Kx * Eigen::VectorXd(M)) * c;
-      Ku_p = -(Kx * Eigen::VectorXd(Mp))(0);
+      Ku_p = -(Kx * Eigen::VectorXd(Mp));
     }
   }
   const int dim = nc + o;
   Eigen::MatrixXd E = Eigen::MatrixXd::Zero(n, nc);
   E.topRows(nc).setIdentity();
-  const Eigen::VectorXd dG = E * Gc - Ge;
+  const Eigen::MatrixXd dG = E * Gc - Ge;
   Eigen::MatrixXd N = Eigen::MatrixXd::Zero(dim, dim);
   const Eigen::MatrixXd Nc = plant.N.topLeftCorner(nc, nc);
   const Eigen::MatrixXd Ne = obs.N;
-  N.topLeftCorner(nc, nc) = Nc - Gc * kg.K;
+  N.topLeftCorner(nc, nc) = Nc - Gc * K;
   N.block(0, nc, nc, n) = Gc * Ku_eps;
-  N.block(nc, 0, n, nc) = E * Nc - Ne * E - dG * kg.K;
+  N.block(nc, 0, n, nc) = E * Nc - Ne * E - dG * K;
   N.block(nc, nc, n, n) = Ne - L * c + dG * Ku_eps;
   if (o > n) {
     N.block(0, nc + n, nc, 1) = Gc * Ku_p;

@@ -1,6 +1,7 @@
 // Eq. 18 solve, per-interval state feedback and the saturated command.
 #include "aemc/control/control_law.h"
 
+#include <Eigen/LU>
 #include <Eigen/QR>
 #include <algorithm>
 #include <sstream>
@@ -47,10 +48,6 @@ DisturbanceRejection SolveDisturbanceRejection(const EmbeddedModel& model) {
 
 ControlLaw::ControlLaw(const EmbeddedModel& model, const ControlLawConfig& config)
     : model_(model), config_(config) {
-  if (model.nu != 1) {
-    throw std::invalid_argument("control: model has nu = " + std::to_string(model.nu) +
-                                " inputs; pole placement is implemented for a single input");
-  }
   ValidateEigenvalues(config.eigenvalues_rad_s, model.nc, config.mapping,
                       "control.eigenvalues_rad_s");
   if (config_.u_min.size() == 0) config_.u_min = VecU::Constant(model.nu, -1e300);
@@ -87,11 +84,21 @@ ControlLaw::ControlLaw(const EmbeddedModel& model, const ControlLawConfig& confi
     const VecX S = ScalingAt(T);
     const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N.topLeftCorner(model.nc, model.nc) *
                     S.asDiagonal();
-    best = std::max(best, PlacementPivotRatio(Nt, S.cwiseInverse().cwiseProduct(
-                                                       dm.Gamma.topRows(model.nc).col(0))));
-    if (own_scaling_) {  // ComputeGains' fallback
-      best = std::max(best, PlacementPivotRatio(dm.N.topLeftCorner(model.nc, model.nc),
-                                                dm.Gamma.topRows(model.nc).col(0)));
+    if (model.nu == 1) {
+      best =
+          std::max(best, PlacementPivotRatio(
+                             Nt, S.cwiseInverse().cwiseProduct(dm.Gamma.topRows(model.nc).col(0))));
+      if (own_scaling_) {  // ComputeGains' fallback
+        best = std::max(best, PlacementPivotRatio(dm.N.topLeftCorner(model.nc, model.nc),
+                                                  dm.Gamma.topRows(model.nc).col(0)));
+      }
+    } else {
+      const MatXU Gt = S.cwiseInverse().asDiagonal() * dm.Gamma.topRows(model.nc);
+      best = std::max(best, PlacementPivotRatioMulti(Nt, Gt));
+      if (own_scaling_) {
+        best = std::max(best, PlacementPivotRatioMulti(dm.N.topLeftCorner(model.nc, model.nc),
+                                                       dm.Gamma.topRows(model.nc)));
+      }
     }
   }
   if (!(best > kMinPivotRatio)) {
@@ -101,6 +108,89 @@ ControlLaw::ControlLaw(const EmbeddedModel& model, const ControlLawConfig& confi
     throw std::invalid_argument(os.str());
   }
   dr_ = SolveDisturbanceRejection(model);
+  if (model.nu > 1) MapAxes();
+}
+
+void ControlLaw::MapAxes() {
+  const int nc = model_.nc, nu = model_.nu;
+  const MatYX Fc = model_.Fc();
+  if (Fc.rows() != nu) {
+    throw std::invalid_argument("control: a model with nu = " + std::to_string(nu) +
+                                " inputs needs one performance output (row of F) per input, one "
+                                "reference axis each; F has " +
+                                std::to_string(Fc.rows()) + " rows");
+  }
+  const MatX Ac = model_.Ac();
+  axes_.resize(static_cast<std::size_t>(nu));
+  for (int i = 0; i < nu; ++i) {
+    Axis& a = axes_[static_cast<std::size_t>(i)];
+    for (int k = 0; k < nc; ++k) {
+      if (Fc(i, k) == 0.0) continue;
+      if (a.pos >= 0) {
+        throw std::invalid_argument("control: F row " + std::to_string(i) +
+                                    " must select one controllable state (the axis' position); "
+                                    "it has several non-zero entries");
+      }
+      a.pos = k;
+      a.f = Fc(i, k);
+    }
+    // The rate: the one other state the position integrates (A_c(pos, rate) != 0).
+    int others = 0;
+    for (int k = 0; k < nc; ++k) {
+      if (k != a.pos && Ac(a.pos, k) != 0.0) {
+        a.rate = k;
+        ++others;
+      }
+    }
+    if (others != 1 || Ac(a.pos, a.pos) != 0.0) a.rate = -1;
+    if (a.rate >= 0) a.g = Ac(a.pos, a.rate);
+  }
+  // Acceleration feedforward: B_r u_ref = a / (f g) - A_r x_ref on the rate rows, when every
+  // axis has a rate and B_r (nu x nu) is invertible; else u_ref = 0 (feedback alone).
+  bool all_rates = true;
+  for (const Axis& a : axes_) all_rates = all_rates && a.rate >= 0;
+  if (!all_rates) return;
+  Eigen::MatrixXd Br(nu, nu);
+  for (int i = 0; i < nu; ++i) Br.row(i) = model_.B.row(axes_[static_cast<std::size_t>(i)].rate);
+  Eigen::FullPivLU<Eigen::MatrixXd> lu(Br);
+  if (!lu.isInvertible()) return;
+  feedforward_ = lu.inverse();
+}
+
+void ControlLaw::ReferenceState(const ReferenceSample* refs, VecX* x_ref, VecU* u_ref) const {
+  const int n = model_.n(), nu = model_.nu;
+  x_ref->setZero(n);
+  u_ref->setZero(nu);
+  if (nu == 1) {
+    // The reference drives the first two controllable states as position and rate.
+    const ReferenceSample& ref = refs[0];
+    (*x_ref)(0) = ref.p;
+    if (model_.nc >= 2) {
+      (*x_ref)(1) = ref.v;
+      if (model_.B(1, 0) != 0.0) (*u_ref)(0) = ref.a / model_.B(1, 0);
+    }
+    return;
+  }
+  VecU acc(nu);
+  for (int i = 0; i < nu; ++i) {
+    const Axis& a = axes_[static_cast<std::size_t>(i)];
+    (*x_ref)(a.pos) = refs[i].p / a.f;
+    if (a.rate >= 0) {
+      (*x_ref)(a.rate) = refs[i].v / (a.f * a.g);
+      acc(i) = refs[i].a / (a.f * a.g);
+    }
+  }
+  if (feedforward_.size() == 0) return;
+  for (int i = 0; i < nu; ++i) {
+    acc(i) -= model_.A.row(axes_[static_cast<std::size_t>(i)].rate).dot(*x_ref);
+  }
+  u_ref->noalias() = feedforward_ * acc;
+}
+
+double ControlLaw::AxisPosition(int axis, const VecX& x) const {
+  if (model_.nu == 1) return x(0);
+  const Axis& a = axes_[static_cast<std::size_t>(axis)];
+  return a.f * x(a.pos);
 }
 
 VecX ControlLaw::ScalingAt(double T_s) const {
@@ -116,6 +206,19 @@ void ControlLaw::ComputeGains(double T_s, ControlGains* g) const {
   // Place in scaled coordinates x_c = S x_tilde; K = K_t S^-1.
   const VecX S = ScalingAt(T_s);
   const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N.topLeftCorner(nc, nc) * S.asDiagonal();
+  if (model_.nu > 1) {
+    const MatXU Gt = S.cwiseInverse().asDiagonal() * dm.Gamma.topRows(nc);
+    MatUX Kt;
+    g->ok = PlaceStateFeedbackMulti(Nt, Gt, g->gamma, &Kt);
+    if (g->ok) {
+      g->K = Kt * S.cwiseInverse().asDiagonal();
+    } else if (own_scaling_) {
+      g->ok =
+          PlaceStateFeedbackMulti(dm.N.topLeftCorner(nc, nc), dm.Gamma.topRows(nc), g->gamma, &Kt);
+      if (g->ok) g->K = Kt;
+    }
+    return;
+  }
   const VecX bt = S.cwiseInverse().cwiseProduct(dm.Gamma.topRows(nc).col(0));
   RowVecX Kt;
   g->ok = PlaceStateFeedback(Nt, bt, g->gamma, &Kt);
@@ -136,7 +239,12 @@ bool ControlLaw::Command(const ControlGains& g, const VecX& x_hat, const VecX& x
   const VecX xd = x_hat.tail(nd);
   const VecX ec = x_ref.head(nc) - (x_hat.head(nc) + dr_.Q * xd);
   *u = u_ref;
-  (*u)(0) += g.K.dot(ec);
+  if (model_.nu == 1) {
+    const RowVecX k = g.K.row(0);
+    (*u)(0) += k.dot(ec);
+  } else {
+    *u += g.K * ec;
+  }
   *u -= dr_.M * xd;
   bool saturated = false;
   for (int i = 0; i < model_.nu; ++i) {

@@ -127,6 +127,7 @@ ControllerUnit::ControllerUnit(const ControllerConfig& config)
   if (config_.safe_command.size() == 0) config_.safe_command = VecU::Zero(config_.model.nu);
   commands_.set_safe(config_.safe_command);
   commands_.set_end_of_horizon(config_.end_of_horizon, config_.end_ramp_us);
+  more_axes_.assign(static_cast<std::size_t>(config_.model.nu - 1), reference_);
 }
 
 void ControllerUnit::Initialize(const MeasurementIn& m) {
@@ -149,7 +150,10 @@ void ControllerUnit::Initialize(const MeasurementIn& m) {
   commands_.Clear();
   dirty_from_us_ = INT64_MAX;
   history_.Insert(0, e);
-  reference_.Reset(m.t_us, e.state.x(0));
+  reference_.Reset(m.t_us, law_.AxisPosition(0, e.state.x));
+  for (std::size_t i = 0; i < more_axes_.size(); ++i) {
+    more_axes_[i].Reset(m.t_us, law_.AxisPosition(static_cast<int>(i) + 1, e.state.x));
+  }
   last_T_s_ = 0.0;
 }
 
@@ -468,18 +472,16 @@ CommandOut ControllerUnit::CommandAt(const CommandRequest& req) {
   if (!CommandEstimateAt(&x0)) ++counters_.filter_fallbacks;
   out.x_pred = config_.predict_to_apply ? PropagateTo(x0, req.t_apply_us) : x0;
   const auto& model = config_.model;
-  // The reference drives the first two controllable states as position and rate.
+  // One reference per axis (ControlLaw::ReferenceState); out.ref is axis 0's.
   auto law_at = [&](std::int64_t t, const ControlGains& gains, const VecX& x, VecU* u,
                     ReferenceSample* ref_out) {
-    const ReferenceSample ref = reference_.At(t);
-    VecX x_ref = VecX::Zero(model.n());
-    VecU u_ref = VecU::Zero(model.nu);
-    x_ref(0) = ref.p;
-    if (model.nc >= 2) {
-      x_ref(1) = ref.v;
-      if (model.B(1, 0) != 0.0) u_ref(0) = ref.a / model.B(1, 0);
-    }
-    if (ref_out) *ref_out = ref;
+    ReferenceSample refs[kMaxInputs];
+    refs[0] = reference_.At(t);
+    for (std::size_t i = 0; i < more_axes_.size(); ++i) refs[i + 1] = more_axes_[i].At(t);
+    VecX x_ref;
+    VecU u_ref;
+    law_.ReferenceState(refs, &x_ref, &u_ref);
+    if (ref_out) *ref_out = refs[0];
     return law_.Command(gains, x, x_ref, u_ref, u);
   };
   out.saturated = law_at(req.t_apply_us, g, out.x_pred, &out.u, &out.ref);
@@ -561,13 +563,16 @@ void ControllerUnit::Restart() {
   ++counters_.resyncs;
 }
 
-bool ControllerUnit::SetTarget(std::int64_t t_us, double target, TargetMode mode) {
-  if (history_.empty()) return false;
-  return reference_.SetTarget(t_us, target, mode);
+bool ControllerUnit::SetTarget(std::int64_t t_us, double target, TargetMode mode, int axis) {
+  if (history_.empty() || axis < 0 || axis >= config_.model.nu) return false;
+  if (axis == 0) return reference_.SetTarget(t_us, target, mode);
+  return more_axes_[static_cast<std::size_t>(axis - 1)].SetTarget(t_us, target, mode);
 }
 
 bool ControllerUnit::SetReferenceLimits(std::int64_t t_us, const ReferenceLimits& limits) {
-  return reference_.SetLimits(t_us, limits);
+  if (!reference_.SetLimits(t_us, limits)) return false;
+  for (ReferenceGenerator& r : more_axes_) r.SetLimits(t_us, limits);
+  return true;
 }
 
 namespace {
@@ -603,7 +608,7 @@ ControllerUnit::EigenReport ControllerUnit::ReportEigenvalues() const {
     r.eso_achieved = Eigenvalues(eso_.ErrorMatrix(dm, eso_gains_, ch));
     r.eso_max_error = SetDistance(r.eso_achieved, r.eso_requested);
   }
-  if (control_gains_.T_s > 0.0 && control_gains_.K.size() == nc) {
+  if (control_gains_.T_s > 0.0 && control_gains_.K.cols() == nc) {
     DiscreteModel dm;
     Discretize(config_.model, control_gains_.T_s, config_.law.discretization, &dm);
     const MatX cl = dm.Phi.topLeftCorner(nc, nc) - dm.Gamma.topRows(nc) * control_gains_.K;

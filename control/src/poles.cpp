@@ -1,4 +1,4 @@
-// Eigenvalue mapping and single-channel Ackermann pole placement.
+// Eigenvalue mapping, single-channel Ackermann pole placement and its multi-input form.
 #include "aemc/control/poles.h"
 
 #include <Eigen/Eigenvalues>
@@ -193,6 +193,157 @@ bool PlaceStateFeedback(const MatX& N, const VecX& b, const CVecX& gamma, RowVec
   en(n - 1) = 1.0;
   const VecX r = lu.transpose().solve(en);
   *K = r.transpose() * CharPolyOf(N, gamma);
+  return true;
+}
+
+namespace {
+// Controllability indices and the Krylov columns of Luenberger's canonical form (poles.h).
+struct KrylovSelection {
+  int blocks = 0;              // inputs with mu > 0
+  int input[kMaxInputs] = {};  // input of block i
+  int mu[kMaxInputs] = {};     // its controllability index
+  MatX W;                      // [G_i, N G_i, ..., N^(mu_i-1) G_i] for each block in turn
+};
+
+// Columns N^k G_j in the order k, then j; an input drops out at its first column whose
+// residual against the span of those taken (Gram-Schmidt, twice) is <= kMultiInputRankTol of
+// its norm. False if fewer than n columns are taken.
+bool SelectKrylov(const MatX& N, const MatXU& G, KrylovSelection* s) {
+  const int n = static_cast<int>(N.rows()), m = static_cast<int>(G.cols());
+  MatX basis(n, n);
+  MatXU cur = G;
+  bool active[kMaxInputs] = {};
+  int mu[kMaxInputs] = {};
+  for (int j = 0; j < m; ++j) active[j] = true;
+  int taken = 0;
+  for (int k = 0; k < n && taken < n; ++k) {
+    for (int j = 0; j < m && taken < n; ++j) {
+      if (!active[j]) continue;
+      const double norm = cur.col(j).norm();
+      VecX r = cur.col(j);
+      for (int pass = 0; pass < 2; ++pass) {
+        for (int t = 0; t < taken; ++t) r -= basis.col(t).dot(r) * basis.col(t);
+      }
+      const double rn = r.norm();
+      if (!(norm > 0.0 && std::isfinite(norm)) || !(rn > kMultiInputRankTol * norm)) {
+        active[j] = false;
+        continue;
+      }
+      basis.col(taken) = r / rn;
+      ++taken;
+      ++mu[j];
+    }
+    cur = N * cur;
+  }
+  if (taken < n) return false;
+  s->W.resize(n, n);
+  s->blocks = 0;
+  int col = 0;
+  for (int j = 0; j < m; ++j) {
+    if (mu[j] == 0) continue;
+    s->input[s->blocks] = j;
+    s->mu[s->blocks] = mu[j];
+    ++s->blocks;
+    VecX c = G.col(j);
+    for (int k = 0; k < mu[j]; ++k) {
+      s->W.col(col++) = c;
+      c = N * c;
+    }
+  }
+  return true;
+}
+
+double PivotRatio(const Eigen::FullPivLU<MatX>& lu) {
+  return lu.isInvertible() ? lu.matrixLU().diagonal().cwiseAbs().minCoeff() / lu.maxPivot() : 0.0;
+}
+
+// gamma[a, a + len) holds each complex value as often as its conjugate.
+bool ConjugateClosed(const CVecX& g, Eigen::Index a, Eigen::Index len) {
+  for (Eigen::Index i = a; i < a + len; ++i) {
+    if (g(i).imag() == 0.0) continue;
+    int same = 0, conj = 0;
+    for (Eigen::Index j = a; j < a + len; ++j) {
+      same += g(j) == g(i) ? 1 : 0;
+      conj += g(j) == std::conj(g(i)) ? 1 : 0;
+    }
+    if (same != conj) return false;
+  }
+  return true;
+}
+}  // namespace
+
+double PlacementPivotRatioMulti(const MatX& N, const MatXU& Gamma) {
+  if (Gamma.cols() == 1) return PlacementPivotRatio(N, Gamma.col(0));
+  KrylovSelection sel;
+  if (!SelectKrylov(N, Gamma, &sel)) return 0.0;
+  Eigen::FullPivLU<MatX> lu(N.rows(), N.cols());
+  lu.compute(sel.W);
+  return PivotRatio(lu);
+}
+
+bool PlaceStateFeedbackMulti(const MatX& N, const MatXU& Gamma, const CVecX& gamma, MatUX* K) {
+  const Eigen::Index n = N.rows();
+  if (Gamma.cols() == 1) {
+    RowVecX k1;
+    if (!PlaceStateFeedback(N, Gamma.col(0), gamma, &k1)) return false;
+    K->resize(1, n);
+    K->row(0) = k1;
+    return true;
+  }
+  KrylovSelection sel;
+  if (!SelectKrylov(N, Gamma, &sel)) return false;
+  Eigen::FullPivLU<MatX> lu(n, n);
+  lu.compute(sel.W);
+  if (!(PivotRatio(lu) > kMinPivotRatio)) return false;
+  const int b = sel.blocks;
+  // q_i = e_sigma_i^T W^-1 (sigma_i the last column of block i), the rows of T and q_i N^mu_i.
+  MatUX q(b, n), qN(b, n);
+  MatX T(n, n);
+  int sigma = -1, row = 0;
+  for (int i = 0; i < b; ++i) {
+    sigma += sel.mu[i];
+    VecX e = VecX::Zero(n);
+    e(sigma) = 1.0;
+    const VecX qi = lu.transpose().solve(e);
+    RowVecX r = qi.transpose();
+    q.row(i) = r;
+    for (int k = 0; k < sel.mu[i]; ++k) {
+      T.row(row++) = r;
+      r = r * N;
+    }
+    qN.row(i) = r;
+  }
+  // B_m(i, l) = q_i N^(mu_i-1) Gamma_input(l), unit upper triangular in exact arithmetic.
+  MatUU Bm(b, b);
+  row = -1;
+  for (int i = 0; i < b; ++i) {
+    row += sel.mu[i];
+    for (int l = 0; l < b; ++l) Bm(i, l) = T.row(row).dot(Gamma.col(sel.input[l]));
+  }
+  // Target rows: blocks first..i form one companion group over gamma[ev, ev + d).
+  MatUX R(b, n);
+  Eigen::Index ev = 0;
+  int first = 0, group_row = 0, d = 0;
+  for (int i = 0; i < b; ++i) {
+    d += sel.mu[i];
+    if (i + 1 < b && !ConjugateClosed(gamma, ev, d)) continue;
+    const VecX c = MonicFromRoots(gamma.segment(ev, d));
+    for (int l = first; l < i; ++l) R.row(l) = qN.row(l) - q.row(l + 1);
+    RowVecX last = qN.row(i);
+    for (int j = 0; j < d; ++j) last += c(j) * T.row(group_row + j);
+    R.row(i) = last;
+    ev += d;
+    group_row += d;
+    first = i + 1;
+    d = 0;
+  }
+  Eigen::FullPivLU<MatUU> blu(b, b);
+  blu.compute(Bm);
+  if (!blu.isInvertible()) return false;
+  const MatUX Ka = blu.solve(R);
+  if (!Ka.allFinite()) return false;
+  K->setZero(Gamma.cols(), n);
+  for (int l = 0; l < b; ++l) K->row(sel.input[l]) = Ka.row(l);
   return true;
 }
 

@@ -2,7 +2,7 @@
 aemc_add_test(NAME control_test LABEL unit
   SOURCES poles_test.cpp model_test.cpp eso_test.cpp control_law_test.cpp
           reference_timing_test.cpp controller_unit_test.cpp certificate_test.cpp
-          generic_model_test.cpp multirate_test.cpp
+          generic_model_test.cpp multirate_test.cpp mimo_test.cpp
   LIBS aemc::control)
 
 # The library compiled again with Eigen's runtime allocation guard armed.

@@ -30,14 +30,7 @@ EmbeddedModel PosVelMass(int second = 1) {
   return m;
 }
 
-std::string Message(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  }
-  return "";
-}
+using testing::ThrowMessage;
 
 // One channel through EsoConfig::channels gives bit for bit the gains of the legacy design
 // (no channels: every row places all n eigenvalues alone), which is the paper's: so the
@@ -116,13 +109,14 @@ TEST(MultiRate, DesignRefusals) {
   EsoConfig cfg;
   cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
   cfg.channels = {EsoChannel{1, 0.0}};
-  EXPECT_NE(Message([&] { Eso(m, cfg); }).find("do not observe the state"), std::string::npos);
+  EXPECT_NE(ThrowMessage([&] { Eso(m, cfg); }).find("do not observe the state"), std::string::npos);
   cfg.channels = {EsoChannel{0, 0.0}, EsoChannel{1, 0.0}};
   cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-2.0, 1.0}, {-2.0, -1.0}};  // a pair split by the blocks
-  EXPECT_NE(Message([&] { Eso(m, cfg); }).find("eso.eigenvalues_rad_s[0..1]"), std::string::npos);
+  EXPECT_NE(ThrowMessage([&] { Eso(m, cfg); }).find("eso.eigenvalues_rad_s[0..1]"),
+            std::string::npos);
   cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
   cfg.channels = {EsoChannel{0, 0.0}, EsoChannel{2, 0.0}};
-  EXPECT_NE(Message([&] { Eso(m, cfg); }).find("eso.channels[1].row = 2"), std::string::npos);
+  EXPECT_NE(ThrowMessage([&] { Eso(m, cfg); }).find("eso.channels[1].row = 2"), std::string::npos);
   ControllerConfig c;
   c.model = m;
   c.eso.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
@@ -131,7 +125,7 @@ TEST(MultiRate, DesignRefusals) {
   c.law.u_max = VecU::Constant(1, 500.0);
   c.channel_rows = {0, 1};
   c.channel_noise_density = {0.05, -1.0};
-  EXPECT_NE(Message([&] { ControllerUnit u(c); }).find("channel_noise_density[1] = -1"),
+  EXPECT_NE(ThrowMessage([&] { ControllerUnit u(c); }).find("channel_noise_density[1] = -1"),
             std::string::npos);
 }
 

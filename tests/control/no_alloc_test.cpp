@@ -172,5 +172,59 @@ TEST(NoAlloc, LossAwareGains) {
   RunLoop(EsoKind::kDynamic, Discretization::kEuler, EigenMapping::kEulerComplementary, 0.042);
 }
 
+// Two inputs (the two-axis plant of tests/control/mimo_test.cpp): two position channels in
+// turn at intervals that keep missing the gain caches, so the multi-input placement
+// (PlaceStateFeedbackMulti) and the per-axis reference run inside the guarded loop.
+TEST(NoAlloc, TwoInputs) {
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(5, 5), B = Eigen::MatrixXd::Zero(5, 2),
+                  C = Eigen::MatrixXd::Zero(2, 5), G = Eigen::MatrixXd::Zero(5, 1);
+  A(0, 1) = 1.0;
+  A(1, 0) = -0.2;
+  A(1, 2) = 0.2;
+  A(1, 4) = 0.1;
+  A(2, 3) = 1.0;
+  A(3, 0) = 0.1;
+  A(3, 2) = -0.1;
+  B(1, 0) = 0.1;
+  B(1, 1) = 0.02;
+  B(3, 0) = 0.01;
+  B(3, 1) = 0.05;
+  C(0, 0) = 1.0;
+  C(1, 2) = 1.0;
+  G(4, 0) = 1.0;
+  ControllerConfig c;
+  c.model = EmbeddedModel::FromMatrices(A, B, C, G, C, 4);
+  c.channel_rows = {0, 1};
+  c.eso.eigenvalues_rad_s = {-2.0, -2.5, -3.0, -3.5, -4.0};
+  c.law.eigenvalues_rad_s = {-1.0, -1.2, -0.8, -0.9};
+  c.law.u_min = VecU::Constant(2, -4.0);
+  c.law.u_max = VecU::Constant(2, 4.0);
+  ControllerUnit unit(c);
+  MeasurementIn m;
+  m.y = VecY::Constant(1, 0.0);
+  unit.Feed(m);
+  unit.SetTarget(0, 1.0, TargetMode::kPosition, 0);
+  unit.SetTarget(0, -1.0, TargetMode::kPosition, 1);
+  std::int64_t t = 0;
+  auto cycle = [&](int k) {
+    t += 10'000 + (k * 7919 % 29) * 1'000;
+    m.t_us = t;
+    m.channel = k % 2;
+    m.y(0) = 0.001 * k;
+    unit.Feed(m);
+    unit.CommandAt(m.t_us, 0.0, static_cast<std::uint64_t>(k));
+  };
+  int k = 1;
+  for (; k < 100; ++k) cycle(k);
+  Eigen::internal::set_is_malloc_allowed(false);
+  g_allocations = 0;
+  g_counting = true;
+  for (; k < 300; ++k) cycle(k);
+  g_counting = false;
+  Eigen::internal::set_is_malloc_allowed(true);
+  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(unit.counters().commands, 299u);
+}
+
 }  // namespace
 }  // namespace aemc::control

@@ -5,12 +5,25 @@
 
 #include <algorithm>
 #include <complex>
+#include <functional>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "aemc/control/controller_unit.h"
 #include "aemc/control/types.h"
 
 namespace aemc::control::testing {
+
+/// The std::invalid_argument message f throws, or "" if it does not throw.
+inline std::string ThrowMessage(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return "";
+}
 
 /// A one-output measurement y at t_us (channel 0).
 inline MeasurementIn Meas(std::int64_t t_us, double y) {

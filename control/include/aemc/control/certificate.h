@@ -17,11 +17,12 @@ struct FrozenLoop {
   /// once in turn, each T after the previous (radius and eigenvalues per step).
   int channel = 0;
   bool placed = false;   ///< ESO and control gains placed; false: nothing below is meaningful
-  /// Eigenvalues lambda of the joint (plant state, estimate[, p]) matrix: nc + ESO order.
-  CVecX eigenvalues;
+  /// Eigenvalues lambda of the joint (plant state, estimate[, p]) matrix: nc + ESO order (up
+  /// to 15, more than a CVecX holds: a heap vector, the certificate is not on the hot path).
+  Eigen::VectorXcd eigenvalues;
   /// gamma = lambda - 1 of the same, computed from the complementary matrix without the
   /// cancellation of forming lambda first (what the eigenvalues are compared on near 1).
-  CVecX gamma;
+  Eigen::VectorXcd gamma;
   double radius = 0.0;   ///< spectral radius max |lambda|
   double margin = 0.0;   ///< 1 - radius, computed from gamma (accurate when radius ~ 1)
   bool stable = false;   ///< margin above the tolerance (see kCertificateMarginRel)

@@ -1,9 +1,12 @@
 // Disturbance-rejecting control law, eqs. 15-18, with K(T_i) placed per interval.
 #pragma once
 
+#include <vector>
+
 #include "aemc/control/discretize.h"
 #include "aemc/control/model.h"
 #include "aemc/control/poles.h"
+#include "aemc/control/reference.h"
 
 namespace aemc::control {
 
@@ -33,7 +36,7 @@ struct ControlLawConfig {
 
 struct ControlGains {
   double T_s = 0.0;
-  RowVecX K;        ///< 1 x nc (single input)
+  MatUX K;          ///< nu x nc
   CVecX gamma;      ///< complementary discrete control eigenvalues
   int clamped = 0;
   bool ok = false;
@@ -41,19 +44,33 @@ struct ControlGains {
 
 class ControlLaw {
  public:
-  /// @throws std::invalid_argument for multi-input models (Ackermann is single-input), wrong
-  ///         eigenvalue counts, u_min/u_max of the wrong size or with u_min > u_max, or a
-  ///         model whose (A_c, B_c) is not controllable (a state B never reaches, or placement
-  ///         numerically impossible at T = 1e-5, 1e-3 and 0.1 s).
+  /// Several inputs are placed by PlaceStateFeedbackMulti (poles.h); such a model needs one
+  /// row of F per input, each selecting one controllable state: the position of that input's
+  /// reference axis (ReferenceState).
+  /// @throws std::invalid_argument for wrong eigenvalue counts, a multi-input model whose F
+  ///         does not give one position per input, u_min/u_max of the wrong size or with u_min >
+  ///         u_max, or a model whose (A_c, B_c) is not controllable (a state B never reaches, or
+  ///         placement numerically impossible at T = 1e-5, 1e-3 and 0.1 s).
   ControlLaw(const EmbeddedModel& model, const ControlLawConfig& config);
 
-  /// K(T_s) by pole placement of (A_c, B_c) discretised over T_s. No heap allocation.
+  /// K(T_s) by pole placement of (A_c, B_c) discretised over T_s: Ackermann for one input,
+  /// Luenberger's canonical form for several (poles.h). No heap allocation.
   void ComputeGains(double T_s, ControlGains* g) const;
 
   /// u = u_ref + K e_c - M x_d with e_c = x_ref - (x_c + Q x_d), then saturation.
   /// Returns true if the command was saturated.
   bool Command(const ControlGains& g, const VecX& x_hat, const VecX& x_ref, const VecU& u_ref,
                VecU* u) const;
+
+  /// x_ref and u_ref from one reference sample per axis (refs[0..nu-1]). One input: the
+  /// first two controllable states are position and rate, u_ref = a / B(1, 0) (unchanged).
+  /// Several: axis i's position is the state F row i selects (x_ref = p / f), its rate the
+  /// one other state that position integrates (x_ref = v / (f g), g = A(pos, rate)), and
+  /// u_ref solves the rate rows B_r u_ref = a / (f g) - A_r x_ref (0 if B_r is singular or
+  /// an axis has no rate). No heap allocation.
+  void ReferenceState(const ReferenceSample* refs, VecX* x_ref, VecU* u_ref) const;
+  /// Axis `axis`'s position in an estimate x (the reference's start). One input: x(0).
+  double AxisPosition(int axis, const VecX& x) const;
 
   const DisturbanceRejection& rejection() const { return dr_; }
   const ControlLawConfig& config() const { return config_; }
@@ -64,6 +81,15 @@ class ControlLaw {
   // S(T) of the placement: the model's own (chain factories) or the input scaling of
   // (A_c, B_c), chosen at construction.
   VecX ScalingAt(double T_s) const;
+
+  void MapAxes();
+  struct Axis {
+    int pos = -1;   // controllable state of the position
+    int rate = -1;  // state the position integrates, -1 if none
+    double f = 1.0, g = 1.0;
+  };
+  std::vector<Axis> axes_;  // nu > 1 only
+  MatUU feedforward_;       // B_r^-1, empty if none
 
   DisturbanceRejection dr_;
   CVecX s_;

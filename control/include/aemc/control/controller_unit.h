@@ -181,8 +181,10 @@ class ControllerUnit {
   /// Counted as a resync.
   void Restart();
 
-  /// New target at plant time t_us. False (untouched) if not finite or not initialised.
-  bool SetTarget(std::int64_t t_us, double target, TargetMode mode);
+  /// New target at plant time t_us for reference axis `axis` (0..nu-1: one per input, see
+  /// ControlLaw::ReferenceState). False (untouched) if not finite, not initialised or no
+  /// such axis. The limits are common to the axes.
+  bool SetTarget(std::int64_t t_us, double target, TargetMode mode, int axis = 0);
   bool SetReferenceLimits(std::int64_t t_us, const ReferenceLimits& limits);
 
   bool initialized() const { return !history_.empty(); }
@@ -216,7 +218,10 @@ class ControllerUnit {
   /// The commands the observer and the predictions assume the plant applies.
   const CommandHistory& commands() const { return commands_; }
   const ControllerConfig& config() const { return config_; }
-  const ReferenceGenerator& reference() const { return reference_; }
+  /// Reference of axis `axis` (@pre 0 <= axis < nu).
+  const ReferenceGenerator& reference(int axis = 0) const {
+    return axis == 0 ? reference_ : more_axes_[static_cast<std::size_t>(axis - 1)];
+  }
 
  private:
   // Results of pure functions of (T, key) kept for recent T: intervals repeat (fixed rates,
@@ -296,6 +301,7 @@ class ControllerUnit {
   Eso eso_;
   ControlLaw law_;
   ReferenceGenerator reference_;
+  std::vector<ReferenceGenerator> more_axes_;  // axes 1..nu-1 of a multi-input model
   MeasurementHistory history_;
   CommandHistory commands_;
   Counters counters_;

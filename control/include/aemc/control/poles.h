@@ -1,4 +1,5 @@
-// Eigenvalue mapping per interval and pole placement (Ackermann, complementary form).
+// Eigenvalue mapping per interval and pole placement (Ackermann, complementary form; its
+// multi-input generalisation by Luenberger's canonical form).
 #pragma once
 
 #include <vector>
@@ -74,6 +75,28 @@ inline constexpr double kMinPivotRatio = 1e-13;
 /// K = e_n^T [b, N b, ..., N^{n-1} b]^{-1} prod_k (N - gamma_k I), so eig(Phi - b K) =
 /// 1 + gamma. Returns false (K untouched) if the pair is numerically uncontrollable.
 bool PlaceStateFeedback(const MatX& N, const VecX& b, const CVecX& gamma, RowVecX* K);
+
+/// Multi-input state feedback for (Phi = I + N, Gamma), n x m, by Luenberger's controller
+/// canonical form: the Krylov columns N^k Gamma_j are taken in the order k = 0, 1, ..., j =
+/// 0..m-1 within each k, an input dropping out at its first column dependent on the ones taken
+/// (relative residual <= kMultiInputRankTol), which gives the controllability indices mu_j
+/// (sum n). With W the chosen columns grouped by input and q_i the last row of input i's block
+/// of W^-1, z = T x with rows q_i N^k (k < mu_i) makes N a chain per input whose last rows
+/// q_i N^mu_i are driven by the unit upper triangular B_m = [q_i N^(mu_i-1) Gamma]. The
+/// requested gamma are dealt to the inputs' chains in the order given (mu_0 to input 0, ...);
+/// a chain whose share would split a complex-conjugate pair is linked to the next one into a
+/// single companion block. K solves B_m K = [q_i p_i(N)] (each group's polynomial) or the
+/// linked rows, so eig(Phi - Gamma K) = 1 + gamma exactly (up to round-off), for any m. An
+/// input with mu_j = 0 (its column dependent on earlier ones) gets a zero row of K. For m = 1
+/// this is Ackermann and the call is PlaceStateFeedback itself (bit for bit). Returns false
+/// (K untouched) if the pair is numerically uncontrollable (pivot ratio of W at or below
+/// kMinPivotRatio). No heap allocation.
+bool PlaceStateFeedbackMulti(const MatX& N, const MatXU& Gamma, const CVecX& gamma, MatUX* K);
+
+/// PlacementPivotRatio for several inputs: the pivot ratio of the W PlaceStateFeedbackMulti
+/// selects, 0 if fewer than n columns are independent. For one input, PlacementPivotRatio.
+double PlacementPivotRatioMulti(const MatX& N, const MatXU& Gamma);
+inline constexpr double kMultiInputRankTol = 1e-9;
 
 /// Dual of PlaceStateFeedback for a single output row c: eig(Phi - L c) = 1 + gamma.
 bool PlaceObserver(const MatX& N, const RowVecX& c, const CVecX& gamma, VecX* L);

@@ -28,6 +28,8 @@ using MatYX = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMa
                             kMaxStates>;
 using MatXY = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor, kMaxStates,
                             kMaxOutputs>;
+using MatUU =
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor, kMaxInputs, kMaxInputs>;
 using VecU = Eigen::Matrix<double, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxInputs, 1>;
 using VecY = Eigen::Matrix<double, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxOutputs, 1>;
 using CVecX = Eigen::Matrix<std::complex<double>, Eigen::Dynamic, 1, Eigen::ColMajor, kMaxStates, 1>;
