@@ -340,9 +340,12 @@ void ServerLoop::ApplyTarget(std::int64_t plant_t_us) {
   control::ReferenceLimits lim = config_.controller.reference;
   if (t.v_max) lim.v_max = *t.v_max;
   if (t.a_max) lim.a_max = *t.a_max;
-  if (unit_.SetReferenceLimits(plant_t_us, lim) && unit_.SetTarget(plant_t_us, t.r, t.mode)) {
-    ++counters_.targets_applied;
+  if (!unit_.SetReferenceLimits(plant_t_us, lim)) return;
+  bool ok = t.axes == 0 ? unit_.SetTarget(plant_t_us, t.r, t.mode) : true;
+  for (int i = 0; i < t.axes; ++i) {
+    ok = unit_.SetTarget(plant_t_us, t.r_axes[static_cast<std::size_t>(i)], t.mode, i) && ok;
   }
+  if (ok) ++counters_.targets_applied;
 }
 
 bool ServerLoop::SetTarget(const Target& t, std::int64_t now_us) {

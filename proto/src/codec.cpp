@@ -483,7 +483,13 @@ Err cmd_body(const json& root, const Limits& limits, Cmd& c) {
 
 Err target_body(const json& root, Target& t) {
   if (auto e = check_keys(root, "", {"v", "r", "mode", "limits"})) return e;
-  if (auto e = required(root, "", "r", read_number, Bound::kAny, t.r)) return e;
+  // "r": a number (axis 0) or one number per reference axis of a multi-input plant.
+  if (const json* r = find(root, "r"); r != nullptr && r->is_array()) {
+    if (auto e = read_vector(*r, "r", 1, kMaxTargetAxes, t.r_axes)) return e;
+    t.r = t.r_axes[0];
+  } else if (auto e = required(root, "", "r", read_number, Bound::kAny, t.r)) {
+    return e;
+  }
   if (const json* m = find(root, "mode")) {
     if (!m->is_string()) return fail(Reject::kWrongType, "mode", "expected string, got " + got(*m));
     const auto& s = m->get_ref<const std::string&>();
@@ -667,6 +673,7 @@ std::string encode(const Cmd& c) {
 
 std::string encode(const Target& t) {
   json j = {{"v", kVersion}, {"r", t.r}};
+  if (!t.r_axes.empty()) j["r"] = t.r_axes;
   if (t.mode != Target::Mode::kPosition) j["mode"] = to_string(t.mode);
   if (t.limits) {
     json l = json::object();

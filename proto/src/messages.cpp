@@ -23,7 +23,7 @@ bool operator==(const MotionLimits& a, const MotionLimits& b) {
 }
 
 bool operator==(const Target& a, const Target& b) {
-  return a.r == b.r && a.mode == b.mode && a.limits == b.limits;
+  return a.r == b.r && a.r_axes == b.r_axes && a.mode == b.mode && a.limits == b.limits;
 }
 
 bool operator==(const State& a, const State& b) {

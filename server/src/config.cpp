@@ -222,14 +222,12 @@ PlantConfig ParsePlant(const json& j, const std::string& path) {
     }
     ParseSensors(&f, &p);
   }
-  if (p.controller.model.nu != 1 ||
-      p.controller.model.ny != static_cast<int>(p.controller.channel_rows.size())) {
+  if (p.controller.model.ny != static_cast<int>(p.controller.channel_rows.size())) {
     f.Fail("controller",
-           "the server supports one input and one output per sensor channel for now (got "
-           "ny = " +
-               std::to_string(p.controller.model.ny) +
-               ", nu = " + std::to_string(p.controller.model.nu) + ", " +
-               std::to_string(p.controller.channel_rows.size()) + " channels)");
+           "the server supports one output row per sensor channel for now (got ny = " +
+               std::to_string(p.controller.model.ny) + ", " +
+               std::to_string(p.controller.channel_rows.size()) +
+               " channels): declare one sensor per row of C");
   }
   p.execution = ParseExecution(f.Object("execution"));
   p.command = ParseCommand(f.Object("command"), &p.controller);

@@ -251,9 +251,20 @@ void PlantSession::OnTarget(std::string_view payload, std::int64_t now_us) {
     return;
   }
   const proto::Target& t = r.value();
+  const int nu = config_.controller.model.nu;
+  if (!t.r_axes.empty() && static_cast<int>(t.r_axes.size()) != nu) {
+    Reject(Counter::kTargetsRejected, now_us, [&] {
+      return "target: r has " + std::to_string(t.r_axes.size()) + " entries; this plant has " +
+             std::to_string(nu) +
+             " reference axes (one per input): give that many, or one number for axis 0";
+    });
+    return;
+  }
   spdlog::info("plant {}: target r = {} ({})", config_.id, t.r, proto::to_string(t.mode));
   loop::Target lt;
   lt.r = t.r;
+  lt.axes = static_cast<int>(t.r_axes.size());
+  for (std::size_t i = 0; i < t.r_axes.size(); ++i) lt.r_axes[i] = t.r_axes[i];
   lt.mode = t.mode == proto::Target::Mode::kVelocity ? control::TargetMode::kVelocity
                                                      : control::TargetMode::kPosition;
   if (t.limits) {
@@ -354,7 +365,12 @@ proto::State PlantSession::MakeState(std::int64_t now_us) const {
   s.eig_obs.assign(eo.data(), eo.data() + eo.size());
   s.eig_ctl.assign(ec.data(), ec.data() + ec.size());
   if (loop_.delay().learned()) s.delay_s = loop_.delay().loop_delay_s();
-  if (const std::optional<double> ref = ReferenceAtNewest()) s.r_ref = std::vector<double>{*ref};
+  if (const std::optional<double> ref = ReferenceAtNewest()) {
+    s.r_ref = std::vector<double>{*ref};
+    for (int i = 1; i < config_.controller.model.nu; ++i) {
+      s.r_ref->push_back(unit.reference(i).At(unit.last_stamp_us()).p);
+    }
+  }
   counters_.ForEach([&](const char* name, std::uint64_t v) { s.counters[name] = v; });
   ForEachChannelCounter([&](const std::string& name, std::uint64_t v) { s.counters[name] = v; });
   unit.counters().ForEach(

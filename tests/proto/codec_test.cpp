@@ -158,6 +158,23 @@ TEST(ProtoCodecRoundTrip, Target) {
   EXPECT_EQ(encode(minimal.value()), R"({"limits":{},"r":3.0,"v":1})");
 }
 
+// A multi-input plant's target: one number per reference axis; r is axis 0's. More axes than
+// any plant has, an empty array or a non-number entry are refused, naming the field.
+TEST(ProtoCodecRoundTrip, TargetPerAxis) {
+  const auto r = decode_target(R"({"v":1,"r":[1.5,-0.5]})");
+  ASSERT_TRUE(r.ok()) << to_string(r.error());
+  EXPECT_EQ(r.value().r, 1.5);
+  EXPECT_EQ(r.value().r_axes, (std::vector<double>{1.5, -0.5}));
+  EXPECT_EQ(encode(r.value()), R"({"r":[1.5,-0.5],"v":1})");
+  EXPECT_TRUE(decode_target(R"({"v":1,"r":2})").value().r_axes.empty());
+  for (const char* bad :
+       {R"({"v":1,"r":[1,2,3,4]})", R"({"v":1,"r":[]})", R"({"v":1,"r":[1,"x"]})"}) {
+    const auto b = decode_target(bad);
+    ASSERT_FALSE(b.ok()) << bad;
+    EXPECT_NE(to_string(b.error()).find("r"), std::string::npos) << to_string(b.error());
+  }
+}
+
 TEST(ProtoCodecRoundTrip, State) {
   const auto r = decode_state(R"({"v":1,"t_us":100,"plant_t_us":90,"x_hat":[1,2],"d_hat":[],
       "T_s":0.04,"eig_obs":[[0.9,0.1],[0.9,-0.1]],"eig_ctl":[],"delay_s":null,

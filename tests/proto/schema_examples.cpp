@@ -306,6 +306,11 @@ void hand_written(Writer& w) {
   w.expect("status", false, "comment", R"({"v":1,/**/"state":"online"})");
   w.expect("target", false, "limits_zero", R"({"v":1,"r":1,"limits":{"v_max":0}})");
   w.expect("target", true, "r_integer", R"({"v":1,"r":-3})");
+  w.expect("target", true, "r_per_axis", R"({"v":1,"r":[1.5,-0.5]})");
+  w.expect("target", true, "r_three_axes", R"({"v":1,"r":[1,2,3]})");
+  w.expect("target", false, "r_four_axes", R"({"v":1,"r":[1,2,3,4]})");
+  w.expect("target", false, "r_empty_array", R"({"v":1,"r":[]})");
+  w.expect("target", false, "r_array_string", R"({"v":1,"r":[1,"x"]})");
   w.expect("state", false, "eig_single",
            R"({"v":1,"t_us":0,"plant_t_us":0,"x_hat":[1],)"
            R"("d_hat":[],"T_s":0,"eig_obs":[[1]],"eig_ctl":[],)"

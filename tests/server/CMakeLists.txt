@@ -8,7 +8,7 @@ endif()
 find_package(civetweb CONFIG REQUIRED)
 
 aemc_add_test(NAME server_unit_test LABEL unit
-  SOURCES config_test.cpp session_test.cpp server_test.cpp metrics_test.cpp
+  SOURCES config_test.cpp session_test.cpp server_test.cpp metrics_test.cpp mimo_session_test.cpp
   LIBS aemc::server aemc::test_support civetweb::civetweb)
 target_compile_definitions(server_unit_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 

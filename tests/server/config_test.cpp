@@ -19,14 +19,7 @@ namespace {
 using nlohmann::json;
 using testing::ConfigJson;
 
-std::string ErrorOf(const json& j) {
-  try {
-    ParseServerConfig(j);
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  }
-  return "(accepted)";
-}
+using testing::ErrorOf;
 
 TEST(ServerConfig, ExampleFilesParse) {
   const ServerConfig c = LoadServerConfig(AEMC_SOURCE_DIR "/config/server.json");

@@ -51,6 +51,16 @@ inline nlohmann::json ConfigJson(const std::vector<std::string>& ids = {"p1"}) {
 
 inline ServerConfig Config(const nlohmann::json& j = ConfigJson()) { return ParseServerConfig(j); }
 
+/// The message ParseServerConfig refuses `j` with, or "(accepted)".
+inline std::string ErrorOf(const nlohmann::json& j) {
+  try {
+    ParseServerConfig(j);
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return "(accepted)";
+}
+
 /// A measurement payload: seq, stamp t_us, output y, no echo.
 inline std::string MeasPayload(std::uint64_t seq, std::int64_t t_us, double y = 0.0) {
   proto::Meas m;

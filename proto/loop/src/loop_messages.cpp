@@ -10,6 +10,8 @@ namespace aemc::proto {
 
 static_assert(Limits{}.max_horizon <= static_cast<std::size_t>(control::kMaxHorizon),
               "the codec's default horizon limit must fit the loop core's command");
+static_assert(kMaxTargetAxes == static_cast<std::size_t>(control::kMaxInputs),
+              "a target carries one reference per input");
 
 void ToLoop(const Meas& m, loop::Measurement* out) {
   out->seq = m.seq;

@@ -3,6 +3,7 @@
 // passes them as they are.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 
@@ -51,6 +52,10 @@ struct Command {
 /// Operator target.
 struct Target {
   double r = 0.0;
+  /// Several inputs: one target per reference axis (r_axes[0..axes-1]; ControlLaw's axes);
+  /// axes = 0: r is axis 0's alone.
+  std::array<double, control::kMaxInputs> r_axes{};
+  int axes = 0;
   control::TargetMode mode = control::TargetMode::kPosition;
   std::optional<double> v_max;  ///< overrides of the configured reference limits
   std::optional<double> a_max;

@@ -12,6 +12,8 @@ namespace aemc::proto {
 
 /// Protocol version carried in every payload as "v".
 inline constexpr int kVersion = 1;
+/// Most reference axes a target carries (one per input: control::kMaxInputs).
+inline constexpr std::size_t kMaxTargetAxes = 3;
 
 /// The command in force at a measurement's sample instant, echoed by the plant.
 struct Applied {
@@ -60,6 +62,9 @@ struct MotionLimits {
 struct Target {
   enum class Mode { kPosition, kVelocity };
   double r = 0.0;                      ///< Target output (position, or velocity in kVelocity).
+  /// A multi-input plant's targets, one per reference axis, when "r" is an array on the wire
+  /// (r_axes[0] == r); empty when "r" is a number (axis 0 alone).
+  std::vector<double> r_axes;
   Mode mode = Mode::kPosition;         ///< kPosition is omitted on the wire.
   std::optional<MotionLimits> limits;  ///< Overrides of the configured limits.
 };
