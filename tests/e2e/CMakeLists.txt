@@ -22,3 +22,11 @@ if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim)
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/fused)
   set_tests_properties(integration_fused PROPERTIES LABELS integration TIMEOUT 90 RUN_SERIAL ON)
 endif()
+# Several inputs between processes: the two-axis plant (simulated in the script on the Python
+# plant SDK's station: aemc-plant has no two-axis plant) and aemc-server on config/server-2axis.json.
+if(TARGET aemc-server)
+  add_test(NAME integration_twoaxis
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/twoaxis.py
+            --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/twoaxis)
+  set_tests_properties(integration_twoaxis PROPERTIES LABELS integration TIMEOUT 90 RUN_SERIAL ON)
+endif()

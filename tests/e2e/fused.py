@@ -161,18 +161,7 @@ def main():
               up["pending_at_end"] + up["offline_at_end"],
               f"ch{i}: {ch['samples']} sampled = {ch['published']} published + "
               f"{up['dropped_total']} dropped by its link + {up['pending_at_end']} in flight")
-        received = c.get(f"ch{i}_received")
-        injected = sum(1 for p, name in BAD if p["ch"] == i and name.startswith(f"ch{i}_"))
-        check(received == ch["published"] + injected,
-              f"ch{i}: server received {received} = plant published {ch['published']} + "
-              f"{injected} injected")
-        rejected = sum(v for k, v in c.items() if k.startswith(f"ch{i}_rejected_"))
-        processed = c.get(f"ch{i}_processed", 0)
-        late = c.get(f"ch{i}_late_replayed", 0)
-        check(received == processed + rejected,
-              f"ch{i}: received {received} = processed {processed} (late replayed {late}) + "
-              f"rejected {rejected}")
-        check(late <= processed, f"ch{i}: late replayed {late} <= processed {processed}")
+    loop.check_channel_accounting(check, c, [ch["published"] for ch in chans], BAD)
     if len(chans) == 2:
         lost = chans[1]["uplink"]["dropped"].get("loss_bernoulli", 0)
         check(0 < lost < chans[1]["samples"] * 2 * VELOCITY_LOSS,
@@ -187,11 +176,7 @@ def main():
           f"server received {c.get('received')} = plant published {ps['published']} + "
           f"{len(BAD)} injected")
     check(ps["applied_after_validity"] == 0, "no command applied after its validity")
-    if check.failures:
-        print(f"FAILED ({len(check.failures)}); logs in {out}")
-        return 1
-    print("PASSED")
-    return 0
+    return check.exit_code(out)
 
 
 if __name__ == "__main__":

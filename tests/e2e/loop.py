@@ -26,6 +26,14 @@ class Check:
         if not ok:
             self.failures.append(what)
 
+    def exit_code(self, out):
+        """Prints the verdict (with where the logs are on failure); 0 if every check passed."""
+        if self.failures:
+            print(f"FAILED ({len(self.failures)}); logs in {out}")
+            return 1
+        print("PASSED")
+        return 0
+
 
 def free_port():
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -205,6 +213,25 @@ class Observer:
     def stop(self):
         self.client.loop_stop()
         self.client.disconnect()
+
+
+def check_channel_accounting(check, counters, published, injected=()):
+    """Every measurement of every channel accounted for at the server (state counters): for
+    channel i, ch<i>_received = published[i] + the payloads in `injected` ((payload, counter)
+    pairs, counted for ch i when the counter is ch<i>_*), and ch<i>_received = ch<i>_processed
+    + the ch<i>_rejected_* (late replays are among the processed)."""
+    for i, pub in enumerate(published):
+        received = counters.get(f"ch{i}_received")
+        extra = sum(1 for p, name in injected if p.get("ch", 0) == i and name.startswith(f"ch{i}_"))
+        check(received == pub + extra,
+              f"ch{i}: server received {received} = plant published {pub} + {extra} injected")
+        rejected = sum(v for k, v in counters.items() if k.startswith(f"ch{i}_rejected_"))
+        processed = counters.get(f"ch{i}_processed", 0)
+        late = counters.get(f"ch{i}_late_replayed", 0)
+        check(received == processed + rejected,
+              f"ch{i}: received {received} = processed {processed} (late replayed {late}) + "
+              f"rejected {rejected}")
+        check(late <= processed, f"ch{i}: late replayed {late} <= processed {processed}")
 
 
 def sim_summary(bindir, config, out, seed, args=()):
