@@ -48,6 +48,13 @@ RestoreResult Check(const UnitCheckpoint& cp, const ControllerConfig& c, std::in
   const int nu = c.model.nu;
   const int channels = static_cast<int>(c.channel_rows.size());
   const std::size_t nh = cp.history.size();
+  // The checkpoint carries one reference plan: the other axes of a multi-input model would
+  // start from rest, a partial warm start (multi-axis checkpoints are not done yet).
+  if (nu > 1) {
+    return Refuse(RestoreError::kWrongSize, "ref",
+                  "one reference plan for a model of " + std::to_string(nu) +
+                      " inputs: checkpoints of multi-input plants are not supported yet");
+  }
   if (nh < 1 || nh > kCheckpointHistory || nh > c.history_capacity) {
     return Refuse(RestoreError::kWrongSize, "history",
                   std::to_string(nh) + " entries, expected 1.." +
