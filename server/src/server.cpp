@@ -74,6 +74,8 @@ class Server::Worker {
       throw std::invalid_argument("worker " + std::to_string(index) + ": no transport");
     if (server.view_) {
       for (std::size_t i : plants) shard_.push_back(server.plant_shard_[i]);
+      // Nothing is held yet: the sessions keep the owners' checkpoints until acquired.
+      for (std::size_t i = 0; i < engine_.size(); ++i) engine_.session(i).Park(start_us);
     }
   }
 
@@ -114,7 +116,7 @@ class Server::Worker {
     std::lock_guard<std::mutex> lock(mu_);
     const std::int64_t now = SteadyNowUs();
     for (std::size_t i = 0; i < shard_.size(); ++i) {
-      if (shard_[i] == shard) engine_.session(i).Restart(now, first_seq);
+      if (shard_[i] == shard) engine_.session(i).Acquire(now, first_seq);
     }
     cv_.notify_one();  // the timer's next deadline may have moved
   }
@@ -127,8 +129,31 @@ class Server::Worker {
     std::lock_guard<std::mutex> lock(mu_);
     const std::int64_t now = SteadyNowUs();
     for (std::size_t i = 0; i < shard_.size(); ++i) {
-      if (shard_[i] == shard) engine_.session(i).Restart(now, 1);
+      if (shard_[i] == shard) engine_.session(i).Park(now);
     }
+  }
+
+  /// A graceful stop, after the timer stopped and before the shards are released: the newest
+  /// checkpoint of every plant served (held, in cluster mode), so that a successor starts from
+  /// the state of the last command sent rather than one up to 1 / rate_hz older.
+  std::size_t PublishLastCheckpoints() {
+    std::lock_guard<std::mutex> lock(mu_);
+    const std::int64_t now = SteadyNowUs();
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < engine_.size(); ++i) {
+      PlantSession& s = engine_.session(i);
+      if (!s.checkpoints_enabled()) continue;
+      if (!shard_.empty() && server_.view_->Epoch(shard_[i]) == 0) continue;
+      const std::optional<proto::Checkpoint> c = s.MakeCheckpoint(now);
+      if (!c) continue;
+      Publication p;
+      p.kind = Publication::Kind::kCheckpoint;
+      p.plant = i;
+      p.message = s.CheckpointMessage(*c);
+      engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
+      ++n;
+    }
+    return n;
   }
 
   /// Subscribes to (true) or unsubscribes from (false) the topics of the shard's plants.
@@ -203,14 +228,22 @@ class Server::Worker {
       server_.dropped_stopping_.fetch_add(1, std::memory_order_relaxed);
       return;
     }
-    if (!shard_.empty() && server_.view_->Epoch(shard_[engine_.SessionOf(m.topic)]) == 0) {
+    if (!shard_.empty() && server_.view_->Epoch(shard_[engine_.SessionOf(m.topic)]) == 0 &&
+        !IsCheckpoint(m.topic)) {
       // In flight when its shard was released (or the wildcard watch): not ours to control.
+      // Checkpoints are the exception: a parked session keeps the owner's newest.
       server_.not_owned_.fetch_add(1, std::memory_order_relaxed);
       return;
     }
     engine_.Handle(m.topic, m.payload, recv_us, SteadyNowUs(), m.retained, &out_);
     Flush(recv_us);
     if (engine_.next_deadline_us() < timer_wake_us_) cv_.notify_one();
+  }
+
+  static bool IsCheckpoint(std::string_view topic) {
+    constexpr std::string_view kSuffix = "/checkpoint";
+    return topic.size() > kSuffix.size() &&
+           topic.compare(topic.size() - kSuffix.size(), kSuffix.size(), kSuffix) == 0;
   }
 
   // For the control connection's wildcard: false for a declared plant of another worker.
@@ -652,6 +685,11 @@ void Server::Stop() {
   // A message being handled finishes (its command goes out); none is handled after.
   for (auto& w : workers_) w->Fence();
   for (auto& w : workers_) w->StopTimer();
+  if (config_.checkpoint.rate_hz > 0.0) {
+    std::size_t n = 0;
+    for (auto& w : workers_) n += w->PublishLastCheckpoints();
+    spdlog::info("stopping: published the last checkpoint of {} plant(s)", n);
+  }
   if (cluster_thread_.joinable()) {
     {
       std::lock_guard<std::mutex> lock(cluster_mu_);

@@ -180,7 +180,8 @@ void PlantSession::SyncCounters() {
 void PlantSession::EnableCheckpoints(const CheckpointConfig& config, std::int64_t start_us) {
   checkpoint_period_us_ = PeriodUs(config.rate_hz);
   next_checkpoint_us_ = start_us + checkpoint_period_us_;
-  checkpoint_accept_until_us_ = start_us + std::llround(config.wait_s * 1e6);
+  checkpoint_wait_us_ = std::llround(config.wait_s * 1e6);
+  checkpoint_accept_until_us_ = start_us + checkpoint_wait_us_;
   checkpoint_expiry_s_ = static_cast<std::uint32_t>(std::max(1.0, std::ceil(config.expiry_s)));
 }
 
@@ -193,7 +194,7 @@ constexpr std::size_t kCheckpointMaxPayloadBytes = 1 << 20;
 void PlantSession::OnCheckpoint(std::string_view payload, std::int64_t now_us) {
   // After the window or the first measurement (which closes it): a later checkpoint, e.g.
   // this session's own coming back, is no state to start from.
-  if (checkpoint_period_us_ == 0 || now_us > checkpoint_accept_until_us_) return;
+  if (checkpoint_period_us_ == 0 || (!parked_ && now_us > checkpoint_accept_until_us_)) return;
   proto::Limits limits = limits_;
   limits.max_payload_bytes = kCheckpointMaxPayloadBytes;
   limits.nu = static_cast<std::size_t>(config_.controller.model.nu);
@@ -237,6 +238,16 @@ std::optional<proto::Checkpoint> PlantSession::MakeCheckpoint(std::int64_t now_u
   proto::Checkpoint c;
   proto::ToWire(loop_.Snapshot(), now_us, &c);
   return c;
+}
+
+mqtt::Message PlantSession::CheckpointMessage(const proto::Checkpoint& c) const {
+  mqtt::Message m;
+  m.topic = checkpoint_topic_;
+  m.payload = proto::encode(c);
+  m.qos = 0;
+  m.retained = true;
+  m.message_expiry_s = checkpoint_expiry_s_;
+  return m;
 }
 
 void PlantSession::OnMeasurement(std::string_view payload, bool retained, std::int64_t recv_us,
@@ -368,11 +379,7 @@ void PlantSession::Tick(std::int64_t now_us, Outbox* out) {
       Publication& p = out->Add();
       p.kind = Publication::Kind::kCheckpoint;
       p.plant = index_;
-      p.message.topic.assign(checkpoint_topic_);
-      p.message.payload = proto::encode(*c);
-      p.message.qos = 0;
-      p.message.retained = true;
-      p.message.message_expiry_s = checkpoint_expiry_s_;
+      p.message = CheckpointMessage(*c);
     }
     next_checkpoint_us_ += checkpoint_period_us_;
     if (next_checkpoint_us_ <= now_us) next_checkpoint_us_ = now_us + checkpoint_period_us_;
@@ -416,6 +423,17 @@ void PlantSession::Restart(std::int64_t now_us, std::uint64_t first_seq) {
   mirrored_ = loop::LoopCounters{};  // the new loop counts from zero
   echoed_none_ = false;
   next_state_us_ = now_us + state_period_us_;
+}
+
+void PlantSession::Park(std::int64_t now_us) {
+  Restart(now_us, 1);
+  parked_ = true;
+}
+
+void PlantSession::Acquire(std::int64_t now_us, std::uint64_t first_seq) {
+  Restart(now_us, first_seq);
+  parked_ = false;
+  checkpoint_accept_until_us_ = now_us + checkpoint_wait_us_;
 }
 
 PlantGauges PlantSession::Gauges(std::int64_t now_us) const {

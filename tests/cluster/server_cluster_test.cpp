@@ -213,6 +213,8 @@ class ServerCluster : public ::testing::Test {
                     {"publish_margin_s", 0.5},
                     {"request_timeout_ms", 500},
                     {"poll_interval_ms", 100}};
+    // Checkpoints at 5 Hz: a new owner warms each plant's session from the last owner's.
+    c["checkpoint"] = {{"rate_hz", 5.0}, {"expiry_s", 10.0}, {"wait_s", 2.0}};
     const std::string file = dir_.Write("server" + std::to_string(k) + ".json", c.dump(2));
     servers_.emplace_back(
         std::vector<std::string>{AEMC_SERVER_EXE, "--config", file, "--log-level", "info"},
@@ -236,6 +238,21 @@ class ServerCluster : public ::testing::Test {
   }
 
   int ShardOfPlant(int i) const { return cluster::ShardOf(plants_->id(i), kShards); }
+
+  // How often instance k's log says it warmed plant i's session from a checkpoint (the info
+  // line of PlantSession::RestorePending), and how often it refused one.
+  std::pair<int, int> Restores(int k, int i) const {
+    const std::string log = servers_[static_cast<std::size_t>(k)].ReadLog();
+    const std::string warmed = "plant " + plants_->id(i) + ": session warmed from the checkpoint";
+    const std::string refused = "plant " + plants_->id(i) + ": checkpoint refused";
+    const auto count = [&](const std::string& what) {
+      int n = 0;
+      for (std::size_t at = log.find(what); at != std::string::npos; at = log.find(what, at + 1))
+        ++n;
+      return n;
+    };
+    return {count(warmed), count(refused)};
+  }
 
   // Every shard held by one of `live`, evenly (quotas differ by at most one), and every plant's
   // commands received in the last 0.5 s all accepted and of its shard's current epoch.
@@ -378,6 +395,11 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
     if (before[static_cast<std::size_t>(ShardOfPlant(i))].owner == "s1") orphans.push_back(i);
   }
   ASSERT_FALSE(orphans.empty());
+  std::vector<std::pair<int, int>> restores_before;  // s0 + s2, per orphan
+  for (int i : orphans) {
+    const auto a = Restores(0, i), b = Restores(2, i);
+    restores_before.emplace_back(a.first + b.first, a.second + b.second);
+  }
   const Clock::time_point killed = Clock::now();
   servers_[1].Kill();
   const std::chrono::milliseconds bound = 2000ms + 1000ms;  // granted TTL (2 s) + 1 s
@@ -402,10 +424,22 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
                orphans.size(), worst_s);
   WaitSettled({"s0", "s2"}, 10000ms);
   CheckExactlyOneOwner();
+  // Warm, not cold: each orphan's new session started from s1's last retained checkpoint (at
+  // most 0.2 s older than s1's death, 2-3 s before the restore: within max_interval_s 5 s).
+  for (std::size_t j = 0; j < orphans.size(); ++j) {
+    const int i = orphans[j];
+    const auto a = Restores(0, i), b = Restores(2, i);
+    EXPECT_GE(a.first + b.first, restores_before[j].first + 1)
+        << plants_->id(i) << ": not warmed from s1's checkpoint";
+    EXPECT_EQ(a.second + b.second, restores_before[j].second) << plants_->id(i);
+  }
 
   // SIGTERM s2: it releases its shards and revokes its lease on the way out, so etcd has none
   // of its keys as soon as it has exited (a lease left to expire would keep them for at least
   // 2 s - 2/3 s after its last keep-alive), and s0 takes them over at its next poll.
+  const std::vector<ShardKey> before_term = Owners();
+  std::vector<int> s0_restores_before_term;
+  for (int i = 0; i < kPlants; ++i) s0_restores_before_term.push_back(Restores(0, i).first);
   const Clock::time_point terminated = Clock::now();
   servers_[2].Signal(SIGTERM);
   const std::optional<int> code = servers_[2].Wait(5000ms);
@@ -418,6 +452,15 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   for (const ShardKey& k : Owners()) EXPECT_NE(k.owner, "s2") << "shard key left behind";
   WaitSettled({"s0"}, 10000ms);
   spdlog::info("SIGTERM: s2 exited {} ms after the signal with its keys gone", exit_after.count());
+  // On its way out s2 published the last checkpoint of every plant it held, and s0 warmed
+  // each of them from one.
+  EXPECT_NE(servers_[2].ReadLog().find("stopping: published the last checkpoint of"),
+            std::string::npos);
+  for (int i = 0; i < kPlants; ++i) {
+    if (before_term[static_cast<std::size_t>(ShardOfPlant(i))].owner != "s2") continue;
+    EXPECT_GT(Restores(0, i).first, s0_restores_before_term[static_cast<std::size_t>(i)])
+        << plants_->id(i) << ": s0 did not warm it from s2's checkpoint";
+  }
 
   // The whole run: no plant took a command of an older claim than one it had received.
   const auto log = plants_->Log();

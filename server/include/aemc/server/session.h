@@ -94,6 +94,8 @@ class PlantSession {
   void OnCheckpoint(std::string_view payload, std::int64_t now_us);
   /// The checkpoint Tick publishes (nullopt while the controller is not initialised).
   std::optional<proto::Checkpoint> MakeCheckpoint(std::int64_t now_us) const;
+  /// Its message: on checkpoint_topic(), QoS 0, retained, with the configured expiry.
+  mqtt::Message CheckpointMessage(const proto::Checkpoint& c) const;
 
   /// A message on {prefix}/plant/{id}/meas. Adds the command (on-measurement mode) to *out.
   /// Never throws. A rejected measurement changes nothing but the counters (and the count of
@@ -114,6 +116,15 @@ class PlantSession {
   /// learner and command history from scratch), its commands numbered from `first_seq`; the
   /// counters and histograms go on. A cluster instance calls it when it acquires the plant.
   void Restart(std::int64_t now_us, std::uint64_t first_seq);
+  /// Cluster mode, the plant not held (from the start, and once its shard is released): a
+  /// fresh loop (Restart) that commands nothing, and every checkpoint that arrives (the
+  /// owner's, at its rate) is kept, the newest replacing the one before, for the moment the
+  /// shard is acquired.
+  void Park(std::int64_t now_us);
+  /// Cluster mode, the plant's shard acquired: Restart(now_us, first_seq), and the checkpoint
+  /// kept while parked, or one that arrives within wait_s, is restored at the first
+  /// measurement (ControllerUnit::Restore refuses one older than max_interval_s: cold start).
+  void Acquire(std::int64_t now_us, std::uint64_t first_seq);
 
   /// The state message at now_us (what Tick publishes).
   proto::State MakeState(std::int64_t now_us) const;
@@ -188,6 +199,8 @@ class PlantSession {
   std::int64_t checkpoint_accept_until_us_ = 0;
   std::uint32_t checkpoint_expiry_s_ = 0;
   std::optional<loop::LoopCheckpoint> pending_checkpoint_;
+  std::int64_t checkpoint_wait_us_ = 0;
+  bool parked_ = false;  // cluster mode, not held: every checkpoint is kept
   void RestorePending(std::int64_t recv_us, std::int64_t now_us);
 
   std::int64_t log_allowed_us_ = 0;  // rate limit for rejection logs
