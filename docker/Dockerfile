@@ -2,6 +2,7 @@
 #   docker build -f docker/Dockerfile --target server -t aemc-server .
 #   docker build -f docker/Dockerfile --target plant  -t aemc-plant .
 #   docker build -f docker/Dockerfile --target e2e    -t aemc-e2e .
+#   docker build -f docker/Dockerfile --target etcd   -t aemc-etcd .
 # The build stage uses the project's own scripts/setup (Debian packages + Paho MQTT C++ 1.2.0
 # built from Debian's source package, verified by sha256), exactly as on a lab machine.
 
@@ -21,9 +22,11 @@ RUN cmake --preset default -DBUILD_TESTING=OFF -DAEMC_BUILD_BENCH=OFF \
 FROM debian:bookworm-slim AS runtime
 ENV DEBIAN_FRONTEND=noninteractive
 # Shared libraries of the binaries: Paho C (Debian), OpenSSL, spdlog and fmt; libcurl for
-# aemc-server's etcd client (its cluster mode).
+# aemc-server's etcd client (its cluster mode); prometheus-cpp and civetweb for its /metrics
+# (tests/docker/check_compose.py checks this list against the built binaries' NEEDED entries).
 RUN apt-get update && apt-get install -y --no-install-recommends \
-      libpaho-mqtt1.3 libssl3 libspdlog1.10 libfmt9 libcurl4 ca-certificates \
+      libpaho-mqtt1.3 libssl3 libspdlog1.10 libfmt9 libcurl4 libprometheus-cpp-core1.0 \
+      libcivetweb1 ca-certificates \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nologin aemc
 COPY --from=build /src/build/bin/aemc-server /src/build/bin/aemc-plant /src/build/bin/aemc-sim \
@@ -48,3 +51,15 @@ RUN apt-get update && apt-get install -y --no-install-recommends python3 python3
 COPY tests/e2e /opt/aemc/e2e
 USER aemc
 ENTRYPOINT ["/usr/bin/python3", "/opt/aemc/e2e/e2e.py"]
+
+# etcd for the cluster profile of docker-compose.yml: Debian's etcd-server 3.4, one member
+# (a deployment runs three: docs/deployment.md).
+FROM debian:bookworm-slim AS etcd
+ENV DEBIAN_FRONTEND=noninteractive
+RUN apt-get update && apt-get install -y --no-install-recommends etcd-server \
+    && rm -rf /var/lib/apt/lists/* \
+    && useradd --system --uid 10002 --create-home --home-dir /var/lib/aemc-etcd \
+         --shell /usr/sbin/nologin etcd-aemc
+USER etcd-aemc
+ENTRYPOINT ["etcd", "--data-dir", "/var/lib/aemc-etcd/data", \
+            "--listen-client-urls", "http://0.0.0.0:2379", "--advertise-client-urls", "http://etcd:2379"]

@@ -81,5 +81,53 @@ services:
         condition: service_started
     profiles: ["e2e"]
 
+  # The "cluster" profile: etcd and two aemc-server replicas sharing the plant through shard
+  # ownership (docs/cluster.md, docs/deployment.md), with checkpoints for a warm hand-over.
+  #   docker compose -f docker/docker-compose.yml --profile cluster up broker etcd server-a server-b plant
+  # (without the single "server" service: the two replicas serve the plant). Stop one of them
+  # and the other takes the plant over within the lease (2 s) and a poll.
+  etcd:
+    build:
+      <<: *aemc-build
+      target: etcd
+    healthcheck:
+      test: ["CMD", "etcdctl", "--endpoints=http://localhost:2379", "endpoint", "health"]
+      interval: 2s
+      timeout: 5s
+      retries: 15
+    profiles: ["cluster"]
+
+  server-a:
+    build:
+      <<: *aemc-build
+      target: server
+    command: ["--config", "/etc/aemc/server-cluster.json", "--broker", "tcp://broker:1883",
+              "--instance-id", "server-a", "--client-id", "aemc-server-a"]
+    volumes:
+      - ../config:/etc/aemc:ro
+    depends_on:
+      broker:
+        condition: service_healthy
+      etcd:
+        condition: service_healthy
+    restart: unless-stopped
+    profiles: ["cluster"]
+
+  server-b:
+    build:
+      <<: *aemc-build
+      target: server
+    command: ["--config", "/etc/aemc/server-cluster.json", "--broker", "tcp://broker:1883",
+              "--instance-id", "server-b", "--client-id", "aemc-server-b"]
+    volumes:
+      - ../config:/etc/aemc:ro
+    depends_on:
+      broker:
+        condition: service_healthy
+      etcd:
+        condition: service_healthy
+    restart: unless-stopped
+    profiles: ["cluster"]
+
 volumes:
   results:

@@ -71,7 +71,7 @@ for name, svc in services.items():
             check(cmd[i + 1] == "/etc/aemc", f"{name}: --config-dir is the config/ mount")
     if "--broker" in cmd:
         check(cmd[cmd.index("--broker") + 1] == "tcp://broker:1883", f"{name}: talks to the broker service")
-    if name != "broker":
+    if name not in ("broker", "etcd"):
         dep = svc.get("depends_on", {}).get("broker", {})
         check(dep.get("condition") == "service_healthy", f"{name}: waits for a healthy broker")
 check("healthcheck" in services.get("broker", {}), "broker has a healthcheck")
@@ -96,6 +96,58 @@ check("--plant-summary" in e2e_cmd and "--summary-json" in pe and
       "e2e reads the summary plant-e2e writes")
 check(services.get("e2e", {}).get("depends_on", {}).get("plant-e2e") is not None,
       "e2e starts plant-e2e")
+
+# The cluster profile: etcd (Debian's etcd-server, built here) and two replicas of the server
+# on one cluster config, with distinct instance ids, waiting for a healthy etcd.
+import json  # noqa: E402
+for name in ("etcd", "server-a", "server-b"):
+    check("cluster" in services.get(name, {}).get("profiles", []), f"{name} is in the cluster profile")
+check("healthcheck" in services.get("etcd", {}), "etcd has a healthcheck")
+check(re.search(r"^FROM \S+ AS etcd$", dockerfile, re.M) is not None and "etcd-server" in dockerfile,
+      "the etcd stage installs Debian's etcd-server")
+ids = []
+for name in ("server-a", "server-b"):
+    cmd = services.get(name, {}).get("command", [])
+    check(services.get(name, {}).get("depends_on", {}).get("etcd", {}).get("condition") ==
+          "service_healthy", f"{name}: waits for a healthy etcd")
+    if "--instance-id" in cmd:
+        ids.append(cmd[cmd.index("--instance-id") + 1])
+    if "--config" in cmd:
+        path = os.path.join(ROOT, "config", cmd[cmd.index("--config") + 1][len("/etc/aemc/"):])
+        if os.path.exists(path):
+            conf = json.load(open(path))
+            check(conf.get("cluster", {}).get("etcd_endpoints") == ["http://etcd:2379"],
+                  f"{name}: its config's cluster.etcd_endpoints is the etcd service")
+            check(conf.get("checkpoint", {}).get("rate_hz", 0) > 0, f"{name}: checkpoints on")
+check(len(ids) == 2 and len(set(ids)) == 2, f"the replicas have distinct instance ids ({ids})")
+
+# The runtime stage installs a package for every shared library the built binaries need
+# (readelf NEEDED -> the file ldd resolves -> dpkg -S), but for the slim image's own.
+BASE = {"libc6", "libgcc-s1", "libstdc++6", "libsystemd0"}
+runtime = re.search(r"^FROM \S+ AS runtime\n(.*?)^FROM", dockerfile, re.M | re.S)
+installed = set(re.findall(r"\b(lib[a-z0-9.+-]+)\b", runtime.group(1))) if runtime else set()
+bin_dir = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "build", "bin")
+import subprocess  # noqa: E402
+for exe in ("aemc-server", "aemc-plant", "aemc-sim"):
+    path = os.path.join(bin_dir, exe)
+    if not os.path.exists(path):
+        print(f"skip  {exe}: not built in {bin_dir}")
+        continue
+    needed = re.findall(r"\(NEEDED\).*\[(.+)\]", subprocess.run(
+        ["readelf", "-d", path], capture_output=True, text=True).stdout)
+    resolved = dict(re.findall(r"^\s*(\S+) => (\S+)", subprocess.run(
+        ["ldd", path], capture_output=True, text=True).stdout, re.M))
+    for so in needed:
+        real = os.path.realpath(resolved.get(so, so))
+        owner = ""
+        # usrmerge: dpkg may know the file under /lib or under /usr/lib.
+        for candidate in (real, real[4:] if real.startswith("/usr/") else "/usr" + real):
+            found = subprocess.run(["dpkg", "-S", candidate], capture_output=True, text=True)
+            if found.returncode == 0:
+                owner = found.stdout.split(":")[0].strip()
+                break
+        check(owner in BASE or owner in installed,
+              f"{exe}: {so} ({owner or 'no package'}) is installed in the runtime image")
 
 # The systemd unit shipped for deployments names a real config and the daemon's flags.
 unit = open(os.path.join(ROOT, "config", "aemc-server.service")).read()

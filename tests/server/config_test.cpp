@@ -345,6 +345,18 @@ const ErrorCase kSensorErrors[] = {
      "plants[0].sensors: must be an array of 1 to 4 sensor objects"},
 };
 
+// config/server-cluster.json (docker-compose's cluster profile): config/server.json's plant with
+// a cluster section on the compose etcd and checkpoints on; it loads as a cluster config.
+TEST(ServerConfig, ClusterExampleLoadsWithEtcdAndCheckpoints) {
+  const ServerConfig c = LoadServerConfig(AEMC_SOURCE_DIR "/config/server-cluster.json");
+  ASSERT_TRUE(c.cluster.has_value());
+  EXPECT_EQ(c.cluster->etcd_endpoints, (std::vector<std::string>{"http://etcd:2379"}));
+  EXPECT_GT(c.checkpoint.rate_hz, 0.0);
+  const ServerConfig single = LoadServerConfig(AEMC_SOURCE_DIR "/config/server.json");
+  ASSERT_EQ(c.plants.size(), single.plants.size());
+  EXPECT_EQ(c.plants[0].id, single.plants[0].id);
+}
+
 // config/server-fused.json: case study 3's design, the same as config/cil-fused.json's (read
 // here as JSON: the channels, their rows, rates, noise and the eigenvalues).
 TEST(ServerConfig, FusedExampleDeclaresTwoSensors) {
