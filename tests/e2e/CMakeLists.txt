@@ -20,7 +20,7 @@ if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim)
   add_test(NAME integration_fused
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/fused.py
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/fused)
-  set_tests_properties(integration_fused PROPERTIES LABELS integration TIMEOUT 90 RUN_SERIAL ON)
+  set_tests_properties(integration_fused PROPERTIES LABELS integration TIMEOUT 90 COST 60)
 endif()
 # Warm hand-over: aemc-server killed twice, restarted cold and then warm from the retained
 # session checkpoint (tests/e2e/handover.py).
@@ -29,7 +29,7 @@ if(TARGET aemc-server AND TARGET aemc-plant)
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/handover.py
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/handover)
   set_tests_properties(integration_checkpoint_restart PROPERTIES LABELS integration TIMEOUT 90
-                       RUN_SERIAL ON)
+                       COST 60)
 endif()
 
 # Several inputs between processes: the two-axis plant (simulated in the script on the Python
@@ -38,5 +38,5 @@ if(TARGET aemc-server)
   add_test(NAME integration_twoaxis
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/twoaxis.py
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/twoaxis)
-  set_tests_properties(integration_twoaxis PROPERTIES LABELS integration TIMEOUT 90 RUN_SERIAL ON)
+  set_tests_properties(integration_twoaxis PROPERTIES LABELS integration TIMEOUT 90 COST 60)
 endif()

@@ -304,7 +304,7 @@ TEST(PlantAppIntegration, BrokerGoneFallbackThenReconnectAndOnlineAgain) {
         << plant.process().ReadLog();
     ASSERT_TRUE(
         script.WaitFor([](const mqtt::Message& m) { return AsMeas(m).has_value(); }, seconds(5)));
-    script.Publish(kCmd, Cmd(1, 0, 1.5, 800000));  // on arrival, valid 0.8 s
+    script.Publish(kCmd, Cmd(1, 0, 1.5, 1200000));  // on arrival, valid 1.2 s
     ASSERT_TRUE(script.WaitFor(
         [](const mqtt::Message& m) {
           auto x = AsMeas(m);
@@ -323,7 +323,8 @@ TEST(PlantAppIntegration, BrokerGoneFallbackThenReconnectAndOnlineAgain) {
     ASSERT_TRUE(online.has_value()) << "the plant did not come back online\n"
                                     << plant.process().ReadLog();
     // The measurements of the outage were kept and come first, in seq order, some still
-    // echoing seq 1 (in force for 0.8 s); then the plant is on its safe command: no echo.
+    // echoing seq 1 (in force for 1.2 s: it ends within the 1.5 s outage, and outlasts a broker
+    // that takes a few hundred ms to stop on a loaded machine); then the safe command: no echo.
     const auto m = script.WaitFor(
         [](const mqtt::Message& x) {
           auto y = AsMeas(x);

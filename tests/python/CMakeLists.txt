@@ -15,13 +15,14 @@ if(TARGET proto_schema_examples)
 endif()
 
 # Integration: mosquitto + aemc-server + examples/python_plant.py, a 25 s closed loop; the
-# tracking bound comes from aemc-sim. Real time, so it runs alone.
+# tracking bound comes from aemc-sim. Real time but light on CPU: it runs beside one other test,
+# and its COST starts it first so that the 25-35 s closed loops overlap (CI time).
 if(TARGET aemc-server AND TARGET aemc-sim)
   add_test(NAME python_plant_closed_loop
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/closed_loop.py
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/closed_loop)
   set_tests_properties(python_plant_closed_loop PROPERTIES LABELS integration TIMEOUT 90
-                       RUN_SERIAL ON)
+                       COST 60)
 endif()
 
 # Integration: the connection against a real mosquitto killed and restarted (reconnect, kept
