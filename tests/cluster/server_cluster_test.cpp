@@ -7,6 +7,12 @@
 //
 //  - settled: each plant's commands of the last second all carry the epoch of its shard's key
 //    in etcd (one owner, the one etcd names), and the shards are spread evenly;
+//  - rolling restart of all three (SIGTERM one, start it again, wait until it holds its share,
+//    the next): no plant falls back (its command in force never runs out of its 1 s validity)
+//    and no plant takes a command of an older claim than one it has received;
+//  - etcd killed and started again on its data dir after 2 s (away longer than the TTL): the
+//    instances withhold commands past their publish deadline, then serve every shard again
+//    under the same claims (the leases survive an etcd restart);
 //  - SIGSTOP of one instance past its lease, then SIGCONT: no plant takes a command of any of
 //    its old claims after it was resumed;
 //  - kill -9 of one instance: each of its plants takes a command of a new claim within the
@@ -42,6 +48,7 @@
 #include "aemc/proto/topics.h"
 #include "aemc/test/etcd_server.h"
 #include "aemc/test/mosquitto_broker.h"
+#include "aemc/test/mqtt_client.h"
 #include "aemc/test/subprocess.h"
 #include "load_support.h"
 
@@ -95,6 +102,14 @@ class Plants {
     return v;
   }
   const std::string& id(int i) const { return plants_[static_cast<std::size_t>(i)].id; }
+  // Per plant, how often its buffer's command in force ran out of validity and the safe command
+  // took over (plant::CommandBufferCounters::fallbacks): what "the plant fell back" means here.
+  std::vector<std::uint64_t> Fallbacks() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    std::vector<std::uint64_t> v;
+    for (const auto& p : plants_) v.push_back(p.station.counters().fallbacks);
+    return v;
+  }
 
  private:
   struct Plant {
@@ -177,7 +192,10 @@ class ServerCluster : public ::testing::Test {
     etcd_client_ = std::make_unique<cluster::EtcdClient>(
         cluster::EtcdOptions{{etcd_.endpoint()}, 500ms, 250ms});
     plants_ = std::make_unique<Plants>(broker_.uri());
-    for (int k = 0; k < kInstances; ++k) StartInstance(k);
+    observer_ = std::make_unique<test::TestMqttClient>(broker_.uri(), "cluster-test-observer");
+    observer_->Connect();
+    observer_->Subscribe(std::string(kPrefix) + "/server/+/counters", 0);
+    for (int k = 0; k < kInstances; ++k) servers_.push_back(StartInstance(k));
   }
 
   void TearDown() override {
@@ -193,11 +211,13 @@ class ServerCluster : public ::testing::Test {
       s.Kill();
     }
     plants_.reset();
+    observer_.reset();
   }
 
   std::string InstanceId(int k) const { return "s" + std::to_string(k); }
 
-  void StartInstance(int k) {
+  // Starts instance k (again: each start logs to its own file).
+  test::Subprocess StartInstance(int k) {
     load::ServerConfigParams p;
     p.server_id = InstanceId(k);
     p.topic_prefix = kPrefix;
@@ -206,6 +226,8 @@ class ServerCluster : public ::testing::Test {
     p.workers = 2;
     p.state_rate_hz = 0.0;
     p.counters_log_period_s = 1.0;
+    // config/server.json's validity: a plant left without a newer command for 1 s falls back.
+    p.valid_us = 1000000;
     nlohmann::json c = nlohmann::json::parse(load::MakeServerConfig(p));
     c["cluster"] = {{"etcd_endpoints", {etcd_.endpoint()}},
                     {"shards", kShards},
@@ -216,9 +238,21 @@ class ServerCluster : public ::testing::Test {
     // Checkpoints at 5 Hz: a new owner warms each plant's session from the last owner's.
     c["checkpoint"] = {{"rate_hz", 5.0}, {"expiry_s", 10.0}, {"wait_s", 2.0}};
     const std::string file = dir_.Write("server" + std::to_string(k) + ".json", c.dump(2));
-    servers_.emplace_back(
+    const int start = ++starts_[static_cast<std::size_t>(k)];
+    return test::Subprocess(
         std::vector<std::string>{AEMC_SERVER_EXE, "--config", file, "--log-level", "info"},
-        dir_.path() + "/server" + std::to_string(k) + ".log");
+        dir_.path() + "/server" + std::to_string(k) + "." + std::to_string(start) + ".log");
+  }
+
+  // The "cluster" object of instance `id`'s newest counters message received after `since`
+  // (published every second), waiting up to 5 s; null if none came.
+  nlohmann::json ClusterCounters(const std::string& id, Clock::time_point since) {
+    const std::string topic = std::string(kPrefix) + "/server/" + id + "/counters";
+    const auto m = observer_->WaitFor(
+        [&](const test::ReceivedMessage& r) { return r.topic == topic && r.at > since; }, 5000ms);
+    if (!m) return nullptr;
+    const nlohmann::json j = nlohmann::json::parse(m->payload, nullptr, false);
+    return j.is_object() && j.contains("cluster") ? j["cluster"] : nlohmann::json();
   }
 
   // The shard keys in etcd, by shard.
@@ -334,13 +368,125 @@ class ServerCluster : public ::testing::Test {
   test::MosquittoBroker broker_;
   std::unique_ptr<cluster::EtcdClient> etcd_client_;
   std::unique_ptr<Plants> plants_;
+  std::unique_ptr<test::TestMqttClient> observer_;  // the servers' counters
   std::vector<test::Subprocess> servers_;
+  std::vector<int> starts_ = std::vector<int>(kInstances, 0);
 };
+
+// Per plant, the commands received from `from` on that carried an older epoch than one the
+// plant had received before (in the whole log): a second owner, or a command still in flight
+// from the previous one.
+std::vector<int> OlderEpochsSince(const std::vector<std::vector<Received>>& log,
+                                  Clock::time_point from) {
+  std::vector<int> v;
+  for (const auto& plant : log) {
+    std::int64_t newest = 0;
+    int older = 0;
+    for (const Received& r : plant) {
+      if (r.at >= from && r.epoch < newest) ++older;
+      newest = std::max(newest, r.epoch);
+    }
+    v.push_back(older);
+  }
+  return v;
+}
 
 TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm) {
   const std::set<std::string> all = {"s0", "s1", "s2"};
   WaitSettled(all, 20000ms);
   CheckExactlyOneOwner();
+
+  // Rolling restart: each instance in turn stopped with SIGTERM (it hands its shards over at
+  // once, with their last checkpoints), started again, and given its share back before the
+  // next one goes. No plant falls back (its buffer's command in force never runs out of its
+  // 1 s validity: no plant goes 1 s without a newer command), and each plant has one owner
+  // throughout: it never takes a command of an older claim than one it has received (checked
+  // for the whole run at the end), and at most one such command reaches it at all, per plant
+  // over the whole restart (one may be on its way out of the previous owner as it lets go).
+  {
+    const Clock::time_point from = Clock::now();
+    const std::vector<std::uint64_t> fallbacks_before = plants_->Fallbacks();
+    for (int k = 0; k < kInstances; ++k) {
+      const Clock::time_point t = Clock::now();
+      auto& server = servers_[static_cast<std::size_t>(k)];
+      server.Signal(SIGTERM);
+      ASSERT_EQ(server.Wait(5000ms), std::optional<int>(0)) << InstanceId(k) << " on SIGTERM";
+      std::set<std::string> others = all;
+      others.erase(InstanceId(k));
+      WaitSettled(others, 10000ms);
+      const double handed_s = std::chrono::duration<double>(Clock::now() - t).count();
+      server = StartInstance(k);
+      WaitSettled(all, 15000ms);
+      spdlog::info(
+          "rolling restart: {} stopped, the others settled {:.2f} s after the SIGTERM, "
+          "{} back with its share {:.2f} s after it",
+          InstanceId(k), handed_s, InstanceId(k),
+          std::chrono::duration<double>(Clock::now() - t).count());
+    }
+    CheckExactlyOneOwner();
+    const std::vector<std::uint64_t> fallbacks = plants_->Fallbacks();
+    const std::vector<int> older = OlderEpochsSince(plants_->Log(), from);
+    for (int i = 0; i < kPlants; ++i) {
+      const auto u = static_cast<std::size_t>(i);
+      EXPECT_EQ(fallbacks[u], fallbacks_before[u])
+          << plants_->id(i) << " fell back during the rolling restart";
+      EXPECT_LE(older[u], 1) << plants_->id(i) << ": commands of an older claim";
+    }
+  }
+
+  // etcd restarted: killed (a crash; its data dir stays) and started again on the same ports
+  // after 2 s, so it is away for longer than the 2 s lease TTL (2 s + its start-up). Expected,
+  // and checked: each instance stops publishing at its publish deadline (last keep-alive sent +
+  // TTL - 0.5 s margin), since it cannot tell whether its lease will outlive the outage; etcd
+  // keeps the leases on disk and extends each by its TTL when its leader comes back, so the
+  // first keep-alive after the restart succeeds, and every instance serves again what it owned,
+  // under the same claims (same owner, same epoch per shard). The plants fall back meanwhile
+  // (1 s validity): an etcd outage longer than TTL - margin - TTL/3 stops the commands.
+  {
+    const std::vector<ShardKey> before = Owners();
+    std::map<std::string, nlohmann::json> counters_before;
+    for (const std::string& id : all) {
+      counters_before[id] = ClusterCounters(id, Clock::now() - 1100ms);
+      ASSERT_TRUE(counters_before[id].is_object()) << id << ": no counters";
+    }
+    const std::vector<std::uint64_t> fallbacks_before = plants_->Fallbacks();
+    const Clock::time_point down = Clock::now();
+    etcd_.Kill();
+    std::this_thread::sleep_for(2000ms);
+    etcd_.Start();
+    const Clock::time_point up = Clock::now();
+    WaitSettled(all, 10000ms);
+    const Clock::time_point serving = Clock::now();
+    const std::vector<ShardKey> after = Owners();
+    for (int s = 0; s < kShards; ++s) {
+      const auto u = static_cast<std::size_t>(s);
+      EXPECT_EQ(after[u].owner, before[u].owner) << "shard " << s;
+      EXPECT_EQ(after[u].epoch, before[u].epoch) << "shard " << s;
+    }
+    for (const std::string& id : all) {
+      const nlohmann::json b = counters_before[id], c = ClusterCounters(id, serving);
+      ASSERT_TRUE(c.is_object()) << id << ": no counters after the etcd restart";
+      EXPECT_EQ(c.value("may_publish", false), true) << id;
+      EXPECT_GT(c.value("keepalive_failures", 0) + c.value("poll_failures", 0),
+                b.value("keepalive_failures", 0) + b.value("poll_failures", 0))
+          << id << " saw no failure while etcd was down";
+      EXPECT_GT(c.value("commands_withheld", 0), b.value("commands_withheld", 0))
+          << id << " withheld no command past its publish deadline";
+      EXPECT_EQ(c.value("leases_lost", 0), b.value("leases_lost", 0)) << id;
+    }
+    CheckExactlyOneOwner();
+    const std::vector<std::uint64_t> fallbacks = plants_->Fallbacks();
+    int fell_back = 0;
+    for (int i = 0; i < kPlants; ++i) {
+      const auto u = static_cast<std::size_t>(i);
+      fell_back += fallbacks[u] > fallbacks_before[u] ? 1 : 0;
+    }
+    spdlog::info(
+        "etcd restart: down {:.2f} s (kill to ready); every plant commanded by its "
+        "owner again {:.2f} s after etcd was ready; {} of {} plants fell back meanwhile",
+        std::chrono::duration<double>(up - down).count(),
+        std::chrono::duration<double>(serving - up).count(), fell_back, kPlants);
+  }
 
   // s0 stopped past its lease (granted 2 s), then resumed.
   std::set<std::int64_t> s0_epochs;
