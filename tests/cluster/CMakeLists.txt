@@ -22,15 +22,18 @@ set_target_properties(cluster_member PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE
 add_dependencies(cluster_etcd_test cluster_member)
 target_compile_definitions(cluster_etcd_test PRIVATE
   AEMC_CLUSTER_MEMBER_EXE="$<TARGET_FILE:cluster_member>")
-# Three aemc-server processes, 30 plants simulated in the test (loop::PlantStation), one etcd and
-# one mosquitto: ownership, fencing across SIGSTOP/SIGCONT and the take-over after kill -9.
-if(TARGET aemc-server)
+# Three aemc-server processes, 30 plants simulated in the test (loop::PlantStation) and 3
+# aemc-plant processes on the e2e case's mass plant, one etcd and one mosquitto: ownership, a
+# rolling restart, an etcd restart, fencing across SIGSTOP/SIGCONT, the take-over after kill -9
+# (with the tracking error against the steady e2e bound, from aemc-sim) and SIGTERM.
+if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim)
   aemc_add_test(NAME cluster_server_test LABEL cluster TIMEOUT 120
     SOURCES server_cluster_test.cpp ${PROJECT_SOURCE_DIR}/bench/load_support.cpp
     LIBS aemc::cluster aemc::test_support aemc::loop aemc::proto_loop aemc::proto aemc::mqtt
          nlohmann_json::nlohmann_json spdlog::spdlog)
   target_include_directories(cluster_server_test PRIVATE ${PROJECT_SOURCE_DIR}/bench)
   target_compile_definitions(cluster_server_test PRIVATE AEMC_ETCD_EXE="${AEMC_ETCD_EXE}"
-    AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>")
-  add_dependencies(cluster_server_test aemc-server)
+    AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>" AEMC_PLANT_EXE="$<TARGET_FILE:aemc-plant>"
+    AEMC_SIM_EXE="$<TARGET_FILE:aemc-sim>" AEMC_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
+  add_dependencies(cluster_server_test aemc-server aemc-plant aemc-sim)
 endif()

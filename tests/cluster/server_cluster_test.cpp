@@ -15,8 +15,12 @@
 //    under the same claims (the leases survive an etcd restart);
 //  - SIGSTOP of one instance past its lease, then SIGCONT: no plant takes a command of any of
 //    its old claims after it was resumed;
-//  - kill -9 of one instance: each of its plants takes a command of a new claim within the
-//    granted TTL + 1 s of the kill;
+//  - kill -9 of one instance (the one holding the shard of the three aemc-plant processes on
+//    the e2e case's mass plant): each of its plants takes a command of a new claim within the
+//    granted TTL + 1 s of the kill, warm from the checkpoint; the mass plants have the new
+//    owner's command in force within TTL + 1 s + their downlink delay, applied no command after
+//    its validity and stayed stable (their tracking error is reported against the steady e2e
+//    bound);
 //  - SIGTERM of one: it exits 0 with its etcd keys gone (released and revoked, not expired) and
 //    the last instance takes every plant;
 //  - over the whole run, no plant ever takes a command of an older claim than one it has
@@ -28,12 +32,15 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
+#include <fstream>
 #include <iostream>
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <set>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -63,6 +70,73 @@ constexpr int kShards = 32;
 constexpr int kInstances = 3;
 constexpr auto kSamplePeriod = 100ms;  // 10 Hz per plant
 const char* const kPrefix = "aemc/v1";
+// Three of the plants are aemc-plant processes on the mass plant of the e2e case
+// (config/plant-cil.json, served with config/server.json's controller), for the tracking error
+// across the kill -9 take-over; their ids are chosen to share one shard, so that one instance
+// holds all three and the kill takes them all over.
+constexpr int kMassPlants = 3;
+constexpr double kMassTarget = 10.0;    // the e2e case's step [m]
+constexpr double kSettleAfterS = 15.0;  // config/plant-cil.json metrics.settle_after_s
+constexpr double kDownlinkS = 0.415;    // config/plant-cil.json downlink.delay_s
+
+// "mass<n>" ids, the first kMassPlants of which share the shard of "mass0".
+std::vector<std::string> MassPlantIds() {
+  std::vector<std::string> ids{"mass0"};
+  const int shard = cluster::ShardOf(ids[0], kShards);
+  for (int n = 1; static_cast<int>(ids.size()) < kMassPlants; ++n) {
+    const std::string id = "mass" + std::to_string(n);
+    if (cluster::ShardOf(id, kShards) == shard) ids.push_back(id);
+  }
+  return ids;
+}
+
+nlohmann::json ReadJson(const std::string& file) {
+  std::ifstream f(file);
+  nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
+  if (j.is_discarded()) throw std::runtime_error("cannot read JSON " + file);
+  return j;
+}
+
+// The tracking bound of the steady e2e case (tests/e2e/e2e.py): 1.5 x the worst tracking rms of
+// aemc-sim on config/cil.json over seeds 1..5, 32 s, with the e2e case's 10 ms jitter and 20 %
+// bursty loss (the same step, plant and controller; rms from settle_after_s after the step).
+double SteadyE2eBound(const test::TempDir& dir) {
+  double worst = 0.0;
+  for (int seed = 1; seed <= 5; ++seed) {
+    const std::string summary = dir.path() + "/sim" + std::to_string(seed) + ".json";
+    test::Subprocess sim({AEMC_SIM_EXE, "--config", std::string(AEMC_CONFIG_DIR) + "/cil.json",
+                          "--seed", std::to_string(seed), "--quiet", "--summary-json", summary,
+                          "--duration", "32", "--jitter", "0.01", "--burst-loss", "0.2"},
+                         dir.path() + "/sim" + std::to_string(seed) + ".log");
+    if (sim.Wait(std::chrono::milliseconds(60000)) != std::optional<int>(0))
+      throw std::runtime_error("aemc-sim failed: " + sim.ReadLog());
+    worst = std::max(worst, ReadJson(summary).at("tracking_rms").get<double>());
+  }
+  return 1.5 * worst;
+}
+
+// An aemc-plant trace row (--trace-csv): plant time, true position, the command in force.
+struct TraceRow {
+  double t_s = 0.0;
+  double position = 0.0;
+  std::uint64_t applied_seq = 0;  // 0: none in force
+};
+
+std::vector<TraceRow> ReadTrace(const std::string& file) {
+  std::ifstream f(file);
+  std::string line;
+  std::getline(f, line);  // t_us,clock_us,seq,position,velocity,y,u,applied_seq,...
+  std::vector<TraceRow> rows;
+  while (std::getline(f, line)) {
+    std::vector<std::string> c;
+    std::stringstream ss(line);
+    for (std::string cell; std::getline(ss, cell, ',');) c.push_back(cell);
+    if (c.size() < 8) continue;
+    rows.push_back({std::stod(c[0]) * 1e-6, std::stod(c[3]),
+                    c[7].empty() ? 0 : static_cast<std::uint64_t>(std::stoull(c[7]))});
+  }
+  return rows;
+}
 
 struct Received {
   Clock::time_point at;
@@ -196,6 +270,31 @@ class ServerCluster : public ::testing::Test {
     observer_->Connect();
     observer_->Subscribe(std::string(kPrefix) + "/server/+/counters", 0);
     for (int k = 0; k < kInstances; ++k) servers_.push_back(StartInstance(k));
+    // The mass plants: the e2e case's 10 m step from their start (retained target), no
+    // injected impairments (the bound's simulations have the e2e case's jitter and loss).
+    for (const std::string& id : mass_ids_) {
+      observer_->Publish(std::string(kPrefix) + "/plant/" + id + "/target",
+                         nlohmann::json{{"v", 1}, {"r", kMassTarget}}.dump(), 1, true);
+    }
+    // Seeds 1..3: each sees the noise realisation of `aemc-sim --seed S`, among those the
+    // bound is taken over (plant::run_component_seed).
+    for (std::size_t j = 0; j < mass_ids_.size(); ++j) {
+      const std::string& id = mass_ids_[j];
+      mass_plants_.emplace_back(
+          std::vector<std::string>{
+              AEMC_PLANT_EXE, "--config", std::string(AEMC_CONFIG_DIR) + "/plant-cil.json",
+              "--broker", broker_.uri(), "--plant-id", id, "--no-status", "--seed",
+              std::to_string(j + 1), "--summary-json", dir_.path() + "/" + id + ".json",
+              "--trace-csv", dir_.path() + "/" + id + ".csv"},
+          dir_.path() + "/" + id + ".log");
+    }
+    mass_started_ = Clock::now();
+  }
+
+  // Plant time of the mass plants (approximately: their paced loop starts just after the
+  // process, and its first sample is plant time 0).
+  double MassPlantTime(Clock::time_point t) const {
+    return std::chrono::duration<double>(t - mass_started_).count();
   }
 
   void TearDown() override {
@@ -210,6 +309,7 @@ class ServerCluster : public ::testing::Test {
       s.Signal(SIGCONT);
       s.Kill();
     }
+    for (auto& p : mass_plants_) p.Kill();
     plants_.reset();
     observer_.reset();
   }
@@ -229,6 +329,15 @@ class ServerCluster : public ::testing::Test {
     // config/server.json's validity: a plant left without a newer command for 1 s falls back.
     p.valid_us = 1000000;
     nlohmann::json c = nlohmann::json::parse(load::MakeServerConfig(p));
+    // The mass plants with the plant entry of config/server.json (periodic at 25 Hz, a 10-step
+    // horizon, 1 s validity).
+    const nlohmann::json e2e_plant =
+        ReadJson(std::string(AEMC_CONFIG_DIR) + "/server.json").at("plants").at(0);
+    for (const std::string& id : mass_ids_) {
+      nlohmann::json m = e2e_plant;
+      m["id"] = id;
+      c["plants"].push_back(m);
+    }
     c["cluster"] = {{"etcd_endpoints", {etcd_.endpoint()}},
                     {"shards", kShards},
                     {"lease_ttl_s", 2},
@@ -275,10 +384,11 @@ class ServerCluster : public ::testing::Test {
 
   // How often instance k's log says it warmed plant i's session from a checkpoint (the info
   // line of PlantSession::RestorePending), and how often it refused one.
-  std::pair<int, int> Restores(int k, int i) const {
+  std::pair<int, int> Restores(int k, int i) const { return Restores(k, plants_->id(i)); }
+  std::pair<int, int> Restores(int k, const std::string& id) const {
     const std::string log = servers_[static_cast<std::size_t>(k)].ReadLog();
-    const std::string warmed = "plant " + plants_->id(i) + ": session warmed from the checkpoint";
-    const std::string refused = "plant " + plants_->id(i) + ": checkpoint refused";
+    const std::string warmed = "plant " + id + ": session warmed from the checkpoint";
+    const std::string refused = "plant " + id + ": checkpoint refused";
     const auto count = [&](const std::string& what) {
       int n = 0;
       for (std::size_t at = log.find(what); at != std::string::npos; at = log.find(what, at + 1))
@@ -371,6 +481,9 @@ class ServerCluster : public ::testing::Test {
   std::unique_ptr<test::TestMqttClient> observer_;  // the servers' counters
   std::vector<test::Subprocess> servers_;
   std::vector<int> starts_ = std::vector<int>(kInstances, 0);
+  const std::vector<std::string> mass_ids_ = MassPlantIds();
+  std::vector<test::Subprocess> mass_plants_;
+  Clock::time_point mass_started_;
 };
 
 // Per plant, the commands received from `from` on that carried an older epoch than one the
@@ -533,21 +646,35 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   spdlog::info("after SIGCONT: {} command(s) of s0's old claims reached a plant, {} taken",
                received, taken);
 
-  // kill -9 s1: each of its plants gets a command of a new claim within TTL + 1 s.
+  // kill -9 the instance that holds the mass plants' shard (v): each of its plants gets a
+  // command of a new claim within TTL + 1 s. Not before the mass plants are 2 s into their
+  // tracking window (settle_after_s after the step), so that the window spans the take-over.
+  while (MassPlantTime(Clock::now()) < kSettleAfterS + 2.0) std::this_thread::sleep_for(100ms);
   const std::vector<ShardKey> before = Owners();
-  const auto log_before = plants_->Log();
+  const int mass_shard = cluster::ShardOf(mass_ids_[0], kShards);
+  const ShardKey mass_before = before[static_cast<std::size_t>(mass_shard)];
+  int v = -1;
+  for (int k = 0; k < kInstances; ++k) v = InstanceId(k) == mass_before.owner ? k : v;
+  ASSERT_GE(v, 0) << "mass plants' shard held by \"" << mass_before.owner << "\"";
+  // The other two: t is stopped with SIGTERM next, w serves everything at the end.
+  const int w = v == 0 ? 1 : 0, t = v == 2 ? 1 : 2;
+  const std::string vid = InstanceId(v), tid = InstanceId(t), wid = InstanceId(w);
   std::vector<int> orphans;
   for (int i = 0; i < kPlants; ++i) {
-    if (before[static_cast<std::size_t>(ShardOfPlant(i))].owner == "s1") orphans.push_back(i);
+    if (before[static_cast<std::size_t>(ShardOfPlant(i))].owner == vid) orphans.push_back(i);
   }
   ASSERT_FALSE(orphans.empty());
-  std::vector<std::pair<int, int>> restores_before;  // s0 + s2, per orphan
+  std::vector<std::pair<int, int>> restores_before;  // the other two, per orphan
   for (int i : orphans) {
-    const auto a = Restores(0, i), b = Restores(2, i);
+    const auto a = Restores(w, i), b = Restores(t, i);
     restores_before.emplace_back(a.first + b.first, a.second + b.second);
   }
+  std::vector<int> mass_restores_before;
+  for (const std::string& id : mass_ids_)
+    mass_restores_before.push_back(Restores(w, id).first + Restores(t, id).first);
   const Clock::time_point killed = Clock::now();
-  servers_[1].Kill();
+  servers_[static_cast<std::size_t>(v)].Kill();
+  const double kill_plant_s = MassPlantTime(killed);
   const std::chrono::milliseconds bound = 2000ms + 1000ms;  // granted TTL (2 s) + 1 s
   std::this_thread::sleep_for(bound + 500ms);
   const auto log_after = plants_->Log();
@@ -566,46 +693,103 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
     worst_s = std::max(worst_s, static_cast<double>(took.count()) / 1000.0);
     EXPECT_LE(took, bound) << plants_->id(i);
   }
-  spdlog::info("kill -9: {} plant(s) of s1 taken over, the last {:.2f} s after the kill",
-               orphans.size(), worst_s);
-  WaitSettled({"s0", "s2"}, 10000ms);
+  spdlog::info("kill -9: {} plant(s) of {} taken over, the last {:.2f} s after the kill",
+               orphans.size(), vid, worst_s);
+  WaitSettled({wid, tid}, 10000ms);
   CheckExactlyOneOwner();
-  // Warm, not cold: each orphan's new session started from s1's last retained checkpoint (at
-  // most 0.2 s older than s1's death, 2-3 s before the restore: within max_interval_s 5 s).
+  // Warm, not cold: each orphan's new session started from v's last retained checkpoint (at
+  // most 0.2 s older than v's death, 2-3 s before the restore: within max_interval_s 5 s).
   for (std::size_t j = 0; j < orphans.size(); ++j) {
     const int i = orphans[j];
-    const auto a = Restores(0, i), b = Restores(2, i);
+    const auto a = Restores(w, i), b = Restores(t, i);
     EXPECT_GE(a.first + b.first, restores_before[j].first + 1)
-        << plants_->id(i) << ": not warmed from s1's checkpoint";
+        << plants_->id(i) << ": not warmed from " << vid << "'s checkpoint";
     EXPECT_EQ(a.second + b.second, restores_before[j].second) << plants_->id(i);
   }
+  for (std::size_t j = 0; j < mass_ids_.size(); ++j) {
+    EXPECT_GE(Restores(w, mass_ids_[j]).first + Restores(t, mass_ids_[j]).first,
+              mass_restores_before[j] + 1)
+        << mass_ids_[j] << ": not warmed from " << vid << "'s checkpoint";
+  }
 
-  // SIGTERM s2: it releases its shards and revokes its lease on the way out, so etcd has none
+  // SIGTERM t: it releases its shards and revokes its lease on the way out, so etcd has none
   // of its keys as soon as it has exited (a lease left to expire would keep them for at least
-  // 2 s - 2/3 s after its last keep-alive), and s0 takes them over at its next poll.
+  // 2 s - 2/3 s after its last keep-alive), and w takes them over at its next poll.
   const std::vector<ShardKey> before_term = Owners();
-  std::vector<int> s0_restores_before_term;
-  for (int i = 0; i < kPlants; ++i) s0_restores_before_term.push_back(Restores(0, i).first);
+  std::vector<int> w_restores_before_term;
+  for (int i = 0; i < kPlants; ++i) w_restores_before_term.push_back(Restores(w, i).first);
   const Clock::time_point terminated = Clock::now();
-  servers_[2].Signal(SIGTERM);
-  const std::optional<int> code = servers_[2].Wait(5000ms);
+  servers_[static_cast<std::size_t>(t)].Signal(SIGTERM);
+  const std::optional<int> code = servers_[static_cast<std::size_t>(t)].Wait(5000ms);
   const auto exit_after =
       std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - terminated);
   ASSERT_EQ(code, std::optional<int>(0));
   const auto members = etcd_client_->RangePrefix("/aemc/members/");
   ASSERT_TRUE(members.ok()) << members.error;
-  for (const auto& kv : members->kvs) EXPECT_NE(kv.value, "s2") << "member key left behind";
-  for (const ShardKey& k : Owners()) EXPECT_NE(k.owner, "s2") << "shard key left behind";
-  WaitSettled({"s0"}, 10000ms);
-  spdlog::info("SIGTERM: s2 exited {} ms after the signal with its keys gone", exit_after.count());
-  // On its way out s2 published the last checkpoint of every plant it held, and s0 warmed
+  for (const auto& kv : members->kvs) EXPECT_NE(kv.value, tid) << "member key left behind";
+  for (const ShardKey& k : Owners()) EXPECT_NE(k.owner, tid) << "shard key left behind";
+  WaitSettled({wid}, 10000ms);
+  spdlog::info("SIGTERM: {} exited {} ms after the signal with its keys gone", tid,
+               exit_after.count());
+  // On its way out t published the last checkpoint of every plant it held, and w warmed
   // each of them from one.
-  EXPECT_NE(servers_[2].ReadLog().find("stopping: published the last checkpoint of"),
+  EXPECT_NE(servers_[static_cast<std::size_t>(t)].ReadLog().find(
+                "stopping: published the last checkpoint of"),
             std::string::npos);
   for (int i = 0; i < kPlants; ++i) {
-    if (before_term[static_cast<std::size_t>(ShardOfPlant(i))].owner != "s2") continue;
-    EXPECT_GT(Restores(0, i).first, s0_restores_before_term[static_cast<std::size_t>(i)])
-        << plants_->id(i) << ": s0 did not warm it from s2's checkpoint";
+    if (before_term[static_cast<std::size_t>(ShardOfPlant(i))].owner != tid) continue;
+    EXPECT_GT(Restores(w, i).first, w_restores_before_term[static_cast<std::size_t>(i)])
+        << plants_->id(i) << ": " << wid << " did not warm it from " << tid << "'s checkpoint";
+  }
+
+  // The mass plants across the kill -9: stopped 7 s after it (SIGTERM: summary and exit 0).
+  // Checks: the command of the new claim is in force within TTL + 1 s + the 0.415 s downlink
+  // delay (+ 0.5 s for the approximate plant-time origin) of the kill; no command was applied
+  // after its validity (aemc-plant's own count, applied_after_validity); the loop stayed stable
+  // (max tracking error < 5 m in the whole tracking window, the simulator's divergence limit, as
+  // in tests/e2e/e2e.py). The rms tracking error around the take-over ([kill - 1 s, kill + 6 s])
+  // and over the whole window (from 15 s after the step to the stop) is reported against the
+  // steady e2e case's bound (SteadyE2eBound), not asserted: with a 1 s validity the plants run
+  // about 1 s on their safe command during a kill -9 take-over (TTL 2 s), coasting at whatever
+  // velocity the noise-driven loop had, and one of the three noise realisations here crossed
+  // the bound in some runs (docs/cluster.md, "Figures").
+  while (MassPlantTime(Clock::now()) < kill_plant_s + 7.0) std::this_thread::sleep_for(100ms);
+  for (auto& p : mass_plants_) p.Signal(SIGTERM);
+  const double steady_bound = SteadyE2eBound(dir_);
+  for (std::size_t j = 0; j < mass_ids_.size(); ++j) {
+    const std::string& id = mass_ids_[j];
+    ASSERT_EQ(mass_plants_[j].Wait(10000ms), std::optional<int>(0)) << id << " on SIGTERM";
+    const nlohmann::json sum = ReadJson(dir_.path() + "/" + id + ".json");
+    const nlohmann::json& tr = sum.at("tracking");
+    EXPECT_GT(tr.value("samples", 0), 100) << id;
+    const double rms = tr.value("rms", 1e9);
+    EXPECT_LT(tr.value("max", 1e9), 5.0) << id << ": loop unstable";
+    EXPECT_EQ(sum.value("applied_after_validity", -1), 0) << id;
+    const std::vector<TraceRow> rows = ReadTrace(dir_.path() + "/" + id + ".csv");
+    double sum2 = 0.0, max_e = 0.0;
+    int n = 0;
+    std::optional<double> in_force;
+    for (const TraceRow& r : rows) {
+      if (r.t_s >= kill_plant_s - 1.0 && r.t_s <= kill_plant_s + 6.0) {
+        const double e = r.position - kMassTarget;
+        sum2 += e * e;
+        max_e = std::max(max_e, std::abs(e));
+        ++n;
+      }
+      if (!in_force && r.t_s >= kill_plant_s && r.applied_seq != 0 &&
+          cluster::EpochOfSeq(r.applied_seq) > mass_before.epoch)
+        in_force = r.t_s;
+    }
+    ASSERT_GT(n, 100) << id;
+    const double window_rms = std::sqrt(sum2 / n);
+    ASSERT_TRUE(in_force.has_value()) << id << ": no command of a new claim in force";
+    EXPECT_LE(*in_force - kill_plant_s, 3.0 + kDownlinkS + 0.5) << id;
+    spdlog::info(
+        "{} across the kill -9 (at plant time {:.1f} s): new owner's command in force "
+        "{:.2f} s after it; tracking rms {:.3f} m (max {:.3f} m) in [kill - 1, kill + "
+        "6] s, {:.3f} m over the window from {:.0f} s; steady e2e bound {:.3f} m ({})",
+        id, kill_plant_s, *in_force - kill_plant_s, window_rms, max_e, rms, kSettleAfterS,
+        steady_bound, std::max(window_rms, rms) < steady_bound ? "within" : "ABOVE the bound");
   }
 
   // The whole run: no plant took a command of an older claim than one it had received.
