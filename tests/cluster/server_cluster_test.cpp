@@ -539,6 +539,9 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
     CheckExactlyOneOwner();
     const std::vector<std::uint64_t> fallbacks = plants_->Fallbacks();
     const std::vector<int> older = OlderEpochsSince(plants_->Log(), from);
+    int older_total = 0;
+    for (const int n : older) older_total += n;
+    spdlog::info("rolling restart: {} command(s) of an older claim reached a plant", older_total);
     for (int i = 0; i < kPlants; ++i) {
       const auto u = static_cast<std::size_t>(i);
       EXPECT_EQ(fallbacks[u], fallbacks_before[u])
