@@ -291,8 +291,8 @@ class ServerCluster : public ::testing::Test {
     mass_started_ = Clock::now();
   }
 
-  // Plant time of the mass plants (approximately: their paced loop starts just after the
-  // process, and its first sample is plant time 0).
+  // Plant time of the mass plants, roughly (their paced loop starts after the process has
+  // started and connected; the checks use the exact origin from their summaries).
   double MassPlantTime(Clock::time_point t) const {
     return std::chrono::duration<double>(t - mass_started_).count();
   }
@@ -652,7 +652,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   // kill -9 the instance that holds the mass plants' shard (v): each of its plants gets a
   // command of a new claim within TTL + 1 s. Not before the mass plants are 2 s into their
   // tracking window (settle_after_s after the step), so that the window spans the take-over.
-  while (MassPlantTime(Clock::now()) < kSettleAfterS + 2.0) std::this_thread::sleep_for(100ms);
+  while (MassPlantTime(Clock::now()) < kSettleAfterS + 3.0) std::this_thread::sleep_for(100ms);
   const std::vector<ShardKey> before = Owners();
   const int mass_shard = cluster::ShardOf(mass_ids_[0], kShards);
   const ShardKey mass_before = before[static_cast<std::size_t>(mass_shard)];
@@ -747,7 +747,8 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
 
   // The mass plants across the kill -9: stopped 7 s after it (SIGTERM: summary and exit 0).
   // Checks: the command of the new claim is in force within TTL + 1 s + the 0.415 s downlink
-  // delay (+ 0.5 s for the approximate plant-time origin) of the kill; no command was applied
+  // delay (+ 0.2 s for the plant's stop after its SIGTERM, which places the kill in its time) of
+  // the kill; no command was applied
   // after its validity (aemc-plant's own count, applied_after_validity); the loop stayed stable
   // (max tracking error < 5 m in the whole tracking window, the simulator's divergence limit, as
   // in tests/e2e/e2e.py). The rms tracking error around the take-over ([kill - 1 s, kill + 6 s])
@@ -757,6 +758,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   // velocity the noise-driven loop had, and one of the three noise realisations here crossed
   // the bound in some runs (docs/cluster.md, "Figures").
   while (MassPlantTime(Clock::now()) < kill_plant_s + 7.0) std::this_thread::sleep_for(100ms);
+  const Clock::time_point plants_stopped = Clock::now();
   for (auto& p : mass_plants_) p.Signal(SIGTERM);
   const double steady_bound = SteadyE2eBound(dir_);
   for (std::size_t j = 0; j < mass_ids_.size(); ++j) {
@@ -768,31 +770,35 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
     const double rms = tr.value("rms", 1e9);
     EXPECT_LT(tr.value("max", 1e9), 5.0) << id << ": loop unstable";
     EXPECT_EQ(sum.value("applied_after_validity", -1), 0) << id;
+    // The kill in this plant's time: its summary's duration_s is the plant time it covered up
+    // to its stop, just after the SIGTERM (pace 1).
+    const double kill_s = sum.value("duration_s", 0.0) -
+                          std::chrono::duration<double>(plants_stopped - killed).count();
     const std::vector<TraceRow> rows = ReadTrace(dir_.path() + "/" + id + ".csv");
     double sum2 = 0.0, max_e = 0.0;
     int n = 0;
     std::optional<double> in_force;
     for (const TraceRow& r : rows) {
-      if (r.t_s >= kill_plant_s - 1.0 && r.t_s <= kill_plant_s + 6.0) {
+      if (r.t_s >= kill_s - 1.0 && r.t_s <= kill_s + 6.0) {
         const double e = r.position - kMassTarget;
         sum2 += e * e;
         max_e = std::max(max_e, std::abs(e));
         ++n;
       }
-      if (!in_force && r.t_s >= kill_plant_s && r.applied_seq != 0 &&
+      if (!in_force && r.t_s >= kill_s && r.applied_seq != 0 &&
           cluster::EpochOfSeq(r.applied_seq) > mass_before.epoch)
         in_force = r.t_s;
     }
     ASSERT_GT(n, 100) << id;
     const double window_rms = std::sqrt(sum2 / n);
     ASSERT_TRUE(in_force.has_value()) << id << ": no command of a new claim in force";
-    EXPECT_LE(*in_force - kill_plant_s, 3.0 + kDownlinkS + 0.5) << id;
+    EXPECT_LE(*in_force - kill_s, 3.0 + kDownlinkS + 0.2) << id;
     spdlog::info(
         "{} across the kill -9 (at plant time {:.1f} s): new owner's command in force "
         "{:.2f} s after it; tracking rms {:.3f} m (max {:.3f} m) in [kill - 1, kill + "
         "6] s, {:.3f} m over the window from {:.0f} s; steady e2e bound {:.3f} m ({})",
-        id, kill_plant_s, *in_force - kill_plant_s, window_rms, max_e, rms, kSettleAfterS,
-        steady_bound, std::max(window_rms, rms) < steady_bound ? "within" : "ABOVE the bound");
+        id, kill_s, *in_force - kill_s, window_rms, max_e, rms, kSettleAfterS, steady_bound,
+        std::max(window_rms, rms) < steady_bound ? "within" : "ABOVE the bound");
   }
 
   // The whole run: no plant took a command of an older claim than one it had received.
