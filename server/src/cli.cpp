@@ -93,7 +93,7 @@ int RunMain(int argc, char** argv) {
   app.footer(
       "Exit codes: 0 stopped by SIGINT/SIGTERM, 2 bad command line, 3 bad configuration, "
       "4 no broker at start-up (--require-broker), 5 the metrics address cannot be listened "
-      "on.");
+      "on. SIGHUP reloads the plants from the config file (docs/config-server.md).");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -115,10 +115,9 @@ int RunMain(int argc, char** argv) {
   }
   metrics_flag.listen = metrics;
   metrics_flag.field = "--metrics";
-  ServerConfig config;
-  mqtt::ClientOptions client;
-  try {
-    config = LoadServerConfig(config_file);
+  // The file with the command line's overrides: at the start and at each SIGHUP.
+  const auto load = [&] {
+    ServerConfig config = LoadServerConfig(config_file);
     if (!broker.empty()) {
       config.broker.uri = broker;
       if (mqtt::IsTlsUri(broker) && !config.broker.tls) config.broker.tls = TlsConfig{};
@@ -128,6 +127,12 @@ int RunMain(int argc, char** argv) {
     if (watch_undeclared) config.watch_undeclared_plants = true;
     if (!metrics.empty()) config.metrics = metrics_flag;
     ApplyClusterFlags(etcd, instance_id, &config);
+    return config;
+  };
+  ServerConfig config;
+  mqtt::ClientOptions client;
+  try {
+    config = load();
     client = MakeClientOptions(config);
   } catch (const std::invalid_argument& e) {
     spdlog::error("configuration: {}", e.what());
@@ -140,6 +145,7 @@ int RunMain(int argc, char** argv) {
   sigemptyset(&signals);
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   ::signal(SIGPIPE, SIG_IGN);
 
@@ -169,6 +175,14 @@ int RunMain(int argc, char** argv) {
           spdlog::info("{}: stopping", sig == SIGINT ? "SIGINT" : "SIGTERM");
           server.RequestStop();
           return;
+        }
+        if (sig == SIGHUP) {
+          spdlog::info("SIGHUP: reloading {}", config_file);
+          try {
+            server.Reload(load());
+          } catch (const std::exception& e) {
+            server.RefuseReload(e.what());
+          }
         }
       }
     });

@@ -332,15 +332,32 @@ ServerConfig Parse(const json& j) {
   for (std::size_t i = 0; i < plants.size(); ++i) {
     const std::string path = "plants[" + std::to_string(i) + "]";
     c.plants.push_back(ParsePlant(plants[i], path));
+    c.plants.back().source = plants[i].dump();
     if (!ids.insert(c.plants.back().id).second) {
       throw std::invalid_argument(path + ".id: duplicate plant id " + Quote(c.plants.back().id));
     }
   }
   f.RejectUnknown();
+  c.restart_fields = j;
+  c.restart_fields.erase("plants");
   return c;
 }
 
 }  // namespace
+
+std::vector<std::string> RestartOnlyChanges(const ServerConfig& running, const ServerConfig& next) {
+  const json empty = json::object();
+  const json& a = running.restart_fields.is_object() ? running.restart_fields : empty;
+  const json& b = next.restart_fields.is_object() ? next.restart_fields : empty;
+  std::set<std::string> keys;
+  for (auto it = a.begin(); it != a.end(); ++it) keys.insert(it.key());
+  for (auto it = b.begin(); it != b.end(); ++it) keys.insert(it.key());
+  std::vector<std::string> changed;
+  for (const std::string& k : keys) {
+    if (!a.contains(k) || !b.contains(k) || a.at(k) != b.at(k)) changed.push_back(k);
+  }
+  return changed;
+}
 
 ServerConfig ParseServerConfig(const json& j) {
   try {

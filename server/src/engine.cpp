@@ -42,27 +42,59 @@ Engine::Engine(const ServerConfig& config, std::int64_t start_us,
 
 Engine::Engine(const ServerConfig& config, const std::vector<std::size_t>& plants,
                std::int64_t start_us, std::uint64_t first_command_seq)
-    : topics_(config.topic_prefix) {
+    : topics_(config.topic_prefix),
+      state_rate_hz_(config.state_rate_hz),
+      checkpoint_(config.checkpoint) {
   for (std::size_t i : plants) {
     const PlantConfig& p = config.plants.at(i);
-    sessions_.push_back(std::make_unique<PlantSession>(
-        p, topics_, sessions_.size(), config.state_rate_hz, start_us, first_command_seq));
-    by_id_.emplace_back(p.id, sessions_.size() - 1);
-    routes_.push_back(Route{topics_.meas(p.id), sessions_.size() - 1, Route::Kind::kMeas});
-    routes_.push_back(Route{topics_.target(p.id), sessions_.size() - 1, Route::Kind::kTarget});
-    if (config.checkpoint.rate_hz > 0.0) {
-      sessions_.back()->EnableCheckpoints(config.checkpoint, start_us);
-      routes_.push_back(
-          Route{topics_.checkpoint(p.id), sessions_.size() - 1, Route::Kind::kCheckpoint});
-    }
+    sessions_.push_back(std::make_shared<PlantSession>(p, topics_, sessions_.size(), state_rate_hz_,
+                                                       start_us, first_command_seq));
+    if (checkpoint_.rate_hz > 0.0) sessions_.back()->EnableCheckpoints(checkpoint_, start_us);
   }
-  std::sort(by_id_.begin(), by_id_.end());
-  std::sort(routes_.begin(), routes_.end(),
-            [](const Route& a, const Route& b) { return a.topic < b.topic; });
+  Rebuild();
   if (config.counters_log_period_s > 0.0) {
     log_period_us_ = std::max<std::int64_t>(1, std::llround(config.counters_log_period_s * 1e6));
     next_log_us_ = start_us + log_period_us_;
   }
+}
+
+void Engine::Rebuild() {
+  by_id_.clear();
+  auto routes = std::make_shared<std::vector<Route>>();
+  for (std::size_t i = 0; i < sessions_.size(); ++i) {
+    PlantSession& s = *sessions_[i];
+    s.set_index(i);
+    by_id_.emplace_back(s.id(), i);
+    routes->push_back(Route{topics_.meas(s.id()), i, Route::Kind::kMeas});
+    routes->push_back(Route{topics_.target(s.id()), i, Route::Kind::kTarget});
+    if (s.checkpoints_enabled()) {
+      routes->push_back(Route{topics_.checkpoint(s.id()), i, Route::Kind::kCheckpoint});
+    }
+  }
+  std::sort(by_id_.begin(), by_id_.end());
+  std::sort(routes->begin(), routes->end(),
+            [](const Route& a, const Route& b) { return a.topic < b.topic; });
+  std::atomic_store(&routes_, std::shared_ptr<const std::vector<Route>>(std::move(routes)));
+}
+
+PlantSession& Engine::Add(const PlantConfig& plant, std::int64_t now_us, std::uint64_t first_seq) {
+  auto s = std::make_shared<PlantSession>(plant, topics_, sessions_.size(), state_rate_hz_, now_us,
+                                          first_seq);
+  if (checkpoint_.rate_hz > 0.0) s->EnableCheckpoints(checkpoint_, now_us);
+  sessions_.push_back(std::move(s));
+  Rebuild();
+  return *sessions_.back();
+}
+
+std::shared_ptr<PlantSession> Engine::Remove(std::string_view id) {
+  const auto it =
+      std::find_if(sessions_.begin(), sessions_.end(),
+                   [&](const std::shared_ptr<PlantSession>& s) { return s->id() == id; });
+  if (it == sessions_.end()) return nullptr;
+  std::shared_ptr<PlantSession> gone = std::move(*it);
+  sessions_.erase(it);
+  Rebuild();
+  return gone;
 }
 
 PlantSession* Engine::Find(std::string_view id) {
@@ -73,23 +105,28 @@ PlantSession* Engine::Find(std::string_view id) {
   return sessions_[it->second].get();
 }
 
-const Engine::Route* Engine::FindRoute(std::string_view topic) const {
+const Engine::Route* Engine::FindRoute(const std::vector<Route>& routes, std::string_view topic) {
   const auto route = std::lower_bound(
-      routes_.begin(), routes_.end(), topic,
+      routes.begin(), routes.end(), topic,
       [](const Route& r, std::string_view t) { return std::string_view(r.topic) < t; });
-  return route != routes_.end() && route->topic == topic ? &*route : nullptr;
+  return route != routes.end() && route->topic == topic ? &*route : nullptr;
 }
 
-bool Engine::Serves(std::string_view topic) const { return FindRoute(topic) != nullptr; }
+bool Engine::Serves(std::string_view topic) const {
+  const std::shared_ptr<const std::vector<Route>> routes = std::atomic_load(&routes_);
+  return FindRoute(*routes, topic) != nullptr;
+}
 
 std::size_t Engine::SessionOf(std::string_view topic) const {
-  const Route* r = FindRoute(topic);
+  const std::shared_ptr<const std::vector<Route>> routes = std::atomic_load(&routes_);
+  const Route* r = FindRoute(*routes, topic);
   return r != nullptr ? r->session : static_cast<std::size_t>(-1);
 }
 
 void Engine::Handle(std::string_view topic, std::string_view payload, std::int64_t recv_us,
                     std::int64_t now_us, bool retained, Outbox* out) {
-  if (const Route* route = FindRoute(topic)) {
+  // The engine's own thread (the only writer): routes_ read without the atomic.
+  if (const Route* route = FindRoute(*routes_, topic)) {
     PlantSession& s = *sessions_[route->session];
     switch (route->kind) {
       case Route::Kind::kMeas:

@@ -276,6 +276,9 @@ std::string RenderMetrics(const Server& server, std::int64_t now_us) {
       c.unknown_topic);
   add("aemc_dropped_stopping_total", "Messages that arrived while shutting down",
       c.dropped_stopping);
+  const char* const reloads = "Configuration reloads (SIGHUP) by result: applied or refused";
+  add("aemc_config_reloads_total", reloads, c.config_reloads, {{"result", "ok"}});
+  add("aemc_config_reloads_total", reloads, c.config_reloads_failed, {{"result", "failed"}});
   const char* const publishes = "Publishes to the broker (all workers) by result";
   add("aemc_broker_publishes_total", publishes, c.transport.published, {{"result", "ok"}});
   add("aemc_broker_publishes_total", publishes, c.transport.publish_not_connected,

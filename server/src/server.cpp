@@ -47,12 +47,11 @@ std::chrono::steady_clock::time_point ToTimePoint(std::int64_t us) {
   return std::chrono::steady_clock::time_point(std::chrono::microseconds(std::min(us, cap)));
 }
 
-std::string StatusPayload(const ServerConfig& c, proto::Status::State state, std::int64_t t_us) {
+std::string StatusPayload(std::vector<std::string> ids, proto::Status::State state,
+                          std::int64_t t_us) {
   proto::Status s;
   s.state = state;
   s.version = Version();
-  std::vector<std::string> ids;
-  for (const auto& p : c.plants) ids.push_back(p.id);
   s.plants = std::move(ids);
   s.t_us = t_us;
   return proto::encode(s);
@@ -77,6 +76,7 @@ class Server::Worker {
       // Nothing is held yet: the sessions keep the owners' checkpoints until acquired.
       for (std::size_t i = 0; i < engine_.size(); ++i) engine_.session(i).Park(start_us);
     }
+    plants_.store(engine_.size(), std::memory_order_relaxed);
   }
 
   ~Worker() { StopTimer(); }
@@ -101,7 +101,7 @@ class Server::Worker {
       filter_others_ = server_.workers_.size() > 1;
       return;
     }
-    if (!shard_.empty()) return;  // cluster mode: on acquisition (SubscribeShard)
+    if (server_.view_) return;  // cluster mode: on acquisition (SubscribeShard)
     for (std::size_t i = 0; i < engine_.size(); ++i) {
       transport_->Subscribe(topics.meas(engine_.session(i).id()), 0);
       transport_->Subscribe(topics.target(engine_.session(i).id()), 1);
@@ -140,31 +140,120 @@ class Server::Worker {
     std::lock_guard<std::mutex> lock(mu_);
     const std::int64_t now = SteadyNowUs();
     std::size_t n = 0;
-    for (std::size_t i = 0; i < engine_.size(); ++i) {
-      PlantSession& s = engine_.session(i);
-      if (!s.checkpoints_enabled()) continue;
-      if (!shard_.empty() && server_.view_->Epoch(shard_[i]) == 0) continue;
-      const std::optional<proto::Checkpoint> c = s.MakeCheckpoint(now);
-      if (!c) continue;
-      Publication p;
-      p.kind = Publication::Kind::kCheckpoint;
-      p.plant = i;
-      p.message = s.CheckpointMessage(*c);
-      engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
-      ++n;
-    }
+    for (std::size_t i = 0; i < engine_.size(); ++i) n += PublishLastCheckpoint(i, now) ? 1 : 0;
     return n;
+  }
+
+  /// A reload's new plant: a session numbered from `retired_seq` if the plant was served here
+  /// before (so its buffer takes the new commands), subscribed to its topics, or in cluster
+  /// mode parked and subscribed on acquisition when its shard is not held. Called with the
+  /// server's reload_mu_ held, so no shard event runs at the same time.
+  void AddPlant(const PlantConfig& p, std::uint64_t retired_seq) {
+    bool serve = true;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      const std::int64_t now = SteadyNowUs();
+      std::uint64_t first = std::max(CommandSeqBaseNow(), retired_seq);
+      int shard = -1;
+      if (server_.view_) {
+        shard = cluster::ShardOf(p.id, server_.view_->shards());
+        const std::int64_t epoch = server_.view_->Epoch(shard);
+        // Epoch 0: not held (an epoch beyond the seqs is never set in the view).
+        const std::optional<std::uint64_t> f =
+            epoch != 0 ? cluster::FirstSeqOfEpoch(epoch) : std::nullopt;
+        serve = f.has_value();
+        first = serve ? *f : 1;
+        if (serve && cluster::EpochOfSeq(retired_seq) == epoch)
+          first = std::max(first, retired_seq);
+      }
+      PlantSession& s = engine_.Add(p, now, first);
+      if (server_.view_) {
+        shard_.push_back(shard);
+        if (!serve) s.Park(now);
+      }
+      plants_.store(engine_.size(), std::memory_order_relaxed);
+      cv_.notify_one();
+    }
+    const proto::Topics& topics = engine_.topics();
+    if (server_.config_.checkpoint.rate_hz > 0.0) transport_->Subscribe(topics.checkpoint(p.id), 0);
+    if (serve) {
+      transport_->Subscribe(topics.meas(p.id), 0);
+      transport_->Subscribe(topics.target(p.id), 1);
+    }
+  }
+
+  /// A reload's removed plant: its last checkpoint (if served and checkpoints are on, so a
+  /// later re-add warms), the session dropped, its topics unsubscribed. Returns the seq its
+  /// next command would have had (0: not here).
+  std::uint64_t RemovePlant(const std::string& id) {
+    std::uint64_t next = 0;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      const std::size_t i = IndexOf(id);
+      if (i == kNone) return 0;
+      PublishLastCheckpoint(i, SteadyNowUs());
+      next = engine_.session(i).next_command_seq();
+      if (server_.view_) shard_.erase(shard_.begin() + static_cast<std::ptrdiff_t>(i));
+      engine_.Remove(id);
+      plants_.store(engine_.size(), std::memory_order_relaxed);
+    }
+    const proto::Topics& topics = engine_.topics();
+    transport_->Unsubscribe(topics.meas(id));
+    transport_->Unsubscribe(topics.target(id));
+    if (server_.config_.checkpoint.rate_hz > 0.0) transport_->Unsubscribe(topics.checkpoint(id));
+    return next;
+  }
+
+  /// A reload's changed plant: a new session with the new config replaces the old one on the
+  /// same topics (subscriptions kept), numbered on from the old one's next seq. With
+  /// checkpoints on, the old session's last checkpoint is published and handed to the new
+  /// one, which restores it at its first measurement if compatible (the restore refuses by
+  /// field: a cold start, counted). Cluster mode, shard not held: the new session is parked.
+  void ReplacePlant(const PlantConfig& p) {
+    std::lock_guard<std::mutex> lock(mu_);
+    const std::size_t i = IndexOf(p.id);
+    if (i == kNone) return;
+    const std::int64_t now = SteadyNowUs();
+    const std::optional<mqtt::Message> last = PublishLastCheckpoint(i, now);
+    const std::uint64_t first = engine_.session(i).next_command_seq();
+    const int shard = server_.view_ ? shard_[i] : -1;
+    const bool held = !server_.view_ || server_.view_->Epoch(shard) != 0;
+    // The new session first (should its controller throw, nothing changed), then the old one
+    // goes: it is the first of the two with this id (index i, the new one is last).
+    PlantSession& s = engine_.Add(p, now, first);
+    if (server_.view_) shard_.push_back(shard);
+    engine_.Remove(p.id);
+    if (server_.view_) shard_.erase(shard_.begin() + static_cast<std::ptrdiff_t>(i));
+    if (!held) {
+      s.Park(now);
+    } else if (last) {
+      s.OnCheckpoint(last->payload, now);
+    }
+    cv_.notify_one();
+  }
+
+  /// Number of sessions (updated under the lock; read without).
+  std::size_t plants() const { return plants_.load(std::memory_order_relaxed); }
+  /// The ids of this worker's sessions.
+  std::vector<std::string> Ids() {
+    std::lock_guard<std::mutex> lock(mu_);
+    std::vector<std::string> ids;
+    for (std::size_t i = 0; i < engine_.size(); ++i) ids.push_back(engine_.session(i).id());
+    return ids;
   }
 
   /// Subscribes to (true) or unsubscribes from (false) the topics of the shard's plants.
   /// Returns the number of this worker's plants in the shard.
   std::size_t SubscribeShard(int shard, bool subscribe) {
     const proto::Topics& topics = engine_.topics();
-    std::size_t n = 0;
-    for (std::size_t i = 0; i < shard_.size(); ++i) {
-      if (shard_[i] != shard) continue;
-      ++n;
-      const std::string& id = engine_.session(i).id();
+    std::vector<std::string> ids;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      for (std::size_t i = 0; i < shard_.size(); ++i) {
+        if (shard_[i] == shard) ids.push_back(engine_.session(i).id());
+      }
+    }
+    for (const std::string& id : ids) {
       if (subscribe) {
         transport_->Subscribe(topics.meas(id), 0);
         transport_->Subscribe(topics.target(id), 1);
@@ -173,7 +262,7 @@ class Server::Worker {
         transport_->Unsubscribe(topics.target(id));
       }
     }
-    return n;
+    return ids.size();
   }
 
   void StartTimer() {
@@ -203,16 +292,46 @@ class Server::Worker {
   /// The timer's last turn (steady us; 0: not started).
   std::int64_t heartbeat_us() const { return heartbeat_us_.load(std::memory_order_relaxed); }
 
-  /// Every session's gauges at now_us, under the lock.
-  std::vector<PlantGauges> Gauges(std::int64_t now_us) {
-    std::vector<PlantGauges> g;
-    g.reserve(engine_.size());
+  /// Every session, and its gauges at now_us, under the lock; the sessions stay valid after
+  /// it (a reload may drop them from the engine meanwhile).
+  std::vector<std::pair<std::shared_ptr<const PlantSession>, PlantGauges>> Sessions(
+      std::int64_t now_us) {
+    std::vector<std::pair<std::shared_ptr<const PlantSession>, PlantGauges>> g;
     std::lock_guard<std::mutex> lock(mu_);
-    for (std::size_t i = 0; i < engine_.size(); ++i) g.push_back(engine_.session(i).Gauges(now_us));
+    g.reserve(engine_.size());
+    for (std::size_t i = 0; i < engine_.size(); ++i) {
+      g.emplace_back(engine_.shared_session(i), engine_.session(i).Gauges(now_us));
+    }
     return g;
   }
 
  private:
+  static constexpr std::size_t kNone = static_cast<std::size_t>(-1);
+
+  // With mu_ held: the index of the session of `id`, or kNone.
+  std::size_t IndexOf(const std::string& id) const {
+    for (std::size_t i = 0; i < engine_.size(); ++i) {
+      if (engine_.session(i).id() == id) return i;
+    }
+    return kNone;
+  }
+
+  // With mu_ held: publishes session i's newest checkpoint if checkpoints are on and the
+  // plant is served (held, in cluster mode); returns the message (nullopt: none).
+  std::optional<mqtt::Message> PublishLastCheckpoint(std::size_t i, std::int64_t now) {
+    PlantSession& s = engine_.session(i);
+    if (!s.checkpoints_enabled()) return std::nullopt;
+    if (server_.view_ && server_.view_->Epoch(shard_[i]) == 0) return std::nullopt;
+    const std::optional<proto::Checkpoint> c = s.MakeCheckpoint(now);
+    if (!c) return std::nullopt;
+    Publication p;
+    p.kind = Publication::Kind::kCheckpoint;
+    p.plant = i;
+    p.message = s.CheckpointMessage(*c);
+    engine_.OnPublished(p, transport_->Publish(p.message) == mqtt::PublishResult::kOk);
+    return p.message;
+  }
+
   // The connection's delivery thread.
   void OnMessage(const mqtt::Message& m) {
     const std::int64_t recv_us = SteadyNowUs();
@@ -228,8 +347,13 @@ class Server::Worker {
       server_.dropped_stopping_.fetch_add(1, std::memory_order_relaxed);
       return;
     }
-    if (!shard_.empty() && server_.view_->Epoch(shard_[engine_.SessionOf(m.topic)]) == 0 &&
-        !IsCheckpoint(m.topic)) {
+    const std::size_t session = engine_.SessionOf(m.topic);
+    if (session == kNone) {
+      // Its plant was removed by a reload after the check above.
+      engine_.CountUnserved(m.topic, recv_us);
+      return;
+    }
+    if (server_.view_ && server_.view_->Epoch(shard_[session]) == 0 && !IsCheckpoint(m.topic)) {
       // In flight when its shard was released (or the wildcard watch): not ours to control.
       // Checkpoints are the exception: a parked session keeps the owner's newest.
       server_.not_owned_.fetch_add(1, std::memory_order_relaxed);
@@ -278,7 +402,7 @@ class Server::Worker {
   // these are: the control step time is observed from it for each command.
   void Flush(std::int64_t start_us) {
     for (const Publication& p : out_) {
-      if (!shard_.empty() && !Owned(p)) {
+      if (server_.view_ && !Owned(p)) {
         if (p.kind == Publication::Kind::kCommand) {
           server_.withheld_.fetch_add(1, std::memory_order_relaxed);
           engine_.OnPublished(p, false);  // never reaches the plant: the loop must know
@@ -312,6 +436,7 @@ class Server::Worker {
   std::mutex mu_;  // engine_, out_, timer_wake_us_, stop_
   std::vector<int> shard_;  // cluster mode: the shard of each session; empty without
   Engine engine_;
+  std::atomic<std::size_t> plants_{0};  // engine_.size(), for readers without the lock
   std::unique_ptr<mqtt::Transport> transport_;
   Outbox out_;  // reused by every message and tick
   std::condition_variable cv_;
@@ -343,6 +468,7 @@ Server::Server(ServerConfig config, const TransportFactory& make_transport, Serv
     worker_of_.emplace_back(config_.plants[i].id, i % n);
   }
   std::sort(worker_of_.begin(), worker_of_.end());
+  plant_count_ = config_.plants.size();
   if (config_.cluster) {
     // Validates the section again (a config built in code skips the parser).
     ownership_ = std::make_unique<cluster::Ownership>(
@@ -364,6 +490,8 @@ Server::Server(ServerConfig config, const TransportFactory& make_transport, Serv
 Server::~Server() { Stop(); }
 
 void Server::OnShardEvent(const cluster::ShardEvent& e) {
+  // Not while a reload adds or removes sessions: each sees the other's whole work.
+  std::lock_guard<std::mutex> reload_lock(reload_mu_);
   std::size_t plants = 0;
   if (e.kind == cluster::ShardEvent::Kind::kAcquired) {
     const std::optional<std::uint64_t> first = cluster::FirstSeqOfEpoch(e.epoch);
@@ -409,6 +537,7 @@ void Server::ClusterLoop() {
     const cluster::OwnershipCounters& oc = ownership_->counters();
     ClusterCounters c;
     c.enabled = true;
+    c.lease_id = ownership_->lease_id();
     c.members = ownership_->members().size();
     c.lease_grants = oc.lease_grants;
     c.lease_grant_failures = oc.lease_grant_failures;
@@ -423,11 +552,13 @@ void Server::ClusterLoop() {
     }
     lock.lock();
     cluster_snapshot_ = c;
+    cluster_error_ = ownership_->last_error();
     cluster_cv_.wait_for(lock, turn, [this] { return cluster_stop_; });
   }
 }
 
 std::size_t Server::DeclaredOwner(std::string_view plant_id) const {
+  std::lock_guard<std::mutex> lock(table_mu_);
   const auto it = std::lower_bound(
       worker_of_.begin(), worker_of_.end(), plant_id,
       [](const std::pair<std::string, std::size_t>& e, std::string_view k) { return e.first < k; });
@@ -438,6 +569,128 @@ std::size_t Server::DeclaredOwner(std::string_view plant_id) const {
 std::size_t Server::WorkerOf(std::string_view plant_id) const {
   const std::size_t w = DeclaredOwner(plant_id);
   return w == static_cast<std::size_t>(-1) ? 0 : w;
+}
+
+std::vector<std::string> Server::PlantIds() const {
+  std::lock_guard<std::mutex> lock(table_mu_);
+  std::vector<std::string> ids;
+  for (const PlantConfig& p : config_.plants) ids.push_back(p.id);
+  return ids;
+}
+
+Server::ReloadResult Server::RefuseReload(const std::string& why) {
+  reloads_failed_.fetch_add(1, std::memory_order_relaxed);
+  spdlog::error("config reload refused, nothing changed: {}", why);
+  ReloadResult r;
+  r.message = why;
+  return r;
+}
+
+Server::ReloadResult Server::Reload(ServerConfig next) {
+  std::unique_lock<std::mutex> reload_lock(reload_mu_);
+  if (!started_.load() || stopping_.load()) return RefuseReload("the server is not running");
+  const std::vector<std::string> restart = RestartOnlyChanges(config_, next);
+  if (!restart.empty()) {
+    std::string names;
+    for (const std::string& f : restart) names += (names.empty() ? "" : ", ") + f;
+    return RefuseReload("field(s) " + names +
+                        " changed: only \"plants\" can change at run time, the others need a "
+                        "restart");
+  }
+  // Only this thread writes config_.plants (under reload_mu_): read here without table_mu_.
+  const auto find = [](const std::vector<PlantConfig>& v, const std::string& id) {
+    return std::find_if(v.begin(), v.end(), [&](const PlantConfig& p) { return p.id == id; });
+  };
+  ReloadResult r;
+  std::vector<const PlantConfig*> added, changed;
+  for (const PlantConfig& p : next.plants) {
+    const auto old = find(config_.plants, p.id);
+    if (old == config_.plants.end()) {
+      added.push_back(&p);
+    } else if (old->source != p.source) {
+      changed.push_back(&p);
+    } else {
+      ++r.unchanged;
+    }
+  }
+  for (const PlantConfig& p : config_.plants) {
+    if (find(next.plants, p.id) == next.plants.end()) r.removed.push_back(p.id);
+  }
+  // Every new session is built once before anything changes, so a controller that refuses its
+  // design refuses the reload as a whole.
+  const proto::Topics topics(config_.topic_prefix);
+  for (const std::vector<const PlantConfig*>* list : {&added, &changed}) {
+    for (const PlantConfig* p : *list) {
+      try {
+        PlantSession trial(*p, topics, 0, config_.state_rate_hz, SteadyNowUs(), 1);
+      } catch (const std::invalid_argument& e) {
+        return RefuseReload("plant \"" + p->id + "\": " + e.what());
+      }
+    }
+  }
+  for (const std::string& id : r.removed) {
+    const std::uint64_t seq = workers_[WorkerOf(id)]->RemovePlant(id);
+    retired_seq_.erase(std::remove_if(retired_seq_.begin(), retired_seq_.end(),
+                                      [&](const auto& e) { return e.first == id; }),
+                       retired_seq_.end());
+    retired_seq_.emplace_back(id, seq);
+  }
+  for (const PlantConfig* p : changed) {
+    workers_[WorkerOf(p->id)]->ReplacePlant(*p);
+    r.changed.push_back(p->id);
+  }
+  for (const PlantConfig* p : added) {
+    // The worker with the fewest plants (the lowest index of those): the spread of the
+    // start's round robin, kept as plants come and go.
+    std::size_t w = 0;
+    for (std::size_t k = 1; k < workers_.size(); ++k) {
+      if (workers_[k]->plants() < workers_[w]->plants()) w = k;
+    }
+    std::uint64_t retired = 0;
+    for (const auto& e : retired_seq_) {
+      if (e.first == p->id) retired = e.second;
+    }
+    workers_[w]->AddPlant(*p, retired);
+    r.added.push_back(p->id);
+  }
+  std::vector<std::pair<std::string, std::size_t>> worker_of;
+  for (std::size_t k = 0; k < workers_.size(); ++k) {
+    for (std::string& id : workers_[k]->Ids()) worker_of.emplace_back(std::move(id), k);
+  }
+  std::sort(worker_of.begin(), worker_of.end());
+  {
+    std::lock_guard<std::mutex> lock(table_mu_);
+    config_.plants = next.plants;
+    worker_of_ = std::move(worker_of);
+    plant_shard_.clear();
+    if (config_.cluster) {
+      for (const PlantConfig& p : config_.plants) {
+        plant_shard_.push_back(cluster::ShardOf(p.id, config_.cluster->shards));
+      }
+    }
+    plant_count_ = config_.plants.size();
+  }
+  reload_lock.unlock();
+  reloads_.fetch_add(1, std::memory_order_relaxed);
+  r.ok = true;
+  const auto join = [](const std::vector<std::string>& v) {
+    std::string s;
+    for (const std::string& e : v) s += (s.empty() ? "" : ",") + e;
+    return s.empty() ? std::string("-") : s;
+  };
+  r.message = "added " + join(r.added) + ", removed " + join(r.removed) + ", changed " +
+              join(r.changed) + ", unchanged " + std::to_string(r.unchanged);
+  spdlog::info("config reloaded: {}", r.message);
+  {
+    // The retained online status lists the plants: published again with the new list.
+    std::lock_guard<std::mutex> lock(run_mu_);
+    if (online_published_ && !stopping_.load()) {
+      workers_[0]->transport().Publish(mqtt::Message{
+          status_topic_, StatusPayload(PlantIds(), proto::Status::State::kOnline, SteadyNowUs()), 1,
+          true, 0});
+    }
+  }
+  return r;
 }
 
 mqtt::Transport& Server::transport(std::size_t k) { return workers_.at(k)->transport(); }
@@ -454,6 +707,29 @@ void Server::Notify(const std::string& state) const {
 }
 
 Server::Health Server::Ready() const {
+  Health h = Connected();
+  if (!h.ok || !view_) return h;
+  std::string error;
+  ClusterCounters c;
+  {
+    std::lock_guard<std::mutex> lock(cluster_mu_);
+    error = cluster_error_;
+    c = cluster_snapshot_;
+  }
+  const std::string etcd =
+      error.empty() ? std::string("etcd reachable") : "etcd unreachable or failing: " + error;
+  const std::string shards = std::to_string(view_->held()) + " of " +
+                             std::to_string(config_.cluster->shards) + " shard(s) held";
+  if (!view_->MayPublish(std::chrono::steady_clock::now())) {
+    return {false, "cluster instance " + config_.cluster->instance_id + ": no valid lease (" +
+                       (c.lease_id == 0 ? std::string("none granted yet") : "expired or lost") +
+                       "), commands withheld; " + shards + "; " + etcd};
+  }
+  h.reason += "; lease held, " + shards + ", " + std::to_string(c.members) + " member(s), " + etcd;
+  return h;
+}
+
+Server::Health Server::Connected() const {
   if (!started_.load()) return {false, "not started"};
   if (stopping_.load()) return {false, "shutting down"};
   for (std::size_t k = 0; k < workers_.size(); ++k) {
@@ -467,20 +743,23 @@ Server::Health Server::Ready() const {
       return {false, "worker " + std::to_string(k) +
                          ": connected, its subscriptions to the "
                          "topics of its " +
-                         std::to_string(workers_[k]->engine().size()) +
-                         " plant(s) not all granted (yet)"};
+                         std::to_string(workers_[k]->plants()) + " plant(s) not all granted (yet)"};
     }
   }
+  const std::size_t plants = plant_count_.load();
   if (view_) {
     std::size_t owned = 0;
-    for (const int shard : plant_shard_) owned += view_->Epoch(shard) != 0 ? 1 : 0;
+    {
+      std::lock_guard<std::mutex> lock(table_mu_);
+      for (const int shard : plant_shard_) owned += view_->Epoch(shard) != 0 ? 1 : 0;
+    }
     return {true, "connected and subscribed: cluster instance " + config_.cluster->instance_id +
-                      " serving " + std::to_string(owned) + " of " +
-                      std::to_string(config_.plants.size()) + " plant(s) (the shards it owns) on " +
-                      std::to_string(workers_.size()) + " worker(s)"};
+                      " serving " + std::to_string(owned) + " of " + std::to_string(plants) +
+                      " plant(s) (the shards it owns) on " + std::to_string(workers_.size()) +
+                      " worker(s)"};
   }
-  return {true, "connected and subscribed: serving " + std::to_string(config_.plants.size()) +
-                    " plant(s) on " + std::to_string(workers_.size()) + " worker(s)"};
+  return {true, "connected and subscribed: serving " + std::to_string(plants) + " plant(s) on " +
+                    std::to_string(workers_.size()) + " worker(s)"};
 }
 
 Server::Health Server::Live(std::int64_t now_us) const {
@@ -513,8 +792,7 @@ void Server::ForEachPlant(
     std::int64_t now_us,
     const std::function<void(const PlantSession&, const PlantGauges&)>& f) const {
   for (const auto& w : workers_) {
-    const std::vector<PlantGauges> g = w->Gauges(now_us);
-    for (std::size_t i = 0; i < g.size(); ++i) f(w->engine().session(i), g[i]);
+    for (const auto& [session, gauges] : w->Sessions(now_us)) f(*session, gauges);
   }
 }
 
@@ -522,13 +800,13 @@ void Server::OnSubscribed(std::size_t worker) {
   (void)worker;
   {
     std::lock_guard<std::mutex> lock(run_mu_);
-    if (online_published_ || stopping_.load() || !Ready().ok) return;
+    if (online_published_ || stopping_.load() || !Connected().ok) return;
     online_published_ = true;
     ready_event_ = true;
     // Only now: every worker's broker has its subscriptions, so a plant that sees "online"
     // can be sure its measurements are delivered.
     workers_[0]->transport().Publish(mqtt::Message{
-        status_topic_, StatusPayload(config_, proto::Status::State::kOnline, SteadyNowUs()), 1,
+        status_topic_, StatusPayload(PlantIds(), proto::Status::State::kOnline, SteadyNowUs()), 1,
         true, 0});
   }
   run_cv_.notify_all();
@@ -652,7 +930,7 @@ void Server::Run() {
     }
     // After the connection lines of the same turn, which came first.
     if (ready_now) {
-      const Health h = Ready();
+      const Health h = Connected();
       spdlog::info("ready: {}", h.reason);
       if (!announced) Notify("READY=1\nSTATUS=" + h.reason);
       announced = true;
@@ -708,8 +986,8 @@ void Server::Stop() {
   }
   workers_[0]->transport().Stop(
       mqtt::Message{status_topic_,
-                    StatusPayload(config_, proto::Status::State::kOffline, SteadyNowUs()), 1, true,
-                    0},
+                    StatusPayload(PlantIds(), proto::Status::State::kOffline, SteadyNowUs()), 1,
+                    true, 0},
       options_.stop_timeout);
   for (const auto& w : workers_) w->engine().LogCounters();
   spdlog::info("aemc-server stopped");
@@ -722,6 +1000,8 @@ ServerCounters Server::counters() const {
     c.unknown_topic += w->engine().unknown_topic();
   }
   c.dropped_stopping = dropped_stopping_.load();
+  c.config_reloads = reloads_.load();
+  c.config_reloads_failed = reloads_failed_.load();
   for (const auto& w : workers_) {
     const mqtt::TransportCounters t = w->transport().counters();
     c.transport.published += t.published;
@@ -744,6 +1024,7 @@ ServerCounters Server::counters() const {
     c.cluster.enabled = true;
     c.cluster.may_publish = view_->MayPublish(std::chrono::steady_clock::now());
     c.cluster.owned_shards = static_cast<std::uint64_t>(view_->held());
+    std::lock_guard<std::mutex> lock(table_mu_);
     for (const int shard : plant_shard_) c.cluster.owned_plants += view_->Epoch(shard) != 0;
     c.cluster.acquired = acquired_.load();
     c.cluster.released = released_.load();
@@ -773,7 +1054,9 @@ std::string Server::CountersJson(std::int64_t now_us) const {
                  {"connection_losses", c.transport.connection_losses},
                  {"connect_failures", c.transport.connect_failures},
                  {"subscribe_failures", c.transport.subscribe_failures},
-                 {"nodelay_failures", c.transport.nodelay_failures}};
+                 {"nodelay_failures", c.transport.nodelay_failures},
+                 {"config_reloads", c.config_reloads},
+                 {"config_reloads_failed", c.config_reloads_failed}};
   if (c.cluster.enabled) {
     const ClusterCounters& k = c.cluster;
     j["cluster"] = {{"instance_id", config_.cluster->instance_id},
@@ -795,17 +1078,13 @@ std::string Server::CountersJson(std::int64_t now_us) const {
                     {"duplicate_id", k.duplicate_id}};
   }
   nlohmann::json plants = nlohmann::json::object();
-  for (const auto& w : workers_) {
-    const Engine& e = w->engine();
-    for (std::size_t i = 0; i < e.size(); ++i) {
-      nlohmann::json pc = nlohmann::json::object();
-      // Atomic counters: safe to read while the worker updates them.
-      e.session(i).counters().ForEach([&](const char* name, std::uint64_t v) { pc[name] = v; });
-      e.session(i).ForEachChannelCounter(
-          [&](const std::string& name, std::uint64_t v) { pc[name] = v; });
-      plants[e.session(i).id()] = std::move(pc);
-    }
-  }
+  ForEachPlant(now_us, [&](const PlantSession& s, const PlantGauges&) {
+    nlohmann::json pc = nlohmann::json::object();
+    // Atomic counters: safe to read while the worker updates them.
+    s.counters().ForEach([&](const char* name, std::uint64_t v) { pc[name] = v; });
+    s.ForEachChannelCounter([&](const std::string& name, std::uint64_t v) { pc[name] = v; });
+    plants[s.id()] = std::move(pc);
+  });
   j["plants"] = std::move(plants);
   return j.dump();
 }

@@ -54,6 +54,7 @@ grep -qx /etc/aemc/server.json "$tmp/ctl/conffiles" || fail "server.json is not 
 unit=$tmp/root/usr/lib/systemd/system/aemc-server.service
 grep -qx "ExecStart=/usr/bin/aemc-server --config /etc/aemc/server.json --log-level info" "$unit" \
   || { cat "$unit"; fail "unit ExecStart"; }
+grep -qx 'ExecReload=/bin/kill -HUP $MAINPID' "$unit" || { cat "$unit"; fail "unit ExecReload"; }
 ! grep -q /usr/local "$unit" || fail "unit still names /usr/local"
 cmp "$tmp/root/etc/aemc/server.json" "$source/config/server.json" || fail "server.json differs"
 [ -x "$tmp/root/usr/bin/aemc-server" ] || fail "aemc-server not executable"

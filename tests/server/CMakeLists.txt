@@ -9,7 +9,7 @@ find_package(civetweb CONFIG REQUIRED)
 
 aemc_add_test(NAME server_unit_test LABEL unit
   SOURCES config_test.cpp session_test.cpp server_test.cpp metrics_test.cpp
-          checkpoint_session_test.cpp mimo_session_test.cpp
+          checkpoint_session_test.cpp mimo_session_test.cpp reload_unit_test.cpp
   LIBS aemc::server aemc::test_support civetweb::civetweb)
 target_compile_definitions(server_unit_test PRIVATE AEMC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
@@ -40,3 +40,11 @@ aemc_add_test(NAME server_metrics_integration_test LABEL integration TIMEOUT 90
 target_compile_definitions(server_metrics_integration_test PRIVATE
   AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>")
 add_dependencies(server_metrics_integration_test aemc-server)
+
+# aemc-server's SIGHUP reload against a real mosquitto: plants added, changed and removed at run
+# time, unchanged ones untouched, bad files refused and counted.
+aemc_add_test(NAME server_reload_test LABEL integration TIMEOUT 60
+  SOURCES reload_test.cpp
+  LIBS aemc::server aemc::test_support)
+target_compile_definitions(server_reload_test PRIVATE AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>")
+add_dependencies(server_reload_test aemc-server)

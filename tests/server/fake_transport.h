@@ -4,6 +4,7 @@
 // delivery thread) and reads what all connections published, in order.
 #pragma once
 
+#include <algorithm>
 #include <chrono>
 #include <condition_variable>
 #include <functional>
@@ -46,6 +47,7 @@ class FakeTransport final : public mqtt::Transport {
   void SetConnectionHandler(ConnectionHandler h) override { on_connection_ = std::move(h); }
   void SetSubscribedHandler(SubscribedHandler h) override { on_subscribed_ = std::move(h); }
   void Subscribe(const std::string& filter, int qos) override;
+  bool Unsubscribe(const std::string& filter) override;
   void SetOnlineMessage(const mqtt::Message& m) override;
   void Start() override;
   bool WaitConnected(std::chrono::milliseconds) override { return connected(); }
@@ -146,6 +148,13 @@ class FakeBroker {
 inline void FakeTransport::Subscribe(const std::string& filter, int qos) {
   std::lock_guard<std::mutex> lock(broker_.mu_);
   subscriptions_.emplace_back(filter, qos);
+}
+inline bool FakeTransport::Unsubscribe(const std::string& filter) {
+  std::lock_guard<std::mutex> lock(broker_.mu_);
+  subscriptions_.erase(std::remove_if(subscriptions_.begin(), subscriptions_.end(),
+                                      [&](const auto& s) { return s.first == filter; }),
+                       subscriptions_.end());
+  return true;
 }
 inline void FakeTransport::SetOnlineMessage(const mqtt::Message& m) {
   std::lock_guard<std::mutex> lock(broker_.mu_);

@@ -416,7 +416,8 @@ TEST(ServerMetrics, HttpServesThePathsAndRefusesABusyPort) {
 }
 
 // Cluster mode with no etcd to be had: the daemon subscribes to no plant, publishes no command,
-// says so on /metrics and in the counters topic (the same counts), and keeps trying.
+// says so on /metrics, in the counters topic (the same counts) and on /readyz (not ready), and
+// keeps trying.
 TEST(ServerMetrics, ClusterModeWithoutEtcdServesNothingAndSaysSo) {
   FakeBroker t;
   ServerOptions o;
@@ -452,8 +453,18 @@ TEST(ServerMetrics, ClusterModeWithoutEtcdServesNothingAndSaysSo) {
   EXPECT_EQ(Sample(page, "aemc_cluster_shards_acquired_total"), 0.0);
   EXPECT_GE(Sample(page, "aemc_cluster_lease_grant_failures_total"), 3.0);
   EXPECT_EQ(Sample(page, "aemc_measurements_received_total{plant=\"a\"}"), 0.0);
-  EXPECT_NE(s.Ready().reason.find("cluster instance s1 serving 0 of 2 plant(s)"), std::string::npos)
-      << s.Ready().reason;
+  // The broker side is ready (the online status goes out), /readyz is not: no lease, and it
+  // says the cluster state.
+  EXPECT_TRUE(s.Connected().ok);
+  EXPECT_NE(s.Connected().reason.find("cluster instance s1 serving 0 of 2 plant(s)"),
+            std::string::npos)
+      << s.Connected().reason;
+  const Server::Health ready = s.Ready();
+  EXPECT_FALSE(ready.ok);
+  EXPECT_NE(ready.reason.find("cluster instance s1: no valid lease (none granted yet), commands "
+                              "withheld; 0 of 4 shard(s) held; etcd unreachable or failing: "),
+            std::string::npos)
+      << ready.reason;
   s.Stop();
 }
 

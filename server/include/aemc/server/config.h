@@ -46,6 +46,9 @@ struct PlantConfig {
   bool allow_uncertified = false;
   /// The certificate's refusal when allow_uncertified let the design through, else empty.
   std::string uncertified_warning;
+  /// The plant's object as the file gave it (nlohmann's dump, keys sorted): a reload restarts
+  /// the session only when it differs. Empty for a config built in code.
+  std::string source;
 };
 
 /// The "broker" object, shared with the plant side (aemc/mqtt/broker_config.h); the server's
@@ -107,7 +110,14 @@ struct ServerConfig {
   /// instance_id defaults to server_id.
   std::optional<cluster::OwnershipConfig> cluster;
   CheckpointConfig checkpoint;           ///< absent: off
+  /// The file's top-level fields other than "plants", as given (null for a config built in
+  /// code): what a reload compares to refuse changes that need a restart.
+  nlohmann::json restart_fields;
 };
+
+/// The top-level fields whose value differs between two configs' restart_fields (added,
+/// removed or changed), sorted: every field but "plants" needs a restart.
+std::vector<std::string> RestartOnlyChanges(const ServerConfig& running, const ServerConfig& next);
 
 /// Parses and validates a configuration. Unknown fields are errors.
 /// @throws std::invalid_argument "<json path>: <problem> (got <value>)", e.g.

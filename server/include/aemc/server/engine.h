@@ -49,8 +49,8 @@ class Engine {
   }
 
   /// True for the meas, target or (checkpoints on) checkpoint topic of one of this engine's
-  /// plants. Thread-safe (the routes
-  /// do not change after construction), no allocation.
+  /// plants. Thread-safe (the routes are an immutable table that Add() and Remove() replace
+  /// atomically), no allocation.
   bool Serves(std::string_view topic) const;
   /// The index of the session whose meas or target topic `topic` is, or npos. Thread-safe
   /// like Serves().
@@ -68,9 +68,20 @@ class Engine {
   /// Tells the session of `p` what the transport did with it.
   void OnPublished(const Publication& p, bool ok);
 
+  /// A session for `plant` (a reload's new or changed plant), its commands numbered from
+  /// `first_seq`, with the engine's state rate and checkpoints; it is the last index. Returns it.
+  /// @throws std::invalid_argument from the controller (the engine is then unchanged).
+  PlantSession& Add(const PlantConfig& plant, std::int64_t now_us, std::uint64_t first_seq);
+  /// Drops the session of `id` (the first one, if its replacement was added before it goes);
+  /// the ones after it move down one index; nullptr if none. The session lives on as long as
+  /// the caller (or a scrape) holds it.
+  std::shared_ptr<PlantSession> Remove(std::string_view id);
+
   std::size_t size() const { return sessions_.size(); }
   PlantSession& session(std::size_t i) { return *sessions_[i]; }
   const PlantSession& session(std::size_t i) const { return *sessions_[i]; }
+  /// Shared ownership of session i, for a reader that outlives the caller's lock.
+  std::shared_ptr<const PlantSession> shared_session(std::size_t i) const { return sessions_[i]; }
   /// nullptr if `id` is not one of this engine's plants.
   PlantSession* Find(std::string_view id);
   const proto::Topics& topics() const { return topics_; }
@@ -83,7 +94,9 @@ class Engine {
 
  private:
   proto::Topics topics_;
-  std::vector<std::unique_ptr<PlantSession>> sessions_;
+  double state_rate_hz_ = 0.0;
+  CheckpointConfig checkpoint_;
+  std::vector<std::shared_ptr<PlantSession>> sessions_;
   std::vector<std::pair<std::string, std::size_t>> by_id_;  // sorted
   // The meas and target topics of every session, sorted by topic: a declared plant's message
   // is routed by one look-up of its whole topic, with no parsing (and no copy of the id).
@@ -93,8 +106,11 @@ class Engine {
     std::size_t session = 0;
     Kind kind = Kind::kMeas;
   };
-  std::vector<Route> routes_;
-  const Route* FindRoute(std::string_view topic) const;
+  // Replaced whole (std::atomic_store) by Add() and Remove(), read with std::atomic_load.
+  std::shared_ptr<const std::vector<Route>> routes_;
+  void Rebuild();  // by_id_ and routes_ from sessions_, whose indices it sets
+  // The route of `topic` in `routes`, or nullptr.
+  static const Route* FindRoute(const std::vector<Route>& routes, std::string_view topic);
   std::int64_t log_period_us_ = 0;
   std::int64_t next_log_us_ = 0;
   std::atomic<std::uint64_t> unknown_plant_{0};

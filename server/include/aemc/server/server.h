@@ -56,6 +56,7 @@ struct ClusterCounters {
   bool may_publish = false;        ///< the lease cannot have expired (publish deadline ahead)
   std::uint64_t owned_shards = 0;  ///< held now
   std::uint64_t owned_plants = 0;  ///< declared plants of the held shards
+  std::int64_t lease_id = 0;       ///< the lease granted last (0: none yet)
   std::uint64_t members = 0;       ///< live instances at the last poll
   std::uint64_t acquired = 0;      ///< shard acquisitions (claimed or adopted)
   std::uint64_t released = 0;      ///< shard releases, whatever the reason
@@ -82,6 +83,8 @@ struct ServerCounters {
   std::uint64_t unknown_topic = 0;     ///< messages on a topic that is not meas/target
   std::uint64_t queue_dropped = 0;     ///< always 0: no queues (kept for the counters topic)
   std::uint64_t dropped_stopping = 0;  ///< arrived while shutting down
+  std::uint64_t config_reloads = 0;    ///< reloads applied (Server::Reload)
+  std::uint64_t config_reloads_failed = 0;  ///< reloads refused: nothing changed
   mqtt::TransportCounters transport;   ///< sums over the workers' connections
   ClusterCounters cluster;
 };
@@ -135,10 +138,34 @@ class Server {
   /// the retained "offline" status last and disconnects. Idempotent; called by the destructor.
   void Stop();
 
+  /// What a reload did (ok) or why it was refused (nothing changed).
+  struct ReloadResult {
+    bool ok = false;
+    std::string message;
+    std::vector<std::string> added, removed, changed;  ///< plant ids
+    std::size_t unchanged = 0;
+  };
+  /// A new configuration (the SIGHUP reload, docs/config-server.md "Reload"): only the plants
+  /// may differ. Refused, changing nothing and counted in config_reloads_failed, if any other
+  /// top-level field differs (named: it needs a restart), a new or changed plant's controller
+  /// is refused, or the server is not running. Otherwise: removed plants are unsubscribed and
+  /// dropped (their last checkpoint published first, checkpoints on), changed ones restart
+  /// their session with the new config (warm from the old one's checkpoint if compatible), new
+  /// ones get a session on the worker with the fewest plants (cluster mode: served once their
+  /// shard is held), unchanged ones are not touched; config_reloads counts it and the retained
+  /// online status is published again with the new plant list. Thread-safe.
+  ReloadResult Reload(ServerConfig next);
+  /// A reload that failed before a configuration existed (unreadable file, parse error):
+  /// logged and counted like a refused Reload().
+  ReloadResult RefuseReload(const std::string& why);
+
+  /// Connected() and, in cluster mode, the lease valid (commands may go out): /readyz. Its
+  /// reason tells the cluster state (lease, shards held, members, etcd reachable or why not).
+  Health Ready() const;
   /// Connected to the broker on every worker's connection, each with all its subscriptions
   /// granted (so every configured plant's meas and target topics reach the daemon), and not
   /// stopping. The retained online status and systemd's READY=1 go out when this turns true.
-  Health Ready() const;
+  Health Connected() const;
   /// Every worker's timer and the Run() loop turned within options.live_bound of now_us
   /// (steady clock), and the server is started and not stopped.
   Health Live(std::int64_t now_us) const;
@@ -150,6 +177,7 @@ class Server {
   ServerCounters counters() const;
   /// The counters topic payload: {"v":1,"t_us":...,"server":{...},"plants":{id:{...}}}.
   std::string CountersJson(std::int64_t now_us) const;
+  /// The configuration; its plants change with Reload() (not to be read while one runs).
   const ServerConfig& config() const { return config_; }
   /// {prefix}/server/{sid}/status and {prefix}/server/{sid}/counters.
   const std::string& status_topic() const { return status_topic_; }
@@ -179,8 +207,21 @@ class Server {
   void ClusterLoop();
   void OnShardEvent(const cluster::ShardEvent& e);
 
+  // The ids of the plants configured now (after the last reload), in config order.
+  std::vector<std::string> PlantIds() const;
+
+  // config_.plants changes on reload only (under reload_mu_ and table_mu_); its other fields
+  // never change.
   ServerConfig config_;
   ServerOptions options_;
+  // Serialises Reload() and the shard events (held across their work).
+  std::mutex reload_mu_;
+  // Guards config_.plants, worker_of_ and plant_shard_ (held briefly; nothing is called with it).
+  mutable std::mutex table_mu_;
+  std::atomic<std::size_t> plant_count_{0};
+  std::atomic<std::uint64_t> reloads_{0}, reloads_failed_{0};
+  // Next seq of plants removed by a reload, for a re-add (under reload_mu_).
+  std::vector<std::pair<std::string, std::uint64_t>> retired_seq_;
   std::string status_topic_, counters_topic_;
   std::vector<std::pair<std::string, std::size_t>> worker_of_;  // sorted by id
   std::vector<std::unique_ptr<Worker>> workers_;
@@ -207,6 +248,7 @@ class Server {
   std::condition_variable cluster_cv_;
   bool cluster_stop_ = false;
   ClusterCounters cluster_snapshot_;  // the ownership's counters after its last step
+  std::string cluster_error_;         // the ownership's last etcd error (empty: none)
   std::atomic<std::uint64_t> acquired_{0}, released_{0}, withheld_{0}, not_owned_{0},
       epoch_overflow_{0};
 };

@@ -135,6 +135,8 @@ class PlantSession {
 
   const PlantConfig& config() const { return config_; }
   const std::string& id() const { return config_.id; }
+  /// Its index in its Engine (Publication::plant); the engine renumbers after a removal.
+  void set_index(std::size_t index) { index_ = index; }
   const PlantCounters& counters() const { return counters_; }
   /// Calls f("ch<i>_<name>", value) for every counter of every sensor channel
   /// (loop::ChannelCounters): received, processed, late_replayed, rejected_<reason>. Safe
