@@ -34,3 +34,12 @@ if(TARGET aemc-server)
     AEMC_SERVER_EXE="$<TARGET_FILE:aemc-server>")
   add_dependencies(cluster_server_test aemc-server)
 endif()
+# One in-process cluster instance (aemc::server) on a real etcd and mosquitto: a reload's new
+# plant is commanded under its shard's claim, and Ready() (/readyz) follows the lease.
+if(TARGET aemc_server)
+  aemc_add_test(NAME cluster_reload_test LABEL cluster TIMEOUT 60
+    SOURCES reload_cluster_test.cpp
+    LIBS aemc::server aemc::cluster aemc::test_support aemc::proto nlohmann_json::nlohmann_json)
+  target_compile_definitions(cluster_reload_test PRIVATE AEMC_ETCD_EXE="${AEMC_ETCD_EXE}")
+  target_include_directories(cluster_reload_test PRIVATE ${PROJECT_SOURCE_DIR}/tests/server)
+endif()
