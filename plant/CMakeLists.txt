@@ -32,3 +32,12 @@ target_include_directories(aemc_plant_sensors PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/sensors/include>)
 target_link_libraries(aemc_plant_sensors PUBLIC aemc_plant PRIVATE aemc_controller_config)
 aemc_target_settings(aemc_plant_sensors)
+
+# aemc::plant_linear: the "matrices" plant kind (x' = A x + B u + E d, exact ZOH through
+# control::Discretize), shared by aemc-sim and aemc-plant. Apart from aemc_plant for Eigen.
+add_library(aemc_plant_linear linear/src/linear.cpp)
+add_library(aemc::plant_linear ALIAS aemc_plant_linear)
+target_include_directories(aemc_plant_linear PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/linear/include>)
+target_link_libraries(aemc_plant_linear PUBLIC aemc_plant aemc::control PRIVATE aemc_controller_config)
+aemc_target_settings(aemc_plant_linear)

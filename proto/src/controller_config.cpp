@@ -127,28 +127,7 @@ json ReadJsonFile(const std::string& file) {
   }
 }
 
-namespace {
-
-control::ContinuousEigenvalues Eigenvalues(JsonFields& f, const char* key) {
-  if (!f.Has(key)) f.Fail(key, "required list of eigenvalues [rad/s] is missing");
-  const json& v = f.Raw(key);
-  if (!v.is_array() || v.empty()) f.Fail(key, "must be a non-empty array (got " + Dump(v) + ")");
-  control::ContinuousEigenvalues out;
-  for (std::size_t i = 0; i < v.size(); ++i) {
-    const json& e = v[i];
-    const std::string where = std::string(key) + "[" + std::to_string(i) + "]";
-    if (e.is_number()) {
-      out.emplace_back(e.get<double>(), 0.0);
-    } else if (e.is_array() && e.size() == 2 && e[0].is_number() && e[1].is_number()) {
-      out.emplace_back(e[0].get<double>(), e[1].get<double>());
-    } else {
-      f.Fail(where.c_str(), "must be a number or a [re, im] pair (got " + Dump(e) + ")");
-    }
-  }
-  return out;
-}
-
-Eigen::MatrixXd Matrix(JsonFields& f, const char* key) {
+Eigen::MatrixXd ReadMatrix(JsonFields& f, const char* key) {
   if (!f.Has(key)) f.Fail(key, "required matrix (array of rows) is missing");
   const json& v = f.Raw(key);
   if (!v.is_array() || v.empty() || !v[0].is_array() || v[0].empty()) {
@@ -170,6 +149,27 @@ Eigen::MatrixXd Matrix(JsonFields& f, const char* key) {
     }
   }
   return m;
+}
+
+namespace {
+
+control::ContinuousEigenvalues Eigenvalues(JsonFields& f, const char* key) {
+  if (!f.Has(key)) f.Fail(key, "required list of eigenvalues [rad/s] is missing");
+  const json& v = f.Raw(key);
+  if (!v.is_array() || v.empty()) f.Fail(key, "must be a non-empty array (got " + Dump(v) + ")");
+  control::ContinuousEigenvalues out;
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    const json& e = v[i];
+    const std::string where = std::string(key) + "[" + std::to_string(i) + "]";
+    if (e.is_number()) {
+      out.emplace_back(e.get<double>(), 0.0);
+    } else if (e.is_array() && e.size() == 2 && e[0].is_number() && e[1].is_number()) {
+      out.emplace_back(e[0].get<double>(), e[1].get<double>());
+    } else {
+      f.Fail(where.c_str(), "must be a number or a [re, im] pair (got " + Dump(e) + ")");
+    }
+  }
+  return out;
 }
 
 control::VecU Vector(JsonFields& f, const char* key, int n, double def) {
@@ -221,10 +221,11 @@ control::ControllerConfig ParseControllerConfig(const json& j, const std::string
       } else {
         const int nc = static_cast<int>(m.Integer("nc", 0, 1, control::kMaxStates));
         if (nc == 0) m.Fail("nc", "required integer (number of controllable states) is missing");
-        const Eigen::MatrixXd A = Matrix(m, "A"), B = Matrix(m, "B"), C = Matrix(m, "C");
-        const Eigen::MatrixXd G = m.Has("G") ? Matrix(m, "G")
-                                             : Eigen::MatrixXd::Identity(A.rows(), A.rows());
-        const Eigen::MatrixXd F = m.Has("F") ? Matrix(m, "F") : C;
+        const Eigen::MatrixXd A = ReadMatrix(m, "A"), B = ReadMatrix(m, "B"),
+                              C = ReadMatrix(m, "C");
+        const Eigen::MatrixXd G =
+            m.Has("G") ? ReadMatrix(m, "G") : Eigen::MatrixXd::Identity(A.rows(), A.rows());
+        const Eigen::MatrixXd F = m.Has("F") ? ReadMatrix(m, "F") : C;
         c.model = control::EmbeddedModel::FromMatrices(A, B, C, G, F, nc);
       }
     } catch (const std::invalid_argument& e) {

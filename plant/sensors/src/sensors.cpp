@@ -1,6 +1,7 @@
 // The shared sensor spec: JSON reader (proto::JsonFields, as the configs around it) and seeding.
 #include "aemc/plant/sensors.h"
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -15,7 +16,7 @@ using nlohmann::json;
 
 std::vector<SensorSpec> sensor_specs_from_json(const json& v, const std::string& path,
                                                const LinkConfig& default_uplink,
-                                               std::size_t max_sensors) {
+                                               std::size_t max_sensors, std::size_t states) {
   if (!v.is_array() || v.empty() || v.size() > max_sensors) {
     throw std::invalid_argument(path + ": must be an array of 1 to " + std::to_string(max_sensors) +
                                 " sensor objects (got " +
@@ -25,19 +26,29 @@ std::vector<SensorSpec> sensor_specs_from_json(const json& v, const std::string&
   for (std::size_t i = 0; i < v.size(); ++i) {
     proto::JsonFields e(v[i], path + "[" + std::to_string(i) + "]");
     SensorSpec sp;
+    const std::size_t len = states > 0 ? states : 3;
+    if (states > 0 && !e.Has("c")) {
+      e.Fail("c",
+             "required: the sensor's row over the plant's " + std::to_string(states) + " states");
+    }
     if (e.Has("c")) {
       const json& c = e.Raw("c");
-      bool ok = c.is_array() && c.size() == 3;
-      for (std::size_t k = 0; ok && k < 3; ++k)
+      bool ok = c.is_array() && c.size() == len;
+      for (std::size_t k = 0; ok && k < len; ++k)
         ok = c[k].is_number() && std::isfinite(c[k].get<double>());
-      if (!ok)
-        e.Fail("c", "must be 3 finite numbers over (position, velocity, disturbance) (got " +
-                        c.dump() + ")");
+      if (!ok) {
+        e.Fail("c", states > 0
+                        ? "must be " + std::to_string(states) +
+                              " finite numbers, one per state of the plant (got " + c.dump() + ")"
+                        : "must be 3 finite numbers over (position, velocity, "
+                          "disturbance) (got " +
+                              c.dump() + ")");
+      }
       sp.c = c.get<std::vector<double>>();
-      if (sp.c[2] != 0.0)
+      if (states == 0 && sp.c[2] != 0.0)
         e.Fail("c", "the simulated sensors measure position and velocity: c[2] must be 0 (got " +
                         c.dump() + ")");
-      if (sp.c[0] == 0.0 && sp.c[1] == 0.0)
+      if (std::all_of(sp.c.begin(), sp.c.end(), [](double x) { return x == 0.0; }))
         e.Fail("c", "must not be all zero (got " + c.dump() + ")");
     }
     const double rate = e.RequiredNumber("rate_hz", 0.0, 1e6, true);
@@ -72,6 +83,12 @@ SensorStreams sensor_streams(std::uint64_t run_seed, const SensorSpec& sp, std::
 
 double sensor_reading(const SensorSpec& sp, double p, double v, Rng& noise) {
   return sp.c[0] * p + sp.c[1] * v + sp.noise_sd * noise.normal();
+}
+
+double sensor_reading(const SensorSpec& sp, const std::vector<double>& x, Rng& noise) {
+  double y = 0.0;
+  for (std::size_t k = 0; k < sp.c.size() && k < x.size(); ++k) y += sp.c[k] * x[k];
+  return y + sp.noise_sd * noise.normal();
 }
 
 std::int64_t sensor_interval_us(const SensorSpec& sp, Rng& sampling) {

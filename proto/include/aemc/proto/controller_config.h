@@ -45,4 +45,8 @@ class JsonFields {
   std::vector<std::string> used_;
 };
 
+/// The matrix at `key` (an array of rows of numbers, all rows as long as the first).
+/// @throws std::invalid_argument "<path>.<key>: ..." naming the row or entry at fault.
+Eigen::MatrixXd ReadMatrix(JsonFields& f, const char* key);
+
 }  // namespace aemc::proto

@@ -33,10 +33,12 @@ struct SensorSpec {
 /// Reads a "sensors" array (1 to max_sensors objects {c, rate_hz, jitter_us, phase_us,
 /// noise_sd, design_noise_sd, seed, uplink}); `path` is the array's field path, every error
 /// names "<path>[i].<field>" and the value. Sensors without an uplink get default_uplink.
+/// states = 0: the mass plant's rows over (position, velocity, disturbance), as above;
+/// states = n > 0: a "matrices" plant's rows, c required, n finite numbers over its state x.
 /// @throws std::invalid_argument
 std::vector<SensorSpec> sensor_specs_from_json(const nlohmann::json& v, const std::string& path,
                                                const LinkConfig& default_uplink,
-                                               std::size_t max_sensors);
+                                               std::size_t max_sensors, std::size_t states = 0);
 
 /// The random streams of sensor `index` in a run with seed run_seed: its noise, its sampling
 /// jitter and its uplink's seed (derive_seed(run_component_seed(run_seed, ...) ^ spec.seed,
@@ -50,6 +52,8 @@ SensorStreams sensor_streams(std::uint64_t run_seed, const SensorSpec& spec, std
 
 /// The sensor's reading of the true position p and velocity v (draws one noise sample).
 double sensor_reading(const SensorSpec& spec, double p, double v, Rng& noise);
+/// The sensor's reading c . x of a "matrices" plant's state x (draws one noise sample).
+double sensor_reading(const SensorSpec& spec, const std::vector<double>& x, Rng& noise);
 
 /// The time to the sensor's next sample: period_us + U[0, jitter_us) (draws one jitter sample
 /// when jitter_us > 0).
