@@ -77,6 +77,16 @@ class EmcController final : public SimController {
     loop_.SetTarget(t, now_us);
   }
 
+  void SetTargetAxes(const std::vector<double>& r, std::int64_t now_us) override {
+    loop::Target t;
+    t.r = r.empty() ? 0.0 : r[0];
+    t.axes = static_cast<int>(std::min<std::size_t>(r.size(), control::kMaxInputs));
+    for (int i = 0; i < t.axes; ++i)
+      t.r_axes[static_cast<std::size_t>(i)] = r[static_cast<std::size_t>(i)];
+    t.mode = s_.target_mode;
+    loop_.SetTarget(t, now_us);
+  }
+
   Belief belief() const override {
     const control::ControllerUnit& unit = loop_.unit();
     Belief b;
@@ -127,7 +137,7 @@ class EmcController final : public SimController {
       c.execution.period_s = s.server.period_s;
     }
     // The simulated rotary plant has no network and sends no echo; fixed-emc drops them.
-    c.echo_evidence = s.plant == PlantKind::kMass && v != Variant::kFixed;
+    c.echo_evidence = s.plant != PlantKind::kRotary && v != Variant::kFixed;
     c.command.valid_us = s.server.valid_us;
     c.command.apply_margin_us = s.server.apply_margin_us;
     c.command.always_on_arrival = v != Variant::kFull;

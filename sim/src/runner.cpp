@@ -8,10 +8,12 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <optional>
 #include <ostream>
 #include <queue>
 
 #include "aemc/loop/plant_station.h"
+#include "aemc/plant/linear.h"
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rotary.h"
@@ -57,6 +59,21 @@ class MassModel : public loop::PlantModel {
   plant::MassPlant& p_;
 };
 
+// The "matrices" plant as the station's model: integrated to each change of the input.
+class LinearModel : public loop::PlantModel {
+ public:
+  explicit LinearModel(plant::LinearPlant* p) : p_(p) {}
+  void AdvanceTo(std::int64_t t_us) override {
+    if (p_ != nullptr) p_->advance_to(t_us);
+  }
+  void SetInput(const std::vector<double>& u) override {
+    if (p_ != nullptr) p_->set_input(u);
+  }
+
+ private:
+  plant::LinearPlant* p_;
+};
+
 // The rotary plant as the station's model. The run loop integrates it itself, encoder event by
 // encoder event, and stops it at every station event (NextEventUs()), so the plant is already
 // at the station's time whenever the station calls; the torque then acts from that exact
@@ -99,6 +116,20 @@ nlohmann::json Summary::ToJson() const {
   nlohmann::json c = nlohmann::json::object();
   for (const auto& [k, v] : controller_counters) c[k] = v;
   j["controller_counters"] = c;
+  if (!axes.empty()) {
+    nlohmann::json ax = nlohmann::json::array();
+    for (const AxisSummary& a : axes) {
+      ax.push_back({{"tracking_rms", num(a.tracking_rms)},
+                    {"tracking_max", num(a.tracking_max)},
+                    {"u_min", a.u_min},
+                    {"u_max", a.u_max},
+                    {"u_max_abs", a.u_max_abs},
+                    {"limit_samples", a.limit_samples}});
+    }
+    j["axes"] = ax;
+    j["commands_outside_limits"] = commands_outside_limits;
+    j["inputs_outside_limits"] = inputs_outside_limits;
+  }
   if (multi_sensor) {
     j["rate_estimation_rms"] = num(rate_estimation_rms);
     nlohmann::json chs = nlohmann::json::array();
@@ -121,7 +152,9 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   sum.duration_s = s.duration_s;
 
   auto ctl = MakeController(controller_name, s);
-  const bool mass = s.plant == PlantKind::kMass;
+  // mass or matrices: sampled, over the simulated network; rotary: encoder edges, no network.
+  const bool mass = s.plant != PlantKind::kRotary;
+  const bool linear = s.plant == PlantKind::kMatrices;
   plant::MassPlantConfig mc = s.mass;
   mc.seed = plant::run_component_seed(opt.seed, plant::RunComponent::kMass) ^ s.mass.seed;
   plant::RotaryPlantConfig rc = s.rotary;
@@ -131,6 +164,12 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   down.seed = plant::run_component_seed(opt.seed, plant::RunComponent::kDownlink) ^ s.downlink.seed;
   up.trace = down.trace = false;
   plant::MassPlant mass_plant(mc);
+  std::optional<plant::LinearPlant> linear_plant;
+  if (linear) {
+    plant::LinearPlantConfig lc = s.matrices;
+    lc.seed = plant::run_component_seed(opt.seed, plant::RunComponent::kMass) ^ s.matrices.seed;
+    linear_plant.emplace(lc);
+  }
   plant::RotaryPlant rotary_plant(rc);
   plant::Link uplink(up), downlink(down);
   plant::Rng sampling_rng(plant::run_component_seed(opt.seed, plant::RunComponent::kSampling) ^
@@ -156,12 +195,14 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   const std::int64_t off = s.plant_clock_offset_us;  // plant clock = sim clock + off
   MassModel mass_model(mass_plant);
   RotaryModel rotary_model(rotary_plant);
+  LinearModel linear_model(linear_plant ? &*linear_plant : nullptr);
   loop::StationConfig station_config;
   station_config.buffer = s.command_buffer;
-  station_config.buffer.nu = 1;
+  station_config.buffer.nu = linear ? static_cast<std::size_t>(s.matrices.nu()) : 1;
   station_config.clock_offset_us = off;
-  loop::PlantStation station(station_config,
-                             mass ? static_cast<loop::PlantModel*>(&mass_model) : &rotary_model);
+  loop::PlantStation station(station_config, linear ? static_cast<loop::PlantModel*>(&linear_model)
+                                             : mass ? static_cast<loop::PlantModel*>(&mass_model)
+                                                    : &rotary_model);
   const std::int64_t end_us = static_cast<std::int64_t>(std::llround(s.duration_s * 1e6));
 
   std::priority_queue<Event, std::vector<Event>, std::greater<Event>> q;
@@ -172,7 +213,40 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
 
   // Reference the metrics are taken against: the same profile the controllers plan.
   control::ReferenceGenerator ref(control::ReferenceLimits{s.design.v_max, s.design.a_max});
-  const double y0 = mass ? s.mass.p0_m : s.rotary.theta0_rad;
+  const double y0 = linear ? linear_plant->output(s.performance_rows[0])
+                    : mass ? s.mass.p0_m
+                           : s.rotary.theta0_rad;
+  // "matrices": one reference per axis (performance row), the input limits, per-axis metrics.
+  const control::ReferenceLimits ref_limits{s.design.v_max, s.design.a_max};
+  std::vector<control::ReferenceGenerator> axis_ref;
+  std::vector<Stats> axis_track;
+  sum.axes.resize(s.performance_rows.size());
+  for (std::size_t a = 0; a < s.performance_rows.size(); ++a) {
+    axis_ref.emplace_back(ref_limits);
+    axis_ref.back().Reset(0, linear_plant->output(s.performance_rows[a]));
+    axis_track.emplace_back();
+  }
+  if (linear) {
+    sum.axes.resize(static_cast<std::size_t>(s.matrices.nu()));
+    for (std::size_t k = 0; k < sum.axes.size(); ++k) {
+      sum.axes[k].u_min = s.controller.law.u_min(static_cast<Eigen::Index>(k));
+      sum.axes[k].u_max = s.controller.law.u_max(static_cast<Eigen::Index>(k));
+    }
+  }
+  auto outside_limits = [&](const CmdPacket& c) {
+    auto out = [&](Eigen::Index k, double v) {
+      return !(v >= sum.axes[static_cast<std::size_t>(k)].u_min - 1e-9 &&
+               v <= sum.axes[static_cast<std::size_t>(k)].u_max + 1e-9);
+    };
+    if (c.u.size() != static_cast<Eigen::Index>(sum.axes.size())) return true;
+    for (Eigen::Index k = 0; k < c.u.size(); ++k) {
+      if (out(k, c.u(k))) return true;
+      for (Eigen::Index h = 0; h < c.horizon.cols(); ++h) {
+        if (out(k, c.horizon(k, h))) return true;
+      }
+    }
+    return false;
+  };
   ref.Reset(0, mass ? y0 : 0.0);
   double target = mass ? y0 : 0.0;
   for (std::size_t i = 0; i < s.targets.size(); ++i) {
@@ -201,6 +275,7 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
   auto send_command = [&](const std::optional<CmdPacket>& c, std::int64_t t_sim) {
     if (!c) return;
     ++cmds_sent;
+    if (linear && outside_limits(*c)) ++sum.commands_outside_limits;
     if (!mass) {  // rotary: no network, the command arrives and acts at the tick (eq. 22)
       station.OnCommand(*c, t_sim);
       return;
@@ -321,17 +396,41 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
           SensorRun& sr = sensors[e.index];
           station.Advance(now);
           const double u = station.input()[0];
-          mass_plant.advance_to(now);
-          const plant::MassState st = mass_plant.true_state();
-          const double y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
+          double y = 0.0, p_true = 0.0, v_true = kNaN;
+          if (linear) {
+            linear_plant->advance_to(now);
+            const std::vector<double>& x = linear_plant->state();
+            y = plant::sensor_reading(sp, x, sr.noise);
+            p_true = linear_plant->output(s.performance_rows[0]);
+            const bool settled =
+                static_cast<double>(now) * 1e-6 >= last_change_s + s.metrics.settle_after_s;
+            for (std::size_t a = 0; a < axis_ref.size(); ++a) {
+              const double err =
+                  linear_plant->output(s.performance_rows[a]) - axis_ref[a].At(now).p;
+              if (settled) axis_track[a].Add(err);
+            }
+            const std::vector<double>& ui = station.input();
+            for (std::size_t k = 0; k < sum.axes.size() && k < ui.size(); ++k) {
+              AxisSummary& ax = sum.axes[k];
+              ax.u_max_abs = std::max(ax.u_max_abs, std::abs(ui[k]));
+              if (ui[k] <= ax.u_min + 1e-9 || ui[k] >= ax.u_max - 1e-9) ++ax.limit_samples;
+              if (ui[k] < ax.u_min - 1e-9 || ui[k] > ax.u_max + 1e-9) ++sum.inputs_outside_limits;
+            }
+          } else {
+            mass_plant.advance_to(now);
+            const plant::MassState st = mass_plant.true_state();
+            y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
+            p_true = st.p_m;
+            v_true = st.v_m_s;
+          }
           const MeasPacket m =
               station.Sample(now, control::VecY::Constant(1, y), static_cast<int>(e.index));
           const std::size_t i = meas_store.size();
           meas_store.push_back(m);
           delivered_seen.push_back(false);
-          rate_at_seq[m.seq] = st.v_m_s;
+          if (!linear) rate_at_seq[m.seq] = v_true;
           for (std::int64_t t : sr.link.submit(now, m.seq)) push(t, EvKind::kMeasArrive, i);
-          record(now, m.seq, y, st.p_m, st.v_m_s, u, station.applied().fallback);
+          record(now, m.seq, y, p_true, v_true, u, station.applied().fallback);
           push(now + plant::sensor_interval_us(sp, sr.sampling), EvKind::kSample, e.index);
           break;
         }
@@ -372,7 +471,13 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
       case EvKind::kTarget: {
         const TargetStep& ts = s.targets[e.index];
         ref.SetTarget(now, ts.r, s.target_mode);
-        ctl->SetTarget(ts.r, now);
+        if (!ts.r_axes.empty()) {
+          for (std::size_t a = 0; a < axis_ref.size(); ++a)
+            axis_ref[a].SetTarget(now, ts.r_axes[a], s.target_mode);
+          ctl->SetTargetAxes(ts.r_axes, now);
+        } else {
+          ctl->SetTarget(ts.r, now);
+        }
         last_change_s = static_cast<double>(now) * 1e-6;
         if (!first_step_seen) {
           first_step_seen = true;
@@ -393,6 +498,13 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
     }
   }
 
+  for (std::size_t a = axis_track.size(); a < sum.axes.size(); ++a) {
+    sum.axes[a].tracking_rms = sum.axes[a].tracking_max = kNaN;  // an input without an axis
+  }
+  for (std::size_t a = 0; a < axis_track.size(); ++a) {
+    sum.axes[a].tracking_rms = axis_track[a].Rms();
+    sum.axes[a].tracking_max = axis_track[a].n ? axis_track[a].max_abs : kNaN;
+  }
   sum.tracking_rms = track.Rms();
   sum.tracking_max = track.n ? track.max_abs : kNaN;
   sum.estimation_rms = est.Rms();

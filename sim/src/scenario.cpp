@@ -19,9 +19,26 @@ Scenario ParseScenario(const json& j, const std::string& path) {
   s.name = f.String("name", "scenario");
   {
     JsonFields p = f.Object("plant");
-    const std::string kind = p.String("kind", "", {"mass", "rotary"});
-    if (kind.empty()) p.Fail("kind", "required: \"mass\" or \"rotary\"");
-    s.plant = kind == "mass" ? PlantKind::kMass : PlantKind::kRotary;
+    const std::string kind = p.String("kind", "", {"mass", "rotary", "matrices"});
+    if (kind.empty()) p.Fail("kind", "required: \"mass\", \"rotary\" or \"matrices\"");
+    s.plant = kind == "mass"     ? PlantKind::kMass
+              : kind == "rotary" ? PlantKind::kRotary
+                                 : PlantKind::kMatrices;
+    if (s.plant == PlantKind::kMatrices) {
+      if (!p.Has("matrices")) p.Fail("matrices", "required for plant.kind = \"matrices\"");
+      s.matrices = plant::linear_plant_config_from_json(p.Raw("matrices"), p.Path("matrices"));
+      const Eigen::MatrixXd F = proto::ReadMatrix(p, "performance_rows");
+      if (F.cols() != s.matrices.n() || F.rows() > control::kMaxInputs) {
+        p.Fail("performance_rows",
+               "must be 1 to " + std::to_string(control::kMaxInputs) + " rows of n = " +
+                   std::to_string(s.matrices.n()) + " numbers, one per reference axis (got " +
+                   std::to_string(F.rows()) + " x " + std::to_string(F.cols()) + ")");
+      }
+      for (Eigen::Index r = 0; r < F.rows(); ++r) {
+        s.performance_rows.emplace_back();
+        for (Eigen::Index k = 0; k < F.cols(); ++k) s.performance_rows.back().push_back(F(r, k));
+      }
+    }
     if (p.Has("mass")) s.mass = plant::mass_plant_config_from_json(p.Raw("mass"), p.Path("mass"));
     if (p.Has("rotary")) {
       s.rotary = plant::rotary_plant_config_from_json(p.Raw("rotary"), p.Path("rotary"));
@@ -38,9 +55,13 @@ Scenario ParseScenario(const json& j, const std::string& path) {
   s.mass.sample_period_us = s.sample_period_us;
   if (f.Has("uplink")) s.uplink = plant::link_config_from_json(f.Raw("uplink"), f.Path("uplink"));
   if (f.Has("sensors")) {
-    if (s.plant != PlantKind::kMass) f.Fail("sensors", "only for plant.kind = \"mass\"");
-    s.sensors = plant::sensor_specs_from_json(f.Raw("sensors"), f.Path("sensors"), s.uplink,
-                                              static_cast<std::size_t>(control::kMaxOutputs));
+    if (s.plant == PlantKind::kRotary) f.Fail("sensors", "not for plant.kind = \"rotary\"");
+    s.sensors = plant::sensor_specs_from_json(
+        f.Raw("sensors"), f.Path("sensors"), s.uplink,
+        static_cast<std::size_t>(control::kMaxOutputs),
+        s.plant == PlantKind::kMatrices ? static_cast<std::size_t>(s.matrices.n()) : 0);
+  } else if (s.plant == PlantKind::kMatrices) {
+    f.Fail("sensors", "required for plant.kind = \"matrices\" (one C row over its state each)");
   }
   if (f.Has("downlink")) {
     s.downlink = plant::link_config_from_json(f.Raw("downlink"), f.Path("downlink"));
@@ -51,7 +72,31 @@ Scenario ParseScenario(const json& j, const std::string& path) {
   }
   s.plant_clock_offset_us = f.Integer("plant_clock_offset_us", 0, -(INT64_C(1) << 50),
                                       INT64_C(1) << 50);
-  {
+  if (s.plant == PlantKind::kMatrices) {
+    if (f.Has("design")) {
+      f.Fail("design", "not for plant.kind = \"matrices\": give the controller explicitly");
+    }
+    if (!f.Has("controller")) {
+      f.Fail("controller",
+             "required for plant.kind = \"matrices\" (aemc-server's "
+             "plants[i].controller)");
+    }
+    s.controller = proto::ParseControllerConfig(f.Raw("controller"), f.Path("controller"));
+    if (s.controller.model.nu != s.matrices.nu()) {
+      f.Fail("controller", "model.B has " + std::to_string(s.controller.model.nu) +
+                               " inputs, the plant " + std::to_string(s.matrices.nu()));
+    }
+    if (static_cast<int>(s.performance_rows.size()) > s.controller.model.nu) {
+      f.Fail("plant", "performance_rows: more reference axes than inputs");
+    }
+    if (s.sensors.size() != s.controller.channel_rows.size()) {
+      f.Fail("sensors", "has " + std::to_string(s.sensors.size()) + " sensors for the " +
+                            std::to_string(s.controller.channel_rows.size()) +
+                            " channels of controller.channel_rows (sensor i is channel i)");
+    }
+    s.design.v_max = s.controller.reference.v_max;
+    s.design.a_max = s.controller.reference.a_max;
+  } else {
     JsonFields d = f.Object("design");
     s.design.model_gain = d.RequiredNumber("model_gain", 0.0, 1e9, true);
     s.design.control_bandwidth_rad_s = d.RequiredNumber("control_bandwidth_rad_s", 0.0, 1e6, true);
@@ -115,7 +160,23 @@ Scenario ParseScenario(const json& j, const std::string& path) {
       JsonFields e(t[i], f.Path("targets") + "[" + std::to_string(i) + "]");
       TargetStep st;
       st.t_s = e.RequiredNumber("t_s", 0.0, 1e7);
-      st.r = e.RequiredNumber("r", -1e12, 1e12);
+      if (e.Has("r") && e.Raw("r").is_array()) {
+        const json& r = e.Raw("r");
+        const std::size_t axes = s.performance_rows.size();
+        bool ok = s.plant == PlantKind::kMatrices && r.size() == axes;
+        for (std::size_t k = 0; ok && k < r.size(); ++k)
+          ok = r[k].is_number() && std::isfinite(r[k].get<double>());
+        if (!ok) {
+          e.Fail("r",
+                 "an array needs plant.kind = \"matrices\" and one finite number per "
+                 "performance row (" +
+                     std::to_string(axes) + ") (got " + r.dump() + ")");
+        }
+        st.r_axes = r.get<std::vector<double>>();
+        st.r = st.r_axes[0];
+      } else {
+        st.r = e.RequiredNumber("r", -1e12, 1e12);
+      }
       if (st.t_s < last) e.Fail("t_s", "targets must be in time order");
       last = st.t_s;
       e.RejectUnknown();
@@ -153,6 +214,52 @@ std::string CertifyScenario(const Scenario& s, const std::string& path) {
 }
 
 control::ControllerConfig EmcConfig(const Scenario& s) {
+  control::ControllerConfig c;
+  if (s.plant == PlantKind::kMatrices) {
+    c = s.controller;
+  } else {
+    c = DesignConfig(s);
+  }
+  if (!s.sensors.empty() && s.plant != PlantKind::kMatrices) {
+    // The sensors' rows are the model's C; channel i measures row i. (A "matrices" plant's
+    // rows are over the plant's state, the controller's C over its model's: it keeps its own.)
+    const int n = c.model.n();
+    c.model.ny = static_cast<int>(s.sensors.size());
+    c.model.C.setZero(c.model.ny, n);
+    c.channel_rows.clear();
+    c.channel_noise_density.clear();
+    for (std::size_t i = 0; i < s.sensors.size(); ++i) {
+      const SensorSpec& sp = s.sensors[i];
+      for (int k = 0; k < n && k < static_cast<int>(sp.c.size()); ++k)
+        c.model.C(static_cast<int>(i), k) = sp.c[static_cast<std::size_t>(k)];
+      c.channel_rows.push_back(static_cast<int>(i));
+      const double rate_hz = 1e6 / static_cast<double>(sp.period_us);
+      const double sd = sp.design_noise_sd > 0.0 ? sp.design_noise_sd : 1e-9;
+      c.channel_noise_density.push_back(sd * sd / rate_hz);
+    }
+  }
+  if (!s.command_buffer.safe_u.empty()) {
+    c.safe_command.resize(static_cast<Eigen::Index>(s.command_buffer.safe_u.size()));
+    for (std::size_t k = 0; k < s.command_buffer.safe_u.size(); ++k)
+      c.safe_command(static_cast<Eigen::Index>(k)) = s.command_buffer.safe_u[k];
+  }
+  // The server's model of the buffer follows the simulated plant's end-of-horizon rule.
+  switch (s.command_buffer.end_of_horizon) {
+    case plant::EndOfHorizon::kHold:
+      c.end_of_horizon = control::EndOfHorizon::kHold;
+      break;
+    case plant::EndOfHorizon::kRamp:
+      c.end_of_horizon = control::EndOfHorizon::kRamp;
+      break;
+    case plant::EndOfHorizon::kSafe:
+      c.end_of_horizon = control::EndOfHorizon::kSafe;
+      break;
+  }
+  c.end_ramp_us = s.command_buffer.ramp_us;
+  return c;
+}
+
+control::ControllerConfig DesignConfig(const Scenario& s) {
   const Design& d = s.design;
   control::ControllerConfig c;
   c.model = s.plant == PlantKind::kMass ? control::MakeMassModel(d.model_gain)
@@ -170,21 +277,6 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
     c.eso.eigenvalues_rad_s.clear();
     for (double v : d.observer_eigenvalues_rad_s) c.eso.eigenvalues_rad_s.emplace_back(v, 0.0);
   }
-  if (!s.sensors.empty()) {
-    // The sensors' rows are the model's C; channel i measures row i.
-    c.model.ny = static_cast<int>(s.sensors.size());
-    c.model.C.setZero(c.model.ny, c.model.n());
-    c.channel_rows.clear();
-    for (std::size_t i = 0; i < s.sensors.size(); ++i) {
-      const SensorSpec& sp = s.sensors[i];
-      for (int k = 0; k < 3; ++k)
-        c.model.C(static_cast<int>(i), k) = sp.c[static_cast<std::size_t>(k)];
-      c.channel_rows.push_back(static_cast<int>(i));
-      const double rate_hz = 1e6 / static_cast<double>(sp.period_us);
-      const double sd = sp.design_noise_sd > 0.0 ? sp.design_noise_sd : 1e-9;
-      c.channel_noise_density.push_back(sd * sd / rate_hz);
-    }
-  }
   c.law.discretization = d.discretization;
   c.law.mapping.kind = d.mapping;
   c.law.mapping.gamma_max = d.gamma_max;
@@ -193,20 +285,6 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
   c.law.u_max = control::VecU::Constant(1, d.u_max);
   c.reference = control::ReferenceLimits{d.v_max, d.a_max};
   c.interval.max_interval_s = d.max_interval_s;
-  if (!s.command_buffer.safe_u.empty()) c.safe_command = control::VecU::Constant(1, s.command_buffer.safe_u[0]);
-  // The server's model of the buffer follows the simulated plant's end-of-horizon rule.
-  switch (s.command_buffer.end_of_horizon) {
-    case plant::EndOfHorizon::kHold:
-      c.end_of_horizon = control::EndOfHorizon::kHold;
-      break;
-    case plant::EndOfHorizon::kRamp:
-      c.end_of_horizon = control::EndOfHorizon::kRamp;
-      break;
-    case plant::EndOfHorizon::kSafe:
-      c.end_of_horizon = control::EndOfHorizon::kSafe;
-      break;
-  }
-  c.end_ramp_us = s.command_buffer.ramp_us;
   return c;
 }
 

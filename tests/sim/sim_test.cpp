@@ -176,7 +176,7 @@ TEST(Sim, RotaryCounterWrapIsHandled) {
 TEST(Sim, RotaryTracksLowAndHighSpeeds) {
   for (const double r : {0.5, 1.0, 2.0, 20.0}) {
     Scenario s = Load("rotary.json");
-    s.targets = {TargetStep{0.5, r}};
+    s.targets = {TargetStep{0.5, r, {}}};
     RunOptions opt;
     opt.keep_trace = true;
     const RunResult run = sim::Run(s, "async-emc", opt);
@@ -226,7 +226,7 @@ TEST(Sim, RotaryPaperEulerDesignIsRefusedAndDiverges) {
       << err;
   for (const double r : {0.5, 1.0}) {
     Scenario s = Load("rotary-paper-euler.json");
-    s.targets = {TargetStep{0.5, r}};
+    s.targets = {TargetStep{0.5, r, {}}};
     const Summary sum = sim::Run(s, "async-emc", RunOptions{}).summary;
     EXPECT_FALSE(sum.stable) << r;
   }

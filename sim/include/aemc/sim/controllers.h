@@ -41,6 +41,10 @@ class SimController {
   virtual std::optional<CmdPacket> OnTick(std::int64_t now_us) = 0;
   /// A new operator target at server time now_us.
   virtual void SetTarget(double r, std::int64_t now_us) = 0;
+  /// One target per reference axis ("matrices" plants); only the EMC controllers have axes.
+  virtual void SetTargetAxes(const std::vector<double>& r, std::int64_t now_us) {
+    SetTarget(r.empty() ? 0.0 : r[0], now_us);
+  }
   virtual Belief belief() const = 0;
   /// Counters worth reporting (name, value).
   virtual std::vector<std::pair<std::string, std::uint64_t>> counters() const { return {}; }

@@ -34,6 +34,15 @@ struct TraceRow {
   double eso_eig_re = 0, eso_eig_im = 0, ctl_eig_re = 0, ctl_eig_im = 0;
 };
 
+/// One input (and reference axis, when there are as many) of a "matrices" plant.
+struct AxisSummary {
+  double tracking_rms = 0;  ///< performance row - its reference, after settling (NaN: no axis)
+  double tracking_max = 0;
+  double u_min = 0, u_max = 0;      ///< the controller's limits on this input
+  double u_max_abs = 0;             ///< largest |u| in force at a sample
+  std::uint64_t limit_samples = 0;  ///< samples with the input at a limit (saturated)
+};
+
 struct Summary {
   std::string scenario;
   std::string controller;
@@ -59,6 +68,12 @@ struct Summary {
   bool multi_sensor = false;
   double rate_estimation_rms = 0;
   std::vector<std::vector<std::pair<std::string, std::uint64_t>>> channel_counters;
+
+  /// "matrices" plants: per input/axis, and the commands (u or horizon) and samples whose
+  /// input was outside the limits (both must stay 0), in the JSON only then.
+  std::vector<AxisSummary> axes;
+  std::uint64_t commands_outside_limits = 0;
+  std::uint64_t inputs_outside_limits = 0;
 
   nlohmann::json ToJson() const;
 };

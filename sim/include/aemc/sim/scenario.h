@@ -8,6 +8,7 @@
 
 #include "aemc/control/controller_unit.h"
 #include "aemc/plant/command_buffer.h"
+#include "aemc/plant/linear.h"
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rotary.h"
@@ -15,7 +16,7 @@
 
 namespace aemc::sim {
 
-enum class PlantKind { kMass, kRotary };
+enum class PlantKind { kMass, kRotary, kMatrices };
 
 /// The common closed-loop design every controller is tuned from, so the comparison is fair:
 /// the same control bandwidth (all control poles at -control_bandwidth) and the same observer
@@ -60,6 +61,9 @@ struct ServerSide {
 struct TargetStep {
   double t_s = 0.0;
   double r = 0.0;
+  /// "matrices" plant with several reference axes: "r" is an array, one target per axis
+  /// (r = r_axes[0]); empty for a number.
+  std::vector<double> r_axes;
 };
 
 struct Metrics {
@@ -79,6 +83,14 @@ struct Scenario {
   PlantKind plant = PlantKind::kMass;
   plant::MassPlantConfig mass;
   plant::RotaryPlantConfig rotary;
+  /// plant.kind = "matrices": the linear plant, and the controller given explicitly (the
+  /// server's plants[i].controller, proto::ParseControllerConfig) instead of `design`; its
+  /// C is replaced by the sensors' rows (channel i measures sensors[i].c).
+  plant::LinearPlantConfig matrices;
+  control::ControllerConfig controller;
+  /// "matrices": performance rows over the plant's state (one per reference axis) for the
+  /// tracking metrics, plant.performance_rows.
+  std::vector<std::vector<double>> performance_rows;
   std::int64_t sample_period_us = 40'000;  ///< mass only: nominal sampling period
   std::int64_t sample_jitter_us = 0;       ///< mass only: uniform extra in [0, jitter]
   std::uint64_t sampling_seed = 1;
@@ -101,8 +113,11 @@ struct Scenario {
 /// error names the field path and the value. @throws std::invalid_argument
 Scenario ParseScenario(const nlohmann::json& j, const std::string& path = "scenario");
 
-/// The async-emc ControllerConfig derived from the design (also what aemc-server should run).
+/// The async-emc ControllerConfig derived from the design (also what aemc-server should run);
+/// for "matrices" the scenario's controller; the sensors' rows and the buffer rules on top.
 control::ControllerConfig EmcConfig(const Scenario& s);
+/// The part EmcConfig derives from `design` (mass and rotary).
+control::ControllerConfig DesignConfig(const Scenario& s);
 
 /// The design certificate of EmcConfig(s) (control::CertifyDesign): returns "" if certified,
 /// else the warning "<path>.design: closed loop unstable at T = ... (allow_uncertified)" when
