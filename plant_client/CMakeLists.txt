@@ -34,7 +34,7 @@ add_library(aemc::plant_app ALIAS aemc_plant_app)
 target_include_directories(aemc_plant_app PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/app/include>)
 target_link_libraries(aemc_plant_app
-  PUBLIC aemc::plant_sdk aemc::loop aemc::proto_loop aemc::plant aemc::plant_sensors aemc::proto
+  PUBLIC aemc::plant_sdk aemc::loop aemc::proto_loop aemc::plant aemc::plant_sensors aemc::plant_linear aemc::proto
          aemc::controller_config aemc::mqtt nlohmann_json::nlohmann_json spdlog::spdlog
          Threads::Threads
   PRIVATE CLI11::CLI11)

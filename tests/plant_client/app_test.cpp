@@ -239,7 +239,7 @@ TEST(PlantAppConfig, ErrorsNameTheFieldAndTheValue) {
        "broker.reconnect_min_s: must be in [0.01, 3600] (got 0.001)"},
       {[](json& j) { j.erase("plant"); }, "plant: required object is missing"},
       {[](json& j) { j["plant"]["kind"] = "tank"; },
-       "plant.kind: must be one of \"mass\", \"rotary\" (got \"tank\")"},
+       "plant.kind: must be one of \"mass\", \"rotary\", \"matrices\" (got \"tank\")"},
       {[](json& j) { j["plant"]["rotary"] = json::object(); },
        "plant.rotary: given for \"kind\": \"mass\""},
       {[](json& j) { j["plant"]["mass"]["mass_kg"] = -1.0; }, "plant.mass.mass_kg"},
@@ -364,7 +364,7 @@ TEST(PlantAppConfig, SensorErrorsNameTheSensorTheFieldAndTheValue) {
   };
   ExpectParseErrors(two, cases);
   ExpectParseErrors([] { return proto::ReadJsonFile(Source("config/plant-rotary.json")); },
-                    {{[&](json& r) { r["sensors"] = two()["sensors"]; }, "sensors: only for"}});
+                    {{[&](json& r) { r["sensors"] = two()["sensors"]; }, "sensors: not for"}});
   // The uplink options reach every sensor's uplink, and their errors name the sensor.
   PlantAppConfig c = ParsePlantAppConfig(two());
   Overrides o;
@@ -927,6 +927,82 @@ TEST(PlantAppSensors, EachSensorSamplesAtItsRateReadsItsRowAndUsesItsOwnUplink) 
   const Summary s = h.Join();
   EXPECT_TRUE(s.channels.empty());
   EXPECT_FALSE(s.ToJson().contains("channels"));
+}
+
+// config/plant-2axis.json: the "matrices" kind with aemc-sim's plant of config/sim-2axis.json
+// (the same reader and model, plant/linear), two inputs, its sensor's row over the 4 states.
+json TwoAxisJson() {
+  json j = proto::ReadJsonFile(Source("config/plant-2axis.json"));
+  j["duration_s"] = 0.45;
+  j["broker"]["connect_wait_s"] = 0;
+  return j;
+}
+
+TEST(PlantAppMatrices, TwoAxisConfigIsTheSimulatorsPlant) {
+  const PlantAppConfig c = ParsePlantAppConfig(TwoAxisJson());
+  EXPECT_EQ(c.kind, PlantKind::kMatrices);
+  EXPECT_EQ(c.matrices.n(), 4);
+  EXPECT_EQ(c.matrices.nu(), 2);
+  EXPECT_EQ(c.command_buffer.nu, 2u);
+  const json sim = proto::ReadJsonFile(Source("config/sim-2axis.json"));
+  const plant::LinearPlantConfig want =
+      plant::linear_plant_config_from_json(sim["plant"]["matrices"], "matrices");
+  EXPECT_EQ(c.matrices.A, want.A);
+  EXPECT_EQ(c.matrices.B, want.B);
+  EXPECT_EQ(c.matrices.E, want.E);
+  ASSERT_EQ(c.sensors.size(), 1u);
+  EXPECT_EQ(c.sensors[0].c, (std::vector<double>{1.0, 0.0, 0.0, 0.0}));
+}
+
+TEST(PlantAppMatrices, ErrorsNameTheFieldAndTheValue) {
+  const std::vector<ErrorCase> cases = {
+      {[](json& j) {
+         j["plant"]["matrices"]["A"][1] = {0.0, 1.0};
+       },
+       "plant.matrices.A: row 1 must have 4 entries"},
+      {[](json& j) {
+         j["plant"]["matrices"]["A"] = {{0.0, 1.0, 0.0}, {0.0, 0.0, 0.0}};
+       },
+       "plant.matrices.A: must be square (got 2 x 3)"},
+      {[](json& j) { j["plant"]["matrices"]["B"].erase(0); },
+       "plant.matrices.B: must have n = 4 rows, one per state (got 3)"},
+      {[](json& j) { j["plant"].erase("matrices"); }, "plant.matrices: required"},
+      {[](json& j) { j["plant"]["mass"] = json::object(); }, "plant.mass: given for"},
+      {[](json& j) {
+         j["sensors"][0]["c"] = {1.0, 0.0, 0.0};
+       },
+       "sensors[0].c: must be 4 finite numbers, one per state of the plant (got [1.0,0.0,0.0])"},
+      {[](json& j) { j.erase("sensors"); }, "sensors: required for"},
+      {[](json& j) {
+         j["sampling"] = {{"period_us", 40000}};
+       },
+       "sampling: only for"},
+      {[](json& j) {
+         j["command_buffer"]["nu"] = 1;
+         j["command_buffer"]["safe_u"] = {0.0};
+       },
+       "command_buffer.nu: must be 2, the plant's inputs (got 1)"},
+      {[](json& j) { j["command_buffer"]["safe_u"] = {0.0}; }, "command_buffer.safe_u"},
+  };
+  ExpectParseErrors(TwoAxisJson, cases);
+}
+
+// A short run with no server: the sensor samples at 20 Hz and reads x[0] (no noise here), the
+// plant rests at x0 = 0 under u = 0, and the summary carries the final state and the inputs.
+TEST(PlantAppMatrices, RunSamplesItsSensorAndReportsTheState) {
+  json j = TwoAxisJson();
+  j["sensors"][0]["noise_sd"] = 0.0;
+  Harness h(ParsePlantAppConfig(j));
+  h.Start();
+  const Summary s = h.Join();
+  EXPECT_EQ(s.samples, 10u);  // t = 0, 50, ..., 450 ms
+  ASSERT_EQ(s.final_state.size(), 4u);
+  ASSERT_EQ(s.u_max_abs.size(), 2u);
+  EXPECT_EQ(s.u_max_abs[0], 0.0);
+  for (const SampleRecord& r : h.samples()) EXPECT_EQ(r.y, r.position);
+  const json sj = s.ToJson();
+  EXPECT_EQ(sj["plant_kind"], "matrices");
+  EXPECT_EQ(sj["matrices"]["final_state"].size(), 4u);
 }
 
 // A whole run (13 samples) without a broker, `offline_buffer` measurements kept.

@@ -86,7 +86,11 @@ struct PlantApp::Impl final : plant_sdk::CoreHooks {
   std::int64_t NextModelEventUs(std::int64_t limit) const override;
   void AdvanceTo(std::int64_t t) override { AdvancePlantTo(t); }
   void AfterAdvance(std::int64_t t) override {
-    u_in_force = core->station().input()[0];
+    const std::vector<double>& u = core->station().input();
+    u_in_force = u[0];
+    for (std::size_t k = 0; k < u.size() && k < sum.u_max_abs.size(); ++k) {
+      sum.u_max_abs[k] = std::max(sum.u_max_abs[k], std::abs(u[k]));
+    }
     CheckChange(t);
   }
   void OnDue(std::int64_t t, const char* what) override { NoteLateness(t, what); }
@@ -140,6 +144,7 @@ struct PlantApp::Impl final : plant_sdk::CoreHooks {
 
   std::optional<plant::MassPlant> mass;
   std::optional<plant::RotaryPlant> rotary;
+  std::optional<plant::LinearPlant> linear;
   plant::Link uplink;
   plant::Link downlink;
   AppLink uplink_model{this, true};
@@ -208,7 +213,7 @@ plant_sdk::CoreConfig CoreOf(const PlantAppConfig& c) {
   k.plant_id = c.plant_id;
   k.topic_prefix = c.topic_prefix;
   k.limits.ny = 1;
-  k.limits.nu = 1;
+  k.limits.nu = c.kind == PlantKind::kMatrices ? c.matrices.nu() : 1;
   k.limits.max_horizon = std::max<std::size_t>(1, c.command_buffer.max_horizon);
   k.station.buffer = c.command_buffer;
   k.station.clock_offset_us = c.plant_clock_offset_us;
@@ -240,6 +245,11 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
     plant::MassPlantConfig m = c.mass;
     m.seed = plant::run_component_seed(c.seed, plant::RunComponent::kMass) ^ m.seed;
     mass.emplace(m);
+  } else if (c.kind == PlantKind::kMatrices) {
+    plant::LinearPlantConfig m = c.matrices;
+    m.seed = plant::run_component_seed(c.seed, plant::RunComponent::kMass) ^ m.seed;
+    linear.emplace(m);
+    sum.u_max_abs.assign(static_cast<std::size_t>(m.nu()), 0.0);
   } else {
     plant::RotaryPlantConfig r = c.rotary;
     r.seed = plant::run_component_seed(c.seed, plant::RunComponent::kRotary) ^ r.seed;
@@ -254,7 +264,7 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
     sensor_runs.push_back(SensorRun{st.noise, st.sampling, plant::Link(lc), sp.phase_us});
   }
   sum.channels.resize(c.sensors.size());
-  model.emplace(mass ? &*mass : nullptr, rotary ? &*rotary : nullptr);
+  model.emplace(mass ? &*mass : nullptr, rotary ? &*rotary : nullptr, linear ? &*linear : nullptr);
   core.emplace(core_config, &*model, transport, this, &downlink_model, &uplink_model);
   if (!options.trace_csv.empty()) {
     tracing = true;
@@ -294,7 +304,7 @@ PlantApp::Impl::Impl(const PlantAppConfig& c, mqtt::Transport& t, RunOptions o)
 // Scheduling: the plant's own events, for the core
 
 std::int64_t PlantApp::Impl::NextSampleUs() const {
-  if (!mass) return kNever;
+  if (!mass && !linear) return kNever;
   return sensor_runs.empty() ? next_sample_us : sensor_runs[NextSensor()].next_us;
 }
 
@@ -335,6 +345,10 @@ void PlantApp::Impl::NoteLateness(std::int64_t t, const char* what) {
 void PlantApp::Impl::AdvancePlantTo(std::int64_t t) {
   if (mass) {
     mass->advance_to(t);
+    return;
+  }
+  if (linear) {
+    linear->advance_to(t);
     return;
   }
   for (int i = 0; i < kMaxEdgesPerAdvance; ++i) {
@@ -425,9 +439,16 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
     const std::size_t i = NextSensor();
     SensorRun& sr = sensor_runs[i];
     const plant::SensorSpec& sp = config.sensors[i];
-    const plant::MassState st = mass->true_state();
-    const double y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
-    OnSample(t, y, st.p_m, st.v_m_s, std::nullopt, static_cast<int>(i));
+    if (linear) {
+      // "matrices": the trace's position and velocity columns are x[0] and x[1].
+      const std::vector<double>& x = linear->state();
+      const double y = plant::sensor_reading(sp, x, sr.noise);
+      OnSample(t, y, x[0], x.size() > 1 ? x[1] : 0.0, std::nullopt, static_cast<int>(i));
+    } else {
+      const plant::MassState st = mass->true_state();
+      const double y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
+      OnSample(t, y, st.p_m, st.v_m_s, std::nullopt, static_cast<int>(i));
+    }
     sr.next_us = t + plant::sensor_interval_us(sp, sr.sampling);
     return;
   }
@@ -641,7 +662,7 @@ void PlantApp::Impl::WriteStatusLine() {
   console_used = true;
   const double t = static_cast<double>(core->last_us()) * 1e-6;
   os << "\r[aemc-plant] t " << std::fixed << std::setprecision(2) << t << " s  ";
-  if (mass) {
+  if (!rotary) {
     os << "p " << std::setprecision(3) << last_p << " m  v " << last_v << " m/s  ";
   } else {
     os << "theta " << std::setprecision(3) << last_p << " rad  omega " << last_v << " rad/s  ";
@@ -773,6 +794,10 @@ void PlantApp::Impl::Finish(std::int64_t t_final) {
     *options.console << "\n" << std::flush;
   }
   sum.duration_s = static_cast<double>(t_final) * 1e-6;
+  if (linear) {
+    linear->advance_to(t_final);
+    sum.final_state = linear->state();
+  }
   if (in_fallback) sum.fallback.total_s += static_cast<double>(t_final - fallback_since) * 1e-6;
   if (!had_command) sum.fallback.waiting_s = sum.duration_s;
   sum.fallback.at_end = core->station().applied().fallback;

@@ -24,7 +24,15 @@ using proto::JsonFields;
 const char* Version() noexcept { return AEMC_VERSION; }
 
 const char* to_string(PlantKind kind) noexcept {
-  return kind == PlantKind::kMass ? "mass" : "rotary";
+  switch (kind) {
+    case PlantKind::kMass:
+      return "mass";
+    case PlantKind::kRotary:
+      return "rotary";
+    case PlantKind::kMatrices:
+      return "matrices";
+  }
+  return "?";
 }
 
 namespace {
@@ -58,17 +66,25 @@ PlantAppConfig Parse(const json& j) {
   {
     if (!f.Has("plant")) f.Fail("plant", "required object is missing");
     JsonFields p = f.Object("plant");
-    if (!p.Has("kind")) p.Fail("kind", "required: \"mass\" or \"rotary\"");
-    c.kind =
-        p.String("kind", "", {"mass", "rotary"}) == "mass" ? PlantKind::kMass : PlantKind::kRotary;
-    const char* mine = c.kind == PlantKind::kMass ? "mass" : "rotary";
-    const char* other = c.kind == PlantKind::kMass ? "rotary" : "mass";
-    if (p.Has(other)) {
-      p.Fail(other, std::string("given for \"kind\": \"") + mine + "\" (it would be ignored)");
+    if (!p.Has("kind")) p.Fail("kind", "required: \"mass\", \"rotary\" or \"matrices\"");
+    const std::string kind = p.String("kind", "", {"mass", "rotary", "matrices"});
+    c.kind = kind == "mass"     ? PlantKind::kMass
+             : kind == "rotary" ? PlantKind::kRotary
+                                : PlantKind::kMatrices;
+    const char* mine = to_string(c.kind);
+    for (const char* other : {"mass", "rotary", "matrices"}) {
+      if (std::string(other) != mine && p.Has(other)) {
+        p.Fail(other, std::string("given for \"kind\": \"") + mine + "\" (it would be ignored)");
+      }
+    }
+    if (c.kind == PlantKind::kMatrices && !p.Has(mine)) {
+      p.Fail(mine, "required for \"kind\": \"matrices\" (A, B, ...)");
     }
     if (p.Has(mine)) {
       const json& pj = p.Raw(mine);
-      if (c.kind == PlantKind::kMass) {
+      if (c.kind == PlantKind::kMatrices) {
+        c.matrices = plant::linear_plant_config_from_json(pj, p.Path(mine));
+      } else if (c.kind == PlantKind::kMass) {
         RejectKeys(pj, p.Path(mine), {{"sample_period_us", "is set by sampling.period_us"}});
         c.mass = plant::mass_plant_config_from_json(pj, p.Path(mine));
       } else {
@@ -85,9 +101,11 @@ PlantAppConfig Parse(const json& j) {
     s.RejectUnknown();
     c.mass.sample_period_us = c.sampling.period_us;
   } else if (f.Has("sampling")) {
-    f.Fail("sampling",
-           "only for \"plant.kind\": \"mass\"; the rotary plant samples on encoder "
-           "edges (plant.rotary.longest_wait_us bounds the wait)");
+    f.Fail("sampling", c.kind == PlantKind::kRotary
+                           ? "only for \"plant.kind\": \"mass\"; the rotary plant samples on "
+                             "encoder edges (plant.rotary.longest_wait_us bounds the wait)"
+                           : "only for \"plant.kind\": \"mass\"; a \"matrices\" plant's "
+                             "sensors have their own rate_hz");
   }
   for (const char* dir : {"uplink", "downlink"}) {
     plant::LinkConfig& l = std::string(dir) == "uplink" ? c.uplink : c.downlink;
@@ -97,7 +115,7 @@ PlantAppConfig Parse(const json& j) {
     l = plant::link_config_from_json(lj, f.Path(dir));
   }
   if (f.Has("sensors")) {
-    if (c.kind != PlantKind::kMass) f.Fail("sensors", "only for \"plant.kind\": \"mass\"");
+    if (c.kind == PlantKind::kRotary) f.Fail("sensors", "not for \"plant.kind\": \"rotary\"");
     const json& sj = f.Raw("sensors");
     if (sj.is_array()) {
       for (std::size_t i = 0; i < sj.size(); ++i) {
@@ -107,18 +125,26 @@ PlantAppConfig Parse(const json& j) {
         }
       }
     }
-    c.sensors = plant::sensor_specs_from_json(sj, f.Path("sensors"), c.uplink,
-                                              static_cast<std::size_t>(control::kMaxOutputs));
+    c.sensors = plant::sensor_specs_from_json(
+        sj, f.Path("sensors"), c.uplink, static_cast<std::size_t>(control::kMaxOutputs),
+        c.kind == PlantKind::kMatrices ? static_cast<std::size_t>(c.matrices.n()) : 0);
+  } else if (c.kind == PlantKind::kMatrices) {
+    f.Fail("sensors", "required for \"plant.kind\": \"matrices\" (a row c over its state each)");
   }
   if (f.Has("command_buffer")) {
     c.command_buffer =
         plant::command_buffer_config_from_json(f.Raw("command_buffer"), f.Path("command_buffer"));
   }
-  if (c.command_buffer.nu != 1) {
-    throw std::invalid_argument(f.Path("command_buffer") +
-                                ".nu: must be 1, the plants have one "
-                                "input (got " +
-                                std::to_string(c.command_buffer.nu) + ")");
+  const std::size_t nu =
+      c.kind == PlantKind::kMatrices ? static_cast<std::size_t>(c.matrices.nu()) : 1;
+  if (c.kind == PlantKind::kMatrices &&
+      !(f.Has("command_buffer") && f.Raw("command_buffer").contains("nu"))) {
+    c.command_buffer.nu = nu;
+  }
+  if (c.command_buffer.nu != nu) {
+    throw std::invalid_argument(f.Path("command_buffer") + ".nu: must be " + std::to_string(nu) +
+                                ", the plant's inputs (got " + std::to_string(c.command_buffer.nu) +
+                                ")");
   }
   if (c.command_buffer.max_horizon > proto::Limits{}.max_horizon) {
     throw std::invalid_argument(f.Path("command_buffer") + ".max_horizon: must be at most " +
@@ -181,11 +207,15 @@ void PlantAppConfig::Validate() const {
     if (mass.sample_period_us != sampling.period_us) {
       fail("plant.mass.sample_period_us: must equal sampling.period_us");
     }
-  } else {
+  } else if (kind == PlantKind::kRotary) {
     rotary.validate("plant.rotary");
+  } else {
+    matrices.validate("plant.matrices");
+    if (sensors.empty()) fail("sensors: required for plant.kind \"matrices\"");
   }
   uplink.validate("uplink");
-  if (!sensors.empty() && kind != PlantKind::kMass) fail("sensors: only for plant.kind \"mass\"");
+  if (!sensors.empty() && kind == PlantKind::kRotary)
+    fail("sensors: not for plant.kind \"rotary\"");
   for (std::size_t i = 0; i < sensors.size(); ++i) {
     sensors[i].uplink.validate("sensors[" + std::to_string(i) + "].uplink");
   }

@@ -150,6 +150,7 @@ json Summary::ToJson() const {
         {"connect_error", connect_error}}},
   };
   if (!channels.empty()) j["channels"] = channels_j;
+  if (!u_max_abs.empty()) j["matrices"] = {{"final_state", final_state}, {"u_max_abs", u_max_abs}};
   return j;
 }
 

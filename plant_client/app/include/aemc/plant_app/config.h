@@ -9,6 +9,7 @@
 
 #include "aemc/mqtt/paho_transport.h"
 #include "aemc/plant/command_buffer.h"
+#include "aemc/plant/linear.h"
 #include "aemc/plant/link.h"
 #include "aemc/plant/mass.h"
 #include "aemc/plant/rotary.h"
@@ -21,9 +22,9 @@ namespace aemc::plant_app {
 /// Version of aemc-plant (the project version).
 const char* Version() noexcept;
 
-enum class PlantKind { kMass, kRotary };
+enum class PlantKind { kMass, kRotary, kMatrices };
 
-/// "mass" or "rotary".
+/// "mass", "rotary" or "matrices".
 const char* to_string(PlantKind kind) noexcept;
 
 using TlsConfig = plant_sdk::TlsConfig;
@@ -59,6 +60,9 @@ struct PlantAppConfig {
   PlantKind kind = PlantKind::kMass;
   plant::MassPlantConfig mass;
   plant::RotaryPlantConfig rotary;
+  /// "matrices": x' = A x + B u + E d (aemc/plant/linear.h, aemc-sim's reader); its sensors
+  /// (required) have rows c over x; command_buffer.nu = its inputs.
+  plant::LinearPlantConfig matrices;
   SamplingConfig sampling;  ///< mass only
   /// Mass only: several sensors (sensor i publishes with ch = i, each with its own C row, rate,
   /// jitter, phase, noise, seed and uplink), read and seeded as aemc-sim's scenario "sensors"

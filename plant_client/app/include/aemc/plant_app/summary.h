@@ -149,6 +149,11 @@ struct Summary {
   std::uint64_t connects = 0, connection_losses = 0;
   std::string connect_error;  ///< why the newest connection attempt failed (empty: none did)
 
+  /// "matrices" plants: the true state at the end, and the largest |u_k| in force per input
+  /// over the run (checked at every change of the value in force); in the JSON only then.
+  std::vector<double> final_state;
+  std::vector<double> u_max_abs;
+
   nlohmann::json ToJson() const;
   void WriteText(std::ostream& os) const;
 };
