@@ -32,9 +32,9 @@ if(TARGET aemc-server AND TARGET aemc-plant)
                        RUN_SERIAL ON)
 endif()
 
-# Several inputs between processes: the two-axis plant (simulated in the script on the Python
-# plant SDK's station: aemc-plant has no two-axis plant) and aemc-server on config/server-2axis.json.
-if(TARGET aemc-server)
+# Several inputs between processes: aemc-plant on config/plant-2axis.json (the "matrices"
+# plant kind: the two-axis plant) and aemc-server on config/server-2axis.json.
+if(TARGET aemc-server AND TARGET aemc-plant)
   add_test(NAME integration_twoaxis
     COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/twoaxis.py
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/twoaxis)

@@ -155,12 +155,7 @@ def main():
     c = state.get("counters", {})
     chans = ps.get("channels", [])
     check(len(chans) == 2, f"plant summary has 2 channels (got {len(chans)})")
-    for i, ch in enumerate(chans):
-        up = ch["uplink"]
-        check(ch["samples"] + up["duplicated"] == ch["published"] + up["dropped_total"] +
-              up["pending_at_end"] + up["offline_at_end"],
-              f"ch{i}: {ch['samples']} sampled = {ch['published']} published + "
-              f"{up['dropped_total']} dropped by its link + {up['pending_at_end']} in flight")
+    loop.check_plant_channels(check, chans)
     loop.check_channel_accounting(check, c, [ch["published"] for ch in chans], BAD)
     if len(chans) == 2:
         lost = chans[1]["uplink"]["dropped"].get("loss_bernoulli", 0)

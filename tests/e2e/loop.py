@@ -234,6 +234,17 @@ def check_channel_accounting(check, counters, published, injected=()):
         check(late <= processed, f"ch{i}: late replayed {late} <= processed {processed}")
 
 
+def check_plant_channels(check, channels):
+    """aemc-plant's own accounting (summary `channels`): each sensor's samples (plus its uplink's
+    second copies) = published + dropped by its link + in flight + kept offline at the end."""
+    for i, ch in enumerate(channels):
+        up = ch["uplink"]
+        check(ch["samples"] + up["duplicated"] == ch["published"] + up["dropped_total"] +
+              up["pending_at_end"] + up["offline_at_end"],
+              f"ch{i}: {ch['samples']} sampled = {ch['published']} published + "
+              f"{up['dropped_total']} dropped by its link + {up['pending_at_end']} in flight")
+
+
 def sim_summary(bindir, config, out, seed, args=()):
     """aemc-sim on `config` with `seed` and extra flags; its summary (also kept in out/)."""
     path = os.path.join(out, f"sim_{seed}.json")
