@@ -25,6 +25,21 @@ struct Overrides {
 };
 
 void Apply(const Overrides& o, Scenario* s) {
+  if (s->plant == PlantKind::kMatrices) {
+    // Its controller is given explicitly: the design's overrides would be silently ignored.
+    for (const auto& [flag, set] :
+         {std::pair<const char*, bool>{"--control-bandwidth", o.control_bw > 0},
+          {"--observer-bandwidth", o.observer_bw > 0},
+          {"--gain-interval-max", o.gain_interval_max_s >= 0},
+          {"--gain-gap-min", o.gain_gap_min_s >= 0},
+          {"--estimate-for-command", !o.estimate_for_command.empty()}}) {
+      if (set) {
+        throw std::invalid_argument(std::string(flag) +
+                                    ": not for plant.kind \"matrices\" (the scenario's "
+                                    "controller is given explicitly; edit it there)");
+      }
+    }
+  }
   if (o.control_bw > 0) s->design.control_bandwidth_rad_s = o.control_bw;
   if (o.observer_bw > 0) s->design.observer_bandwidth_rad_s = o.observer_bw;
   if (o.gain_interval_max_s >= 0) s->design.gain_interval_max_s = o.gain_interval_max_s;

@@ -4,10 +4,12 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 
 #include "aemc/proto/controller_config.h"
+#include "aemc/sim/cli.h"
 #include "aemc/sim/runner.h"
 
 namespace aemc::sim {
@@ -117,6 +119,18 @@ TEST(TwoAxisSim, BadMatricesScenariosNameTheField) {
   for (const Case& c : cases) {
     const std::string err = ErrorOf(c.j);
     EXPECT_NE(err.find(c.expect), std::string::npos) << c.what << ": got \"" << err << "\"";
+  }
+}
+
+// The design's flags do not apply to an explicit controller: refused, not silently ignored.
+TEST(TwoAxisSim, DesignFlagsAreRefused) {
+  for (const std::string flag : {"--control-bandwidth", "--observer-bandwidth"}) {
+    std::ostringstream out, err;
+    const int rc = SimMain(
+        {"aemc-sim", "--config", kConfigDir + "/sim-2axis.json", "--quiet", flag, "2.0"}, out, err);
+    EXPECT_EQ(rc, 3) << flag;
+    EXPECT_NE(err.str().find(flag + ": not for plant.kind \"matrices\""), std::string::npos)
+        << err.str();
   }
 }
 
