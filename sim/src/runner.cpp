@@ -471,10 +471,11 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
       case EvKind::kTarget: {
         const TargetStep& ts = s.targets[e.index];
         ref.SetTarget(now, ts.r, s.target_mode);
-        if (!ts.r_axes.empty()) {
-          for (std::size_t a = 0; a < axis_ref.size(); ++a)
-            axis_ref[a].SetTarget(now, ts.r_axes[a], s.target_mode);
-          ctl->SetTargetAxes(ts.r_axes, now);
+        if (linear) {
+          const std::vector<double> rr = ts.r_axes.empty() ? std::vector<double>{ts.r} : ts.r_axes;
+          for (std::size_t a = 0; a < axis_ref.size() && a < rr.size(); ++a)
+            axis_ref[a].SetTarget(now, rr[a], s.target_mode);
+          ctl->SetTargetAxes(rr, now);
         } else {
           ctl->SetTarget(ts.r, now);
         }

@@ -176,6 +176,10 @@ Scenario ParseScenario(const json& j, const std::string& path) {
         st.r = st.r_axes[0];
       } else {
         st.r = e.RequiredNumber("r", -1e12, 1e12);
+        if (s.performance_rows.size() > 1) {
+          e.Fail("r", "must be an array of " + std::to_string(s.performance_rows.size()) +
+                          " targets, one per performance row");
+        }
       }
       if (st.t_s < last) e.Fail("t_s", "targets must be in time order");
       last = st.t_s;

@@ -111,6 +111,9 @@ TEST(TwoAxisSim, BadMatricesScenariosNameTheField) {
   j["targets"][0]["r"] = {1.0, 2.0, 3.0};
   cases.push_back({"target axes", j, "scenario.targets[0].r: an array needs"});
   j = Json();
+  j["targets"][0]["r"] = 1.0;
+  cases.push_back({"one target for two axes", j, "scenario.targets[0].r: must be an array of 2"});
+  j = Json();
   j["plant"]["matrices"]["B"] = {{0.0}, {0.1}, {0.0}, {0.01}};
   cases.push_back({"inputs differ", j, "scenario.controller: model.B has 2 inputs, the plant 1"});
   j = Json();
