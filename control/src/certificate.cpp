@@ -44,7 +44,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <numeric>
 #include <stdexcept>
+#include <utility>
 
 namespace aemc::control {
 
@@ -223,21 +225,71 @@ FrozenLoop Analyze(const ControllerConfig& config, const Eso& eso, const Control
   return r;
 }
 
+// The nominal fusion cycle: (channel, interval after its measurement) in stamp order over the
+// hyperperiod of the channels' nominal rates (periods rounded to 1 us), channel j's stamps
+// offset by j g / m (g the periods' gcd, m channels) so that no two coincide; intervals
+// relative to their mean (mean 1). Without rates, or a hyperperiod of more than 256 samples:
+// every channel once in turn at equal intervals.
+std::vector<std::pair<int, double>> NominalCycle(const Eso& eso) {
+  const std::vector<EsoChannel>& chs = eso.config().channels;
+  const int m = eso.channels();
+  std::vector<std::pair<int, double>> cycle;
+  std::vector<long long> period;
+  long long g = 0, h = 1;
+  bool rates = !chs.empty() && static_cast<int>(chs.size()) == m;
+  for (int j = 0; rates && j < m; ++j) {
+    const double f = chs[static_cast<std::size_t>(j)].rate_hz;
+    rates = f > 0.0;
+    if (!rates) break;
+    period.push_back(std::max<long long>(1, std::llround(1e6 / f)));
+    g = std::gcd(g, period.back());
+    h = std::lcm(h, period.back());
+    rates = h > 0 && h <= 256LL * period.back();
+  }
+  if (rates) {
+    long long samples = 0;
+    for (const long long p : period) samples += h / p;
+    rates = samples <= 256;
+  }
+  if (!rates) {
+    for (int j = 0; j < m; ++j) cycle.emplace_back(j, 1.0);
+    return cycle;
+  }
+  std::vector<std::pair<double, int>> stamps;
+  for (int j = 0; j < m; ++j) {
+    const double offset = static_cast<double>(g) * j / m;
+    for (long long t = 0; t < h; t += period[static_cast<std::size_t>(j)]) {
+      stamps.emplace_back(static_cast<double>(t) + offset, j);
+    }
+  }
+  std::sort(stamps.begin(), stamps.end());
+  const double mean = static_cast<double>(h) / static_cast<double>(stamps.size());
+  for (std::size_t i = 0; i < stamps.size(); ++i) {
+    const double next =
+        i + 1 < stamps.size() ? stamps[i + 1].first : stamps[0].first + static_cast<double>(h);
+    cycle.emplace_back(stamps[i].second, (next - stamps[i].first) / mean);
+  }
+  return cycle;
+}
+
 // Channels that see only part of the state do not make a stable loop alone (what they do not
-// see keeps its open-loop modes): the loop is certified over the fusion cycle, every channel
-// measured once in turn, each T after the previous one. Radius and margin per step (the
-// cycle's radius to the power 1 / channels); no gamma form here, the product is formed in lambda.
+// see keeps its open-loop modes), nor do several channels that see the whole state with the
+// fused design (each one's gain is its share of a stacked placement): the loop is certified
+// over the nominal fusion cycle (NominalCycle), its intervals scaled to mean T. Radius and
+// margin per step (the cycle's radius to the power 1 / steps); no gamma form here, the
+// product is formed in lambda.
 FrozenLoop AnalyzeCycle(const ControllerConfig& config, const Eso& eso, const ControlLaw& law,
                         double T) {
   FrozenLoop r;
   r.T_s = T;
   r.channel = -1;
   Eigen::MatrixXd P;
-  for (int ch = 0; ch < eso.channels(); ++ch) {
+  const std::vector<std::pair<int, double>> cycle = NominalCycle(eso);
+  for (std::size_t i = 0; i < cycle.size(); ++i) {
     Eigen::MatrixXd N;
-    if (!LoopMatrix(config, eso, law, T, ch, &N)) return r;
+    if (!LoopMatrix(config, eso, law, T * cycle[i].second, cycle[i].first, &N)) return r;
     N += Eigen::MatrixXd::Identity(N.rows(), N.cols());
-    P = ch == 0 ? N : Eigen::MatrixXd(N * P);
+    P = i == 0 ? N : Eigen::MatrixXd(N * P);
   }
   r.placed = true;
   Balance(&P);
@@ -247,7 +299,7 @@ FrozenLoop AnalyzeCycle(const ControllerConfig& config, const Eso& eso, const Co
     return r;
   }
   const Eigen::VectorXcd lam = es.eigenvalues();
-  const double k = 1.0 / eso.channels();
+  const double k = 1.0 / static_cast<double>(cycle.size());
   r.eigenvalues.resize(lam.size());
   r.gamma.resize(lam.size());
   for (Eigen::Index i = 0; i < lam.size(); ++i) {
@@ -315,10 +367,10 @@ CertificateReport CertifyDesign(const ControllerConfig& config, int points_per_d
   rep.hi_s = config.interval.max_interval_s;
   if (rep.hi_s < rep.lo_s) rep.hi_s = rep.lo_s;
   const std::vector<double> grid = CertificateGrid(rep.lo_s, rep.hi_s, points_per_decade);
-  // Each channel alone when every one sees the whole state (the paper's case), else the
-  // fusion cycle (-1).
+  // Each channel alone when every one sees the whole state and places alone (the paper's
+  // case), else the fusion cycle (-1).
   std::vector<int> rows;
-  if (eso.channels_full()) {
+  if (eso.channels_full() && !eso.channels_fused()) {
     for (int ch = 0; ch < eso.channels(); ++ch) rows.push_back(ch);
   } else {
     rows.push_back(-1);
@@ -364,7 +416,11 @@ CertificateReport CertifyDesign(const ControllerConfig& config, int points_per_d
               Num("%.3g", p.radius) + ")";
       }
       if (rows.size() > 1) msg += " with sensor channel " + std::to_string(row) + " alone";
-      if (row < 0) msg += " over the fusion cycle (every sensor channel once, in turn)";
+      if (row < 0) {
+        msg += " over the nominal fusion cycle (" + std::to_string(NominalCycle(eso).size()) +
+               " measurements of the sensor channels in stamp order at their nominal rates, "
+               "or each once in turn without rates; mean interval T)";
+      }
       rep.message = msg;
     }
   }

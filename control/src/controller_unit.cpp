@@ -80,20 +80,24 @@ ControllerConfig Validated(const ControllerConfig& c) {
   if (c.eso.kind == EsoKind::kDynamic && c.channel_rows.size() != 1) {
     fail("eso.kind = dynamic supports exactly one sensor channel");
   }
-  if (!c.channel_noise_density.empty()) {
-    if (c.channel_noise_density.size() != c.channel_rows.size()) {
-      fail("channel_noise_density: " + std::to_string(c.channel_noise_density.size()) +
-           " entries for " + std::to_string(c.channel_rows.size()) + " channels");
+  // Optional per-channel values: empty, or one finite positive number per channel.
+  const auto per_channel = [&](const char* name, const std::vector<double>& values) {
+    if (values.empty()) return;
+    if (values.size() != c.channel_rows.size()) {
+      fail(std::string(name) + ": " + std::to_string(values.size()) + " entries for " +
+           std::to_string(c.channel_rows.size()) + " channels");
     }
-    for (std::size_t i = 0; i < c.channel_noise_density.size(); ++i) {
-      const double v = c.channel_noise_density[i];
+    for (std::size_t i = 0; i < values.size(); ++i) {
+      const double v = values[i];
       if (!(std::isfinite(v) && v > 0.0)) {
         std::ostringstream os;
-        os << "channel_noise_density[" << i << "] = " << v << ": must be finite and > 0";
+        os << name << "[" << i << "] = " << v << ": must be finite and > 0";
         fail(os.str());
       }
     }
-  }
+  };
+  per_channel("channel_noise_density", c.channel_noise_density);
+  per_channel("channel_rate_hz", c.channel_rate_hz);
   ControllerConfig out = c;
   out.eso = EsoConfigFor(c);
   return out;
@@ -108,6 +112,7 @@ EsoConfig EsoConfigFor(const ControllerConfig& config) {
     EsoChannel ch;
     ch.row = config.channel_rows[i];
     if (i < config.channel_noise_density.size()) ch.noise_density = config.channel_noise_density[i];
+    if (i < config.channel_rate_hz.size()) ch.rate_hz = config.channel_rate_hz[i];
     e.channels.push_back(ch);
   }
   return e;

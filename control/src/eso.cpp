@@ -177,9 +177,24 @@ void Eso::DesignChannels() {
       os << f << ".noise_density = " << c.noise_density << ": must be finite and >= 0";
       throw std::invalid_argument(os.str());
     }
+    if (!(std::isfinite(c.rate_hz) && c.rate_hz >= 0.0)) {
+      std::ostringstream os;
+      os << f << ".rate_hz = " << c.rate_hz << ": must be finite and >= 0 (0: not given)";
+      throw std::invalid_argument(os.str());
+    }
+    if ((c.rate_hz > 0.0) != (config_.channels[0].rate_hz > 0.0)) {
+      std::ostringstream os;
+      os << f << ".rate_hz = " << c.rate_hz
+         << ": give every channel's rate or none (channel 0: " << config_.channels[0].rate_hz
+         << ")";
+      throw std::invalid_argument(os.str());
+    }
     densities = densities && c.noise_density > 0.0;
     unseen[j] = Unobservable(A, Eigen::RowVectorXd(model_.C.row(c.row)));
   }
+  // Each channel's share of the fused steps: rate / sum of rates (equal without rates).
+  double rate_sum = 0.0;
+  for (const EsoChannel& c : config_.channels) rate_sum += c.rate_hz;
   // Channels in the order of their unobservable part, largest first (the ones that see the
   // fewest states); equal sizes must be the same subspace, and each must contain the next.
   std::vector<std::size_t> order(nch);
@@ -238,12 +253,23 @@ void Eso::DesignChannels() {
     for (std::size_t i = a; i < b; ++i) {
       r_best = std::min(r_best, config_.channels[order[i]].noise_density);
     }
+    if (k == n && b - a > 1) {  // several channels see the whole state: rule 4, one design
+      DesignFused(std::vector<std::size_t>(order.begin() + static_cast<std::ptrdiff_t>(a),
+                                           order.begin() + static_cast<std::ptrdiff_t>(b)),
+                  densities, rate_sum, block);
+      first += k;
+      prev = w;
+      a = b;
+      continue;
+    }
     for (std::size_t i = a; i < b; ++i) {
       ChannelDesign& d = ch_[order[i]];
       d.row = config_.channels[order[i]].row;
       d.k = k;
       d.first = first;
       d.full = k == n;
+      d.share = rate_sum > 0.0 ? config_.channels[order[i]].rate_hz / rate_sum
+                               : 1.0 / static_cast<double>(nch);
       const double rho =
           densities ? std::pow(r_best / config_.channels[order[i]].noise_density, 0.5 / k) : 1.0;
       d.s.resize(k);
@@ -259,6 +285,92 @@ void Eso::DesignChannels() {
     prev = w;
     a = b;
   }
+}
+
+void Eso::DesignFused(const std::vector<std::size_t>& members, bool densities, double rate_sum,
+                      const ContinuousEigenvalues& block) {
+  const int n = model_.n();
+  const double nch = static_cast<double>(config_.channels.size());
+  // Best noise first (ties: the order of the list): the best channel's row leads the stacked
+  // pair, so its chain in the multi-output placement is the longest.
+  std::vector<std::size_t> m = members;
+  if (densities) {
+    std::stable_sort(m.begin(), m.end(), [&](std::size_t x, std::size_t y) {
+      return config_.channels[x].noise_density < config_.channels[y].noise_density;
+    });
+  } else {
+    std::sort(m.begin(), m.end());
+  }
+  // Directions: a row parallel to an earlier one (c_j = kappa c_rep) measures the same output;
+  // it shares that row's column, weighted by information kappa^2 / R.
+  std::vector<double> kappa(m.size(), 1.0), info(m.size(), 1.0), info_sum;
+  std::vector<int> dir(m.size(), -1);
+  std::vector<Eigen::RowVectorXd> reps;
+  for (std::size_t i = 0; i < m.size(); ++i) {
+    const EsoChannel& c = config_.channels[m[i]];
+    const Eigen::RowVectorXd row = model_.C.row(c.row);
+    for (std::size_t r = 0; r < reps.size() && dir[i] < 0; ++r) {
+      const double kap = row.dot(reps[r]) / reps[r].squaredNorm();
+      if ((row - kap * reps[r]).norm() <= 1e-12 * row.norm()) {
+        dir[i] = static_cast<int>(r);
+        kappa[i] = kap;
+      }
+    }
+    if (dir[i] < 0) {
+      dir[i] = static_cast<int>(reps.size());
+      reps.push_back(row);
+      info_sum.push_back(0.0);
+    }
+    info[i] = densities ? kappa[i] * kappa[i] / c.noise_density : 1.0;
+    info_sum[static_cast<std::size_t>(dir[i])] += info[i];
+  }
+  if (reps.size() > static_cast<std::size_t>(kMaxInputs)) {
+    throw std::invalid_argument(
+        "eso: " + std::to_string(reps.size()) +
+        " sensor channels with different rows each see the whole state: the fused design "
+        "supports at most " +
+        std::to_string(kMaxInputs));
+  }
+  fused_C_.resize(static_cast<Eigen::Index>(reps.size()), n);
+  for (std::size_t r = 0; r < reps.size(); ++r)
+    fused_C_.row(static_cast<Eigen::Index>(r)) = reps[r];
+  fused_rows_ = static_cast<int>(m.size());
+  if (own_scaling_) OutputScaling(model_.A, fused_C_, &fused_scaling_);
+  for (std::size_t i = 0; i < m.size(); ++i) {
+    ChannelDesign& d = ch_[m[i]];
+    const EsoChannel& c = config_.channels[m[i]];
+    d.row = c.row;
+    d.k = n;
+    d.first = 0;
+    d.full = true;
+    d.share = rate_sum > 0.0 ? c.rate_hz / rate_sum : 1.0 / nch;
+    d.fused = dir[i];
+    // Averaged over the cycle, channel i injects share * weight * kappa * (its direction's
+    // column, placed for T / share) c_rep: the information weights of a direction sum to 1,
+    // so to first order in s T the average is the stacked placement's L c.
+    d.weight = info[i] / info_sum[static_cast<std::size_t>(dir[i])] / kappa[i];
+    d.s.resize(n);
+    for (int q = 0; q < n; ++q) d.s(q) = block[static_cast<std::size_t>(q)];
+  }
+}
+
+bool Eso::PlaceFused(const DiscreteModel& dm, double T_s, const ChannelDesign& d,
+                     const CVecX& gamma, VecX* L) const {
+  // Stacked pair (Phi, C_f) in scaled coordinates x = S x_tilde: eig(N_t - L_t C_t) = gamma is
+  // the state feedback problem (N_t', C_t') (PlaceStateFeedbackMulti, Luenberger's form).
+  const VecX S = own_scaling_ ? fused_scaling_.At(T_s) : model_.scaling(T_s);
+  const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N * S.asDiagonal();
+  const MatXU Gt = (fused_C_ * S.asDiagonal()).transpose();
+  MatUX K;
+  if (PlaceStateFeedbackMulti(Nt.transpose(), Gt, gamma, &K)) {
+    *L = S.cwiseProduct(VecX(K.row(d.fused).transpose())) * d.weight;
+    return true;
+  }
+  if (!own_scaling_) return false;
+  const MatXU G = fused_C_.transpose();
+  if (!PlaceStateFeedbackMulti(dm.N.transpose(), G, gamma, &K)) return false;
+  *L = VecX(K.row(d.fused).transpose()) * d.weight;
+  return true;
 }
 
 bool Eso::channels_full() const {
@@ -337,6 +449,19 @@ void Eso::PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) con
       g->ok = PlaceObserver(Nu, cu, g->gamma, &Lt);
       if (g->ok) g->L = d.U * Lt;
     }
+    return;
+  }
+  if (d.fused >= 0) {
+    // Placed for T_i / w: over a cycle the channel is measured a fraction w of the steps, so
+    // it corrects for 1 / w intervals (to first order in s T the stacked placement's column
+    // divided by w; unlike that, bounded at long intervals: docs/config.md, rule 4).
+    const double Tw = T_s / d.share;
+    g->clamped = MapEigenvalues(d.s, T_map / d.share, config_.mapping, &g->gamma);
+    DiscreteModel dw;
+    Discretize(model_, Tw, config_.discretization, &dw);
+    VecX L;
+    g->ok = PlaceFused(dw, Tw, d, g->gamma, &L);
+    if (g->ok) g->L = L;
     return;
   }
   // Place in scaled coordinates x = S x_tilde, where the pair is well conditioned; L = S L_t.

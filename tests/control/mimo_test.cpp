@@ -261,6 +261,19 @@ TEST(TwoAxisLaw, RefusesAModelWithoutOnePositionPerInput) {
       std::string::npos);
 }
 
+// The simulated two-axis plant up to t (exact ZOH under u held since *t_prev), with the 1 N
+// disturbance on cart 1 switched on at 15 s.
+void AdvancePlant(const EmbeddedModel& model, std::int64_t t, std::int64_t* t_prev, VecX* x,
+                  const VecU& u) {
+  if (t > *t_prev) {
+    DiscreteModel dm;
+    Discretize(model, static_cast<double>(t - *t_prev) * 1e-6, Discretization::kZoh, &dm);
+    *x = (dm.Phi * *x + dm.Gamma * u).eval();
+  }
+  *t_prev = t;
+  if (t >= 15'000'000 && (*x)(4) == 0.0) (*x)(4) = 1.0;
+}
+
 // Closed loop: the two-axis plant (exact ZOH of the same model, a constant 1 N disturbance on
 // cart 1 from 15 s) measured by a 20 Hz sensor on p1 (sigma 1 mm), with 0-9 ms of jitter; a
 // command at every measurement, applied at once. Both axes reach their targets (1 m and
@@ -288,13 +301,7 @@ TEST(TwoAxisLoop, TracksBothReferencesWithinPerInputLimits) {
   while (true) {
     const std::int64_t t = next;
     if (t > end_us) break;
-    if (t > t_prev) {
-      DiscreteModel dm;
-      Discretize(c.model, static_cast<double>(t - t_prev) * 1e-6, Discretization::kZoh, &dm);
-      x = (dm.Phi * x + dm.Gamma * u).eval();
-    }
-    t_prev = t;
-    if (t >= 15'000'000 && x(4) == 0.0) x(4) = 1.0;
+    AdvancePlant(c.model, t, &t_prev, &x, u);
     MeasurementIn m;
     m.t_us = t;
     m.y = VecY::Constant(1, x(0) + noise(rng));
@@ -339,6 +346,136 @@ TEST(TwoAxisLoop, TracksBothReferencesWithinPerInputLimits) {
       worst_u1, saturated_1);
   // The disturbance estimate converged to the true force.
   EXPECT_NEAR(unit.estimate()(4), 1.0, 0.05);
+}
+
+// Two position channels on the two-axis plant, p1 at 20 Hz and p2 at 8 Hz (sigma 1 mm each):
+// both see the whole state (p2 through the spring), the design fuses them (rule 4 of
+// docs/config.md). Before it, each placed all n eigenvalues alone: each alone stable, their
+// alternation not (the error grew by ~1e7 per 0.5 s, docs/config.md).
+ControllerConfig TwoAxisFusedConfig() {
+  ControllerConfig c = TwoAxisConfig();
+  c.model = TwoAxis();
+  c.channel_rows = {0, 1};
+  c.channel_noise_density = {1e-6 / 20.0, 1e-6 / 8.0};
+  c.channel_rate_hz = {20.0, 8.0};
+  return c;
+}
+
+// The nominal fusion cycle: the hyperperiod of 50 ms and 125 ms periods (250 ms: p1 at 0, 50,
+// .., 200 ms, p2 at 12.5 and 137.5 ms, the certificate's offset g / m = 25 ms / 2), each step
+// with the gains of the channel measured over the interval to the next stamp. Its observer
+// error map's spectral radius is that of the averaged error dynamics, the stacked placement's
+// slowest eigenvalue -1 rad/s over 250 ms: exp(-0.25) = 0.7788, up to the second-order terms
+// of the averaging ((|s| T_i / w)^2 up to (1 * 0.05 / (2/7))^2 = 0.03 for the slowest mode,
+// which sits 0.25 rad/s from the next: within 0.05). The certificate passes the design on
+// the same cycle, scaled over its grid of mean intervals.
+TEST(TwoAxisFusion, NominalCycleErrorMapHasTheRequestedRadius) {
+  const ControllerConfig c = TwoAxisFusedConfig();
+  const Eso eso(c.model, EsoConfigFor(c));
+  ASSERT_TRUE(eso.channels_fused());
+  std::vector<std::pair<std::int64_t, int>> stamps;
+  for (std::int64_t t = 0; t < 250'000; t += 50'000) stamps.emplace_back(t, 0);
+  for (std::int64_t t = 12'500; t < 250'000; t += 125'000) stamps.emplace_back(t, 1);
+  std::sort(stamps.begin(), stamps.end());
+  MatX M = MatX::Identity(5, 5);
+  for (std::size_t i = 0; i < stamps.size(); ++i) {
+    const std::int64_t next = i + 1 < stamps.size() ? stamps[i + 1].first : 250'000;
+    const double T = static_cast<double>(next - stamps[i].first) * 1e-6;
+    DiscreteModel dm;
+    Discretize(c.model, T, c.eso.discretization, &dm);
+    EsoGains g;
+    eso.ComputeGains(T, stamps[i].second, &g);
+    ASSERT_TRUE(g.ok) << T;
+    M = (eso.ErrorMatrix(dm, g, stamps[i].second) * M).eval();
+  }
+  const double radius = Eigenvalues(M).cwiseAbs().maxCoeff();
+  EXPECT_LT(radius, 1.0);
+  EXPECT_NEAR(radius, std::exp(-0.25), 0.05);
+  const CertificateReport rep = CertifyDesign(c);
+  EXPECT_TRUE(rep.certified) << rep.message;
+  for (const FrozenLoop& p : rep.points) EXPECT_EQ(p.channel, -1) << "the cycle, not one alone";
+}
+
+// Closed loop with both sensors, 1 mm noise: the estimate follows both carts (the error of p1,
+// p2 under 5 cm from 10 s on, through the unmodelled 1 N step at 15 s, and under 5 mm from
+// 30 s, where the alternation of the two stand-alone designs diverged within seconds) and
+// both axes reach their targets (1 m and -0.5 m, the numbers the test
+// sets) as with p1 alone (TwoAxisLoop).
+TEST(TwoAxisFusion, TwoPositionSensorsTrackWithBoundedEstimationError) {
+  const ControllerConfig c = TwoAxisFusedConfig();
+  ControllerUnit unit(c);
+  std::mt19937 rng(12);
+  std::normal_distribution<double> noise(0.0, 1e-3);
+  VecX x = VecX::Zero(5);
+  VecU u = VecU::Zero(2);
+  std::int64_t t_prev = 0, next[2] = {0, 12'500};
+  const std::int64_t end_us = 40'000'000, period[2] = {50'000, 125'000};
+  double worst_est = 0.0, late_est = 0.0;
+  std::uint64_t seq = 0;
+  bool targets_set = false;
+  while (true) {
+    const int ch = next[0] <= next[1] ? 0 : 1;
+    const std::int64_t t = next[ch];
+    if (t > end_us) break;
+    AdvancePlant(c.model, t, &t_prev, &x, u);
+    MeasurementIn m;
+    m.t_us = t;
+    m.channel = ch;
+    m.y = VecY::Constant(1, x(ch == 0 ? 0 : 2) + noise(rng));
+    ASSERT_EQ(unit.Feed(m).status, Status::kOk) << t;
+    if (!targets_set && t >= 1'000'000) {
+      ASSERT_TRUE(unit.SetTarget(t, 1.0, TargetMode::kPosition, 0));
+      ASSERT_TRUE(unit.SetTarget(t, -0.5, TargetMode::kPosition, 1));
+      targets_set = true;
+    }
+    const CommandOut out = unit.CommandAt(t, 0.0, ++seq);
+    if (out.status == Status::kOk) u = out.u;
+    if (t >= 10'000'000) {
+      const VecX xh = unit.estimate();
+      const double e = std::max(std::abs(xh(0) - x(0)), std::abs(xh(2) - x(2)));
+      worst_est = std::max(worst_est, e);
+      if (t >= 30'000'000) late_est = std::max(late_est, e);
+    }
+    next[ch] += period[ch];
+  }
+  EXPECT_LT(worst_est, 0.05);
+  EXPECT_LT(late_est, 0.005);
+  EXPECT_NEAR(x(0), 1.0, 0.01);
+  EXPECT_NEAR(x(2), -0.5, 0.01);
+  EXPECT_NEAR(unit.estimate()(4), 1.0, 0.05);
+  std::printf("two-axis fused: worst |p - p_hat| from 10 s %.2e m, from 30 s %.2e m\n", worst_est,
+              late_est);
+}
+
+// The certificate refuses a fused design whose nominal cycle diverges, naming the cycle: ten
+// times faster observer eigenvalues (-10..-20 rad/s) are stable at the nominal rates (mean
+// interval 250 ms / 7 = 35.7 ms) but not over the accepted intervals (up to 1 s), where each
+// channel's step corrects for T_i / w far beyond the averaging's range (|s| T_i / w > 1).
+TEST(TwoAxisFusion, CertificateRefusesADivergingFusionCycleByName) {
+  ControllerConfig c = TwoAxisFusedConfig();
+  c.eso.eigenvalues_rad_s = {-10.0, -12.5, -15.0, -17.5, -20.0};
+  const CertificateReport r = CertifyDesign(c);
+  EXPECT_FALSE(r.certified);
+  EXPECT_EQ(r.worst_channel, -1);
+  EXPECT_NE(r.message.find("over the nominal fusion cycle (7 measurements"), std::string::npos)
+      << r.message;
+  EXPECT_GT(r.stable_below_s, 0.25 / 7.0) << "the nominal cycle itself is stable";
+  EXPECT_TRUE(AnalyzeFrozenLoop(c, 0.25 / 7.0, -1).stable);
+}
+
+// Bad rates: named by field and index, the unit not built.
+TEST(TwoAxisFusion, BadChannelRateIsRefusedByName) {
+  ControllerConfig c = TwoAxisFusedConfig();
+  c.channel_rate_hz = {20.0, -8.0};
+  EXPECT_NE(ThrowMessage([&] { ControllerUnit u(c); }).find("channel_rate_hz[1] = -8"),
+            std::string::npos);
+  c.channel_rate_hz = {20.0};
+  EXPECT_NE(ThrowMessage([&] { ControllerUnit u(c); }).find("channel_rate_hz: 1 entries"),
+            std::string::npos);
+  EsoConfig e = EsoConfigFor(TwoAxisFusedConfig());
+  e.channels[1].rate_hz = 0.0;
+  EXPECT_NE(ThrowMessage([&] { Eso(c.model, e); }).find("eso.channels[1].rate_hz = 0"),
+            std::string::npos);
 }
 
 // Checkpoints carry one reference plan: a multi-input unit refuses them (field "ref") rather

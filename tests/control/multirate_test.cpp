@@ -129,25 +129,38 @@ TEST(MultiRate, DesignRefusals) {
             std::string::npos);
 }
 
-// Two position sensors (the same part of the state): both place all eigenvalues, the noisier
-// one scaled by (R_best / R)^(1 / 2n), the Kalman bandwidth of an n-integrator chain.
+// Two position sensors (the same row of C, so one direction of the fused design, rule 4): the
+// paper's one-row gain shared by information weight 1/R (64 : 1 here) and placed for T / w,
+// w = 1/2 each (no rates): L_0 = L(2T) 64/65, L_1 = L(2T) 1/65. Two steps of T (one per
+// channel) then average to the error dynamics placed at -2 rad/s over 2T: the trace of the
+// cycle's map (robust, unlike a triple eigenvalue) is 3 exp(-2 * 2T) up to terms of second
+// order in |s| T / w = 0.2 (within 3 * 0.2^2), and the cycle is stable.
 TEST(MultiRate, EqualChannelsShareTheBlockScaledByNoise) {
   const EmbeddedModel m = PosVelMass(0);
   EsoConfig cfg;
   cfg.eigenvalues_rad_s = {{-2.0, 0.0}, {-2.0, 0.0}, {-2.0, 0.0}};
-  cfg.channels = {EsoChannel{0, 0.01}, EsoChannel{1, 0.01 * 64.0}};
-  const Eso eso(m, cfg);
+  EsoConfig one = cfg;
+  cfg.channels = {EsoChannel{0, 0.01, 0.0}, EsoChannel{1, 0.01 * 64.0, 0.0}};
+  one.channels = {EsoChannel{0, 0.01, 0.0}};
+  const Eso eso(m, cfg), paper(MakeMassModel(50.0), one);
   EXPECT_TRUE(eso.channels_full());
+  EXPECT_TRUE(eso.channels_fused());
+  EXPECT_EQ(eso.channel_share(0), 0.5);
   const double T = 0.05;
   DiscreteModel dm;
   Discretize(m, T, Discretization::kZoh, &dm);
-  EsoGains g0, g1;
+  EsoGains g0, g1, gp;
   eso.ComputeGains(T, 0, &g0);
   eso.ComputeGains(T, 1, &g1);
-  const double s1 = -2.0 * std::pow(1.0 / 64.0, 1.0 / 6.0);  // = -1 rad/s
-  CVecX w0 = CVecX::Constant(3, std::exp(-2.0 * T)), w1 = CVecX::Constant(3, std::exp(s1 * T));
-  EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, g0, 0)), w0), 1e-4);
-  EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, g1, 1)), w1), 1e-4);
+  paper.ComputeGains(2.0 * T, 0, &gp);
+  ASSERT_TRUE(g0.ok && g1.ok && gp.ok);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_NEAR(g0.L(i), gp.L(i) * 64.0 / 65.0, 1e-12 * std::abs(gp.L(i))) << i;
+    EXPECT_NEAR(g1.L(i), gp.L(i) * 1.0 / 65.0, 1e-12 * std::abs(gp.L(i))) << i;
+  }
+  const MatX cyc = eso.ErrorMatrix(dm, g1, 1) * eso.ErrorMatrix(dm, g0, 0);
+  EXPECT_NEAR(cyc.trace(), 3.0 * std::exp(-2.0 * 2.0 * T), 3.0 * 0.04);
+  EXPECT_LT(Eigenvalues(cyc).cwiseAbs().maxCoeff(), 1.0);
 }
 
 ControllerConfig FusedUnitConfig() {

@@ -33,9 +33,19 @@ void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 namespace aemc::control {
 namespace {
 
-void RunLoop(EsoKind kind, Discretization disc, EigenMapping map, double gain_cap_s = 0.0) {
+void RunLoop(EsoKind kind, Discretization disc, EigenMapping map, double gain_cap_s = 0.0,
+             bool fused = false) {
   ControllerConfig c;
   c.model = MakeMassModel(50.0);
+  if (fused) {  // two channels that each see the whole state: p and p + v (the fused design)
+    c.model.ny = 2;
+    c.model.C.setZero(2, 3);
+    c.model.C(0, 0) = 1.0;
+    c.model.C(1, 0) = 1.0;
+    c.model.C(1, 1) = 1.0;
+    c.channel_rows = {0, 1};
+    c.channel_rate_hz = {25.0, 12.5};
+  }
   c.eso.kind = kind;
   c.eso.discretization = disc;
   c.eso.mapping.kind = map;
@@ -64,6 +74,7 @@ void RunLoop(EsoKind kind, Discretization disc, EigenMapping map, double gain_ca
   for (int k = 300; k < 400; ++k) {
     m.t_us = k * 40'000 + (k % 3) * 7'000;
     m.y(0) = 0.001 * k;
+    if (fused) m.channel = k % 3 == 0 ? 1 : 0;
     unit.Feed(m);
     unit.ConfirmApplied(static_cast<std::uint64_t>(k - 20), m.t_us - 10'000, m.t_us);
     unit.CommandAt(m.t_us + 830'000, 0.04, static_cast<std::uint64_t>(k));
@@ -163,6 +174,10 @@ TEST(NoAlloc, FullHistoryEchoHorizonAndReplay) {
 }
 
 TEST(NoAlloc, StaticZoh) { RunLoop(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact); }
+// The fused design of channels that each see the whole state (multi-output placement per T_i).
+TEST(NoAlloc, FusedFullChannels) {
+  RunLoop(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact, 0.0, true);
+}
 TEST(NoAlloc, DynamicEuler) {
   RunLoop(EsoKind::kDynamic, Discretization::kEuler, EigenMapping::kEulerComplementary);
 }

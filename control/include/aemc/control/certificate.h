@@ -13,8 +13,9 @@ namespace aemc::control {
 /// command computed from it and applied at its stamp (zero delay), held for T.
 struct FrozenLoop {
   double T_s = 0.0;
-  /// Sensor channel measured (each channel alone at T); -1: the fusion cycle, every channel
-  /// once in turn, each T after the previous (radius and eigenvalues per step).
+  /// Sensor channel measured (each channel alone at T); -1: the nominal fusion cycle (the
+  /// channels' nominal rates in stamp order, intervals scaled to mean T; without rates every
+  /// channel once in turn, each T after the previous); radius and eigenvalues per step.
   int channel = 0;
   bool placed = false;   ///< ESO and control gains placed; false: nothing below is meaningful
   /// Eigenvalues lambda of the joint (plant state, estimate[, p]) matrix: nc + ESO order (up
@@ -63,7 +64,8 @@ struct CertificateReport {
 
 /// Checks the frozen-interval loop on CertificateGrid(max(min_interval_s, 1e-6),
 /// max_interval_s, points_per_decade) for every sensor channel alone, or, when some channel
-/// sees only part of the state (Eso::channels_full() false), for the fusion cycle. A necessary
+/// sees only part of the state (Eso::channels_full() false) or several see the whole state
+/// (Eso::channels_fused(): one fused design), for the nominal fusion cycle. A necessary
 /// condition: intervals that change from step to step, a command delay, periodic execution and
 /// saturation are not modelled (docs/results.md, "Design certificate", has an interval pattern that
 /// diverges although every frozen loop is stable). @throws std::invalid_argument for an invalid

@@ -37,6 +37,10 @@ struct ControllerConfig {
   /// Noise density sigma^2 / f_nominal of each channel [y unit^2 s] for the observer design
   /// (EsoConfig::channels); empty: not given (equal). Finite and > 0, one per channel.
   std::vector<double> channel_noise_density;
+  /// Nominal rate of each channel [Hz] (EsoConfig::channels, rate_hz): when several channels
+  /// see the whole state, their share of the fused steps and the certificate's nominal fusion
+  /// cycle; empty: not given (equal rates). Finite and > 0, one per channel.
+  std::vector<double> channel_rate_hz;
   std::size_t history_capacity = 64;
   std::size_t command_capacity = 256;
   /// Predict the estimate from the measurement stamp to the command's apply time through the

@@ -22,6 +22,9 @@ struct EsoChannel {
   /// Measurement noise density sigma^2 / f_nominal [y unit^2 s], > 0; 0: not given (all
   /// channels then count as equally good).
   double noise_density = 0.0;
+  /// Nominal rate [Hz], > 0; 0: not given (all channels then count as equally frequent). Used
+  /// only when several channels see the whole state: their share of the fused steps.
+  double rate_hz = 0.0;
 };
 
 struct EsoConfig {
@@ -56,7 +59,13 @@ struct EsoConfig {
   /// the first eigenvalues go to the channels that see the fewest states. Channels that see
   /// the same part share its eigenvalues, each scaled by (R_best / R)^(1 / 2k) with R its
   /// noise density and k the block size (the bandwidth of a steady-state Kalman filter of a
-  /// k-integrator chain). @see Eso::channel_block
+  /// k-integrator chain). Several channels that see the whole state are one fused design
+  /// instead: the stacked pair (Phi, [c_1; c_2; ...]) placed with all n eigenvalues by
+  /// multi-output placement (the dual of PlaceStateFeedbackMulti) for the interval T / w with
+  /// w the channel's share of the steps (rate / sum of rates), each channel taking its
+  /// column, so that the error dynamics averaged over the fusion cycle are the placed ones
+  /// (docs/config.md, rule 4).
+  /// @see Eso::channel_block
   std::vector<EsoChannel> channels;
 };
 
@@ -108,8 +117,14 @@ class Eso {
   int channel_first_eigenvalue(int channel) const {
     return ch_[static_cast<std::size_t>(channel)].first;
   }
-  /// True when every channel sees the whole state (each places all n eigenvalues alone).
+  /// True when every channel sees the whole state.
   bool channels_full() const;
+  /// True when several channels see the whole state: one fused design for them (rule 4 of
+  /// docs/config.md), so no channel alone is the loop; the certificate checks the cycle.
+  bool channels_fused() const { return fused_rows_ > 1; }
+  /// Share of the fused steps of each channel (its rate over the sum of all channels' rates;
+  /// 1 / channels() without rates).
+  double channel_share(int channel) const { return ch_[static_cast<std::size_t>(channel)].share; }
 
   /// Propagates `s` over one interval: x = Phi x + du + L e + Lp p; p = (1-beta) p + e, where
   /// du is the (already integrated) command contribution over the interval.
@@ -147,7 +162,16 @@ class Eso {
     CVecX s;              // k continuous eigenvalues (noise-scaled)
     MatX U;               // partial: n x k orthonormal basis of the block
     TimeScaling scaling;  // partial: output scaling of the restricted pair (U' A U, c U)
+    int fused = -1;       // fused full channel: its row in fused_C_ (-1: places alone)
+    double weight = 1.0;  // fused: factor on that row's column (information weight / kappa)
+    double share = 1.0;   // share of the steps (rate / sum of rates)
   };
+  // Rule 4 for the channels `members` (all see the whole state; constructor only).
+  void DesignFused(const std::vector<std::size_t>& members, bool densities, double rate_sum,
+                   const ContinuousEigenvalues& block);
+  // The fused full channels' design (rule 4): the column of `d` of the stacked placement.
+  bool PlaceFused(const DiscreteModel& dm, double T_s, const ChannelDesign& d, const CVecX& gamma,
+                  VecX* L) const;
 
   EmbeddedModel model_;
   EsoConfig config_;
@@ -156,6 +180,11 @@ class Eso {
   bool own_scaling_ = false;  // the model carries no S(T): row_scaling_ is used
   TimeScaling row_scaling_[kMaxOutputs];
   std::vector<ChannelDesign> ch_;
+  // Fused full channels (rule 4): one representative row per direction (parallel rows are one
+  // direction), best noise first, and their output scaling.
+  MatYX fused_C_;
+  int fused_rows_ = 0;  // channels in the fused design (0 or 1: none)
+  TimeScaling fused_scaling_;
 };
 
 }  // namespace aemc::control
