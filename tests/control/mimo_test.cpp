@@ -401,8 +401,21 @@ TEST(TwoAxisFusion, NominalCycleErrorMapHasTheRequestedRadius) {
 // 30 s, where the alternation of the two stand-alone designs diverged within seconds) and
 // both axes reach their targets (1 m and -0.5 m, the numbers the test
 // sets) as with p1 alone (TwoAxisLoop).
+void TrackWithTwoPositionSensors(const ControllerConfig& c);
+
+// Without rates (what aemc-server passes until it fills channel_rate_hz) the shares are equal,
+// 1/2 each instead of 5/7 and 2/7: to first order the averaged error dynamics are then
+// A - (10/7) l_1 c_1 - (4/7) l_2 c_2, not the placed ones; the loop is checked to stay bounded.
 TEST(TwoAxisFusion, TwoPositionSensorsTrackWithBoundedEstimationError) {
-  const ControllerConfig c = TwoAxisFusedConfig();
+  for (const bool rates : {true, false}) {
+    SCOPED_TRACE(rates ? "nominal rates" : "no rates: equal shares");
+    ControllerConfig c = TwoAxisFusedConfig();
+    if (!rates) c.channel_rate_hz.clear();
+    TrackWithTwoPositionSensors(c);
+  }
+}
+
+void TrackWithTwoPositionSensors(const ControllerConfig& c) {
   ControllerUnit unit(c);
   std::mt19937 rng(12);
   std::normal_distribution<double> noise(0.0, 1e-3);
