@@ -332,8 +332,9 @@ void Eso::DesignFused(const std::vector<std::size_t>& members, bool densities, d
         std::to_string(kMaxInputs));
   }
   fused_C_.resize(static_cast<Eigen::Index>(reps.size()), n);
-  for (std::size_t r = 0; r < reps.size(); ++r)
+  for (std::size_t r = 0; r < reps.size(); ++r) {
     fused_C_.row(static_cast<Eigen::Index>(r)) = reps[r];
+  }
   fused_rows_ = static_cast<int>(m.size());
   if (own_scaling_) OutputScaling(model_.A, fused_C_, &fused_scaling_);
   for (std::size_t i = 0; i < m.size(); ++i) {

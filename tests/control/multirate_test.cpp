@@ -260,6 +260,12 @@ TEST(MultiRate, CertificateChecksTheFusionCycle) {
   EXPECT_LT(cyc.radius, 1.0);
   // One channel alone is the paper's frozen loop (and still reachable by index).
   EXPECT_EQ(AnalyzeFrozenLoop(c, 0.02, 0).channel, 0);
+  // With the nominal rates (case study 3: position 5 Hz, velocity 50 Hz) the cycle is the
+  // hyperperiod's 11 measurements in stamp order; the design (partial channels: rules 2-3,
+  // which do not use the rates) is certified on it too.
+  c.channel_rate_hz = {5.0, 50.0};
+  const CertificateReport rated = CertifyDesign(c, 4);
+  EXPECT_TRUE(rated.certified) << rated.message;
 }
 
 }  // namespace
