@@ -149,6 +149,7 @@ void ParseSensors(JsonFields* f, PlantConfig* p) {
   control::ControllerConfig& ctl = p->controller;
   ctl.channel_rows.clear();
   ctl.channel_noise_density.clear();
+  ctl.channel_rate_hz.clear();
   for (std::size_t i = 0; i < v.size(); ++i) {
     JsonFields e(v[i], f->Path("sensors") + "[" + std::to_string(i) + "]");
     const int r = static_cast<int>(i);
@@ -179,6 +180,7 @@ void ParseSensors(JsonFields* f, PlantConfig* p) {
     e.RejectUnknown();
     ctl.channel_rows.push_back(r);
     ctl.channel_noise_density.push_back(noise * noise / rate);
+    ctl.channel_rate_hz.push_back(rate);  // the fusion cycle's nominal shares (docs/config.md)
     p->channel_timing.push_back(t);
     p->sensor_rate_hz.push_back(rate);
     p->sensor_noise.push_back(noise);

@@ -232,6 +232,7 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
     c.model.C.setZero(c.model.ny, n);
     c.channel_rows.clear();
     c.channel_noise_density.clear();
+    c.channel_rate_hz.clear();
     for (std::size_t i = 0; i < s.sensors.size(); ++i) {
       const SensorSpec& sp = s.sensors[i];
       for (int k = 0; k < n && k < static_cast<int>(sp.c.size()); ++k)
@@ -240,6 +241,7 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
       const double rate_hz = 1e6 / static_cast<double>(sp.period_us);
       const double sd = sp.design_noise_sd > 0.0 ? sp.design_noise_sd : 1e-9;
       c.channel_noise_density.push_back(sd * sd / rate_hz);
+      c.channel_rate_hz.push_back(rate_hz);
     }
   }
   if (!s.command_buffer.safe_u.empty()) {

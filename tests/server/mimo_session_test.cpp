@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <optional>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,9 @@ const char kMeas[] = "aemc/v1/plant/twoaxis1/meas";
 const char kTarget[] = "aemc/v1/plant/twoaxis1/target";
 
 json TwoAxisJson() { return proto::ReadJsonFile(AEMC_SOURCE_DIR "/config/server-2axis.json"); }
+json TwoAxisFusedJson() {
+  return proto::ReadJsonFile(AEMC_SOURCE_DIR "/config/server-2axis-fused.json");
+}
 
 using testing::ErrorOf;
 
@@ -64,7 +68,10 @@ TEST(TwoAxisConfig, BadInputNamesTheField) {
 }
 
 struct TwoAxisLoop {
-  TwoAxisLoop() : config(ParseServerConfig(TwoAxisJson())), engine(config, 0, 1) { limits.nu = 2; }
+  TwoAxisLoop() : TwoAxisLoop(TwoAxisJson()) {}
+  explicit TwoAxisLoop(const json& j) : config(ParseServerConfig(j)), engine(config, 0, 1) {
+    limits.nu = 2;
+  }
 
   std::uint64_t Counter(const char* name) {
     std::uint64_t v = 0;
@@ -103,11 +110,33 @@ struct TwoAxisLoop {
     return cmd;
   }
 
+  // From 1 s on, once: the target of both axes (1 m, -0.5 m).
+  void TargetsFrom1s(std::int64_t t) {
+    if (target_sent || t < 1'000'000) return;
+    proto::Target tg;
+    tg.r = 1.0;
+    tg.r_axes = std::vector<double>{1.0, -0.5};
+    Inject(kTarget, proto::encode(tg), t);
+    target_sent = true;
+  }
+
+  // Hands the station's measurement to the session and its command, if any, to the station.
+  bool Close(loop::PlantStation* station, const loop::Measurement& m, std::int64_t t) {
+    const auto c = Inject(kMeas, proto::encode(proto::ToWire(m)), t);
+    if (!c) return false;
+    EXPECT_EQ(c->u.size(), 2u);
+    loop::Command lc;
+    proto::ToLoop(*c, &lc);
+    station->OnCommand(lc, t);
+    return true;
+  }
+
   ServerConfig config;
   Engine engine;
   proto::Limits limits;
   Outbox out;
   std::uint64_t seq = 0;
+  bool target_sent = false;
 };
 
 // Bad input on a two-input plant: a target with the wrong number of axes and a measurement
@@ -176,33 +205,13 @@ TEST(TwoAxisSession, TracksBothTargetsWithinPerInputLimits) {
   loop::StationConfig sc;
   sc.buffer.nu = 2;
   loop::PlantStation station(sc, &plant);
-  std::int64_t next = 0;
-  bool target_sent = false;
   int commands = 0, published = 0;
-  while (true) {
-    const int ch = 0;
-    const std::int64_t t = next;
-    if (t > 40'000'000) break;
-    if (!target_sent && t >= 1'000'000) {
-      proto::Target tg;
-      tg.r = 1.0;
-      tg.r_axes = std::vector<double>{1.0, -0.5};
-      l.Inject(kTarget, proto::encode(tg), t);
-      target_sent = true;
-    }
+  for (std::int64_t t = 0; t <= 40'000'000; t += 50'000) {
+    l.TargetsFrom1s(t);
     station.Advance(t);
-    const double y = plant.x(0);
-    const loop::Measurement m = station.Sample(t, control::VecY::Constant(1, y), ch);
+    const loop::Measurement m = station.Sample(t, control::VecY::Constant(1, plant.x(0)), 0);
     ++published;
-    const auto c = l.Inject(kMeas, proto::encode(proto::ToWire(m)), t);
-    if (c) {
-      ASSERT_EQ(c->u.size(), 2u);
-      loop::Command lc;
-      proto::ToLoop(*c, &lc);
-      station.OnCommand(lc, t);
-      ++commands;
-    }
-    next += 50'000;
+    if (l.Close(&station, m, t)) ++commands;
   }
   EXPECT_EQ(commands, published);
   EXPECT_EQ(l.Counter("targets_applied"), 1u);
@@ -210,6 +219,51 @@ TEST(TwoAxisSession, TracksBothTargetsWithinPerInputLimits) {
   EXPECT_TRUE(plant.sizes_ok);
   EXPECT_NEAR(plant.x(0), 1.0, 0.01);
   EXPECT_NEAR(plant.x(2), -0.5, 0.01);
+  EXPECT_LE(plant.worst[0], 8.0);
+  EXPECT_LE(plant.worst[1], 4.0);
+}
+
+// Two position sensors, p1 at 20 Hz on ch 0 and p2 at 8 Hz on ch 1 (10 ms later), each seeing the
+// whole state, with 1 mm noise (config/server-2axis-fused.json). Before the fused design of such
+// channels (docs/config.md, sensor channels, rule 4) each channel placed all n observer
+// eigenvalues on its own and alternating between them diverged within seconds (the nominal
+// cycle's error map had spectral radius 4.5e3); the server now also passes each sensor's rate to
+// the design. Expected: both carts within 1 cm of their targets over the last 10 s (the steady
+// estimation error of this cycle is about 1.5 mm in TwoAxisFusion's closed loop), every
+// measurement of each channel processed, every input within its own limit.
+TEST(TwoAxisSession, TwoPositionSensorsAtTheirOwnRatesFuseAndTrack) {
+  TwoAxisLoop l(TwoAxisFusedJson());
+  const control::ControllerConfig& ctl = l.config.plants[0].controller;
+  ASSERT_EQ(ctl.channel_rate_hz, (std::vector<double>{20.0, 8.0}));
+  TwoAxisPlant plant(ctl.model);
+  loop::StationConfig sc;
+  sc.buffer.nu = 2;
+  loop::PlantStation station(sc, &plant);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.001);
+  std::int64_t next[2] = {0, 10'000};
+  const std::int64_t period[2] = {50'000, 125'000};
+  std::uint64_t published[2] = {0, 0};
+  double worst_late = 0.0;
+  while (true) {
+    const int ch = next[1] < next[0] ? 1 : 0;
+    const std::int64_t t = next[ch];
+    if (t > 40'000'000) break;
+    l.TargetsFrom1s(t);
+    station.Advance(t);
+    const double y = plant.x(ch == 0 ? 0 : 2) + noise(rng);
+    ++published[ch];
+    l.Close(&station, station.Sample(t, control::VecY::Constant(1, y), ch), t);
+    if (t >= 30'000'000) {
+      worst_late = std::max({worst_late, std::abs(plant.x(0) - 1.0), std::abs(plant.x(2) + 0.5)});
+    }
+    next[ch] += period[ch];
+  }
+  EXPECT_EQ(l.Counter("ch0_processed"), published[0]);
+  EXPECT_EQ(l.Counter("ch1_processed"), published[1]);
+  EXPECT_GT(published[1], 300u);
+  EXPECT_TRUE(plant.sizes_ok);
+  EXPECT_LT(worst_late, 0.01) << "p1 " << plant.x(0) << ", p2 " << plant.x(2);
   EXPECT_LE(plant.worst[0], 8.0);
   EXPECT_LE(plant.worst[1], 4.0);
 }
