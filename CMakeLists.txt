@@ -54,8 +54,10 @@ if(TARGET aemc_proto AND TARGET aemc_loop)
   # The C API of the plant station and codec (aemc/plant_c.h), above proto_loop.
   add_subdirectory(plant_c)
 endif()
-# Examples built with the project (a C++ plant on the SDK; run by tests/examples).
-if(TARGET aemc_plant_sdk)
+# Examples built with the project (a C++ plant on the SDK; run by tests/examples). Not in the
+# sanitizer build (CI time): its one test is a paced closed loop, run in the Release pass; the
+# SDK's code runs under ASan in plant_sdk_test and in aemc-plant (integration_fused).
+if(TARGET aemc_plant_sdk AND NOT AEMC_SANITIZE)
   add_subdirectory(examples/cpp_plant)
 endif()
 # cmake --install, the exported CMake package and CPack (the Debian package of the daemon).

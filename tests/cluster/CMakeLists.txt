@@ -25,8 +25,10 @@ target_compile_definitions(cluster_etcd_test PRIVATE
 # Three aemc-server processes, 30 plants simulated in the test (loop::PlantStation) and 3
 # aemc-plant processes on the e2e case's mass plant, one etcd and one mosquitto: ownership, a
 # rolling restart, an etcd restart, fencing across SIGSTOP/SIGCONT, the take-over after kill -9
-# (with the tracking error against the steady e2e bound, from aemc-sim) and SIGTERM.
-if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim)
+# (with the tracking error against the steady e2e bound, from aemc-sim) and SIGTERM. Release
+# pass only (CI time: about 30 s of processes and 50 s of compiling under ASan); the cluster
+# code runs under ASan in cluster_reload_test and the daemon's sessions in server_reload_test.
+if(TARGET aemc-server AND TARGET aemc-plant AND TARGET aemc-sim AND NOT AEMC_SANITIZE)
   aemc_add_test(NAME cluster_server_test LABEL cluster TIMEOUT 120
     SOURCES server_cluster_test.cpp ${PROJECT_SOURCE_DIR}/bench/load_support.cpp
     LIBS aemc::cluster aemc::test_support aemc::loop aemc::proto_loop aemc::proto aemc::mqtt

@@ -40,3 +40,12 @@ if(TARGET aemc-server AND TARGET aemc-plant)
             --bin-dir ${CMAKE_BINARY_DIR}/bin --out ${CMAKE_CURRENT_BINARY_DIR}/twoaxis)
   set_tests_properties(integration_twoaxis PROPERTIES LABELS integration TIMEOUT 90 COST 60)
 endif()
+# Instrumented and paced, the closed loops run alone in the sanitizer pass, as their tracking
+# bounds assume (side by side there, a plant overran its period and missed its bound once).
+if(AEMC_SANITIZE)
+  foreach(t integration_fused integration_checkpoint_restart integration_twoaxis)
+    if(TEST ${t})
+      set_tests_properties(${t} PROPERTIES RUN_SERIAL ON)
+    endif()
+  endforeach()
+endif()
