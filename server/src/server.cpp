@@ -630,10 +630,7 @@ Server::ReloadResult Server::Reload(ServerConfig next) {
   }
   for (const std::string& id : r.removed) {
     const std::uint64_t seq = workers_[WorkerOf(id)]->RemovePlant(id);
-    retired_seq_.erase(std::remove_if(retired_seq_.begin(), retired_seq_.end(),
-                                      [&](const auto& e) { return e.first == id; }),
-                       retired_seq_.end());
-    retired_seq_.emplace_back(id, seq);
+    retired_seq_[id] = seq;
   }
   for (const PlantConfig* p : changed) {
     workers_[WorkerOf(p->id)]->ReplacePlant(*p);
@@ -646,11 +643,8 @@ Server::ReloadResult Server::Reload(ServerConfig next) {
     for (std::size_t k = 1; k < workers_.size(); ++k) {
       if (workers_[k]->plants() < workers_[w]->plants()) w = k;
     }
-    std::uint64_t retired = 0;
-    for (const auto& e : retired_seq_) {
-      if (e.first == p->id) retired = e.second;
-    }
-    workers_[w]->AddPlant(*p, retired);
+    const auto retired = retired_seq_.find(p->id);
+    workers_[w]->AddPlant(*p, retired != retired_seq_.end() ? retired->second : 0);
     r.added.push_back(p->id);
   }
   std::vector<std::pair<std::string, std::size_t>> worker_of;

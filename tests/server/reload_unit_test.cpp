@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <chrono>
 #include <string>
+#include <vector>
 
 #include "aemc/proto/codec.h"
 #include "aemc/server/server.h"
@@ -30,6 +31,16 @@ std::size_t CommandsOf(const FakeBroker& t, const std::string& id) {
   return static_cast<std::size_t>(std::count_if(pub.begin(), pub.end(), [&](const auto& m) {
     return m.topic == "aemc/v1/plant/" + id + "/cmd";
   }));
+}
+
+// The seqs of the commands published to plant `id`, in order.
+std::vector<std::uint64_t> SeqsOf(const FakeBroker& t, const std::string& id) {
+  std::vector<std::uint64_t> seqs;
+  for (const auto& m : t.Published()) {
+    if (m.topic != "aemc/v1/plant/" + id + "/cmd") continue;
+    seqs.push_back(proto::decode_cmd(m.payload, proto::Limits{}).value().seq);
+  }
+  return seqs;
 }
 
 TEST(ServerReload, AddsToTheLeastLoadedWorkerRemovesAndRestartsChanged) {
@@ -68,11 +79,7 @@ TEST(ServerReload, AddsToTheLeastLoadedWorkerRemovesAndRestartsChanged) {
   EXPECT_EQ(CommandsOf(t, "a"), 0u);
   EXPECT_EQ(CommandsOf(t, "b"), 2u);
   EXPECT_EQ(s.counters().unknown_plant, 0u);
-  std::vector<std::uint64_t> b_seqs;
-  for (const auto& m : t.Published()) {
-    if (m.topic != "aemc/v1/plant/b/cmd") continue;
-    b_seqs.push_back(proto::decode_cmd(m.payload, proto::Limits{}).value().seq);
-  }
+  const std::vector<std::uint64_t> b_seqs = SeqsOf(t, "b");
   ASSERT_EQ(b_seqs.size(), 2u);
   EXPECT_EQ(b_seqs[1], b_seqs[0] + 1);
 
@@ -113,6 +120,29 @@ TEST(ServerReload, RefusesFieldsThatNeedARestartAndBadPlantsChangingNothing) {
   EXPECT_TRUE(r.ok);
   EXPECT_EQ(r.unchanged, 1u);
   EXPECT_TRUE(r.added.empty() && r.removed.empty() && r.changed.empty());
+}
+
+// A plant removed and added again numbers its commands on from where it stopped, so the
+// plant's buffer (which takes only a seq above every one it accepted) takes the new ones. In
+// single-instance mode the clock-based seq base alone already gives this (the test checks the
+// property, not which of the two mechanisms holds it); the retired seq is what carries it in
+// cluster mode, where a new session's first seq is its epoch's.
+TEST(ServerReload, ARemovedPlantAddedAgainNumbersOnFromItsLastCommand) {
+  FakeBroker t;
+  nlohmann::json j = ConfigJson({"a", "b"});
+  Server s(ParseServerConfig(j), t.Factory());
+  ASSERT_TRUE(s.Start());
+  t.Inject("aemc/v1/plant/a/meas", MeasPayload(1, 1000000));
+  t.Inject("aemc/v1/plant/a/meas", MeasPayload(2, 1040000));
+  nlohmann::json k = j;
+  k["plants"] = {PlantJson("b")};
+  ASSERT_TRUE(s.Reload(ParseServerConfig(k)).ok);
+  ASSERT_TRUE(s.Reload(ParseServerConfig(j)).ok);
+  t.Inject("aemc/v1/plant/a/meas", MeasPayload(3, 1080000));
+  const std::vector<std::uint64_t> seqs = SeqsOf(t, "a");
+  ASSERT_EQ(seqs.size(), 3u);
+  EXPECT_EQ(seqs[1], seqs[0] + 1);
+  EXPECT_GT(seqs[2], seqs[1]);
 }
 
 }  // namespace

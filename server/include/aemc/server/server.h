@@ -25,6 +25,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -221,7 +222,7 @@ class Server {
   std::atomic<std::size_t> plant_count_{0};
   std::atomic<std::uint64_t> reloads_{0}, reloads_failed_{0};
   // Next seq of plants removed by a reload, for a re-add (under reload_mu_).
-  std::vector<std::pair<std::string, std::uint64_t>> retired_seq_;
+  std::map<std::string, std::uint64_t> retired_seq_;
   std::string status_topic_, counters_topic_;
   std::vector<std::pair<std::string, std::size_t>> worker_of_;  // sorted by id
   std::vector<std::unique_ptr<Worker>> workers_;
