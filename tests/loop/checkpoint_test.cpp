@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <map>
 #include <optional>
 
 #include "aemc/loop/server_loop.h"
@@ -83,6 +85,86 @@ TEST(HandOver, WarmSuccessorShowsNoNewTransientColdOneDoes) {
   printf("max |p - p_uninterrupted| after the hand-over: warm %.4f m, cold %.4f m\n", warm.max_dev,
          cold.max_dev);
   EXPECT_LT(warm.max_dev, 0.25 * cold.max_dev);
+}
+
+// A kill -9 take-over as the cluster has it: the successor starts 2 s after the owner died,
+// from the owner's newest retained checkpoint, taken `age_us` before the death (checkpoints at
+// 5 Hz: up to 0.2 s, during which the owner went on commanding). The plant is noise-free and
+// exactly the model, so the successor's a priori estimate at its first sample after the gap is
+// exact if, and only if, its command history models what the plant applied over the gap: the
+// dead owner's last command and its horizon, the end-of-horizon rule, the safe command.
+struct GapModel {
+  double dp = 0.0;  // estimate - true position at the successor's first sample [m]
+  double dv = 0.0;  // estimate - true velocity [m/s]
+};
+
+GapModel RunGap(std::int64_t age_us, std::int64_t valid_us, int horizon_steps) {
+  LoopConfig cfg = MassLoopConfig();
+  cfg.command.valid_us = valid_us;
+  cfg.command.horizon_steps = horizon_steps;
+  cfg.controller.interval.max_interval_s = 5.0;
+  ClosedLoop x(cfg);
+  std::map<std::uint64_t, std::pair<double, double>> truth;  // sample seq -> (p, v)
+  x.tamper = [&](Measurement* m) {
+    m->y(0) = x.plant.position();  // exact at the stamp (the plant was advanced to it)
+    truth[m->seq] = {x.plant.position(), x.plant.velocity()};
+  };
+  x.server.SetTarget(PositionTarget(5.0), 0);
+  constexpr std::int64_t kDeath = 11'500'000;  // braking towards the target
+  x.RunUntil(kDeath - age_us);
+  const LoopCheckpoint cp = x.server.Snapshot();
+  x.RunUntil(kDeath);
+  x.server = ServerLoop(cfg, 1'000'000);
+  x.server.SetTarget(PositionTarget(5.0), kDeath + 2'000'000);
+  GapModel g;
+  bool restored = false;
+  x.before_server = [&](const Measurement& m, std::int64_t t) {
+    if (t < kDeath + 2'000'000) return false;
+    if (!restored) {
+      const control::RestoreResult r = x.server.Restore(cp, m, t);
+      EXPECT_TRUE(r.ok()) << r.field << ": " << r.detail;
+      restored = true;
+    }
+    return true;
+  };
+  bool first = true;
+  x.on_result = [&](const MeasResult& r) {
+    if (!first || !restored) return;
+    first = false;
+    EXPECT_TRUE(r.accepted());
+    const control::VecX e = x.server.unit().estimate();
+    const auto it = truth.find(x.server.newest_seq());
+    g.dp = e(0) - it->second.first;
+    g.dv = e(1) - it->second.second;
+  };
+  x.RunUntil(kDeath + 3'000'000);
+  EXPECT_FALSE(first);
+  return g;
+}
+
+// With a checkpoint of the instant of death the successor's model of the gap is exact, for the
+// shipped command settings (1 s validity, 10-step horizon: horizon, ramp, safe command, the
+// validity's end) and for a validity and horizon covering the gap (3 s, 32 steps: horizon, ramp,
+// still in force). What it cannot model are the commands the dead owner sent after its last
+// checkpoint (up to 1 / rate_hz of them): with the shipped settings, 0.2 s of them leave the
+// successor 0.04 m/s off in velocity here (the plant was braking at about 10 N, and took the
+// safe command 0.2 s later than the successor thinks); a horizon covering the gap predicts
+// them (noise-free here, so almost exactly) and leaves a tenth of that.
+TEST(HandOver, SuccessorModelsTheGapOfAKillTakeOver) {
+  for (const auto& [valid_us, horizon] :
+       {std::pair<std::int64_t, int>{1'000'000, 10}, std::pair<std::int64_t, int>{3'000'000, 32}}) {
+    const GapModel g = RunGap(0, valid_us, horizon);
+    EXPECT_LT(std::abs(g.dp), 1e-6) << valid_us << " us, " << horizon << " steps";
+    EXPECT_LT(std::abs(g.dv), 1e-6) << valid_us << " us, " << horizon << " steps";
+  }
+  const GapModel shipped = RunGap(200'000, 1'000'000, 10);
+  const GapModel covering = RunGap(200'000, 3'000'000, 32);
+  printf(
+      "checkpoint 0.2 s before the death: velocity off by %.4f m/s (1 s, 10 steps), "
+      "%.4f m/s (3 s, 32 steps)\n",
+      shipped.dv, covering.dv);
+  EXPECT_GT(std::abs(shipped.dv), 0.02);  // the unseen commands' impulse / mass
+  EXPECT_LT(std::abs(covering.dv), 0.25 * std::abs(shipped.dv));
 }
 
 // The delay offset travels as the clock-free round trip (offset + uplink lag) and is turned
