@@ -8,19 +8,21 @@
 //  - settled: each plant's commands of the last second all carry the epoch of its shard's key
 //    in etcd (one owner, the one etcd names), and the shards are spread evenly;
 //  - rolling restart of all three (SIGTERM one, start it again, wait until it holds its share,
-//    the next): no plant falls back (its command in force never runs out of its 1 s validity)
-//    and no plant takes a command of an older claim than one it has received;
-//  - etcd killed and started again on its data dir after 2 s (away longer than the TTL): the
-//    instances withhold commands past their publish deadline, then serve every shard again
+//    the next): none of the 30 plants falls back (its command in force never runs out of its
+//    1 s validity) and no plant takes a command of an older claim than one it has received;
+//  - etcd killed and started again on its data dir after 2 s (away longer than the 1 s TTL):
+//    the instances withhold commands past their publish deadline, then serve every shard again
 //    under the same claims (the leases survive an etcd restart);
 //  - SIGSTOP of one instance past its lease, then SIGCONT: no plant takes a command of any of
 //    its old claims after it was resumed;
 //  - kill -9 of one instance (the one holding the shard of the three aemc-plant processes on
 //    the e2e case's mass plant): each of its plants takes a command of a new claim within the
-//    granted TTL + 1 s of the kill, warm from the checkpoint; the mass plants have the new
+//    TTL (1 s) + 1 s of the kill, warm from the checkpoint; the mass plants have the new
 //    owner's command in force within TTL + 1 s + their downlink delay, applied no command after
-//    its validity and stayed stable (their tracking error is reported against the steady e2e
-//    bound);
+//    its validity and stayed stable; their tracking rms around the take-over is reported
+//    against the steady e2e case's bound, not asserted (above it in 1 of 21 plant runs: the
+//    1.4-1.9 s from the kill to the new owner's command are an open loop on a noisy estimate,
+//    docs/cluster.md "Figures");
 //  - SIGTERM of one: it exits 0 with its etcd keys gone (released and revoked, not expired) and
 //    the last instance takes every plant;
 //  - over the whole run, no plant ever takes a command of an older claim than one it has
@@ -66,6 +68,10 @@ using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
 constexpr int kPlants = 30;
+// Granted as asked only with etcd's election timeout at 500 ms or less (SetUp). The publish
+// deadline is then the last keep-alive sent + 0.7 s (margin 0.3 s), 0.37 s after the next
+// keep-alive is due (TTL / 3); request timeout 300 ms (margin + timeout < 2/3 TTL).
+constexpr int kLeaseTtlS = 1;
 constexpr int kShards = 32;
 constexpr int kInstances = 3;
 constexpr auto kSamplePeriod = 100ms;  // 10 Hz per plant
@@ -78,6 +84,14 @@ constexpr int kMassPlants = 3;
 constexpr double kMassTarget = 10.0;    // the e2e case's step [m]
 constexpr double kSettleAfterS = 15.0;  // config/plant-cil.json metrics.settle_after_s
 constexpr double kDownlinkS = 0.415;    // config/plant-cil.json downlink.delay_s
+// The mass plants' commands (config/server.json has 1 s and 10 steps): a 32-step horizon (1.32 s
+// at 40 ms, then the plant's 200 ms ramp to its safe command) and a validity of 3 s, so that a
+// dead owner's last plan stays in force over most of the kill -9 take-over (1.4-1.9 s from the
+// kill to the new owner's command in force, docs/cluster.md "Figures") instead of the safe
+// command, and the new owner's model of the gap depends less on its checkpoint's age
+// (HandOver.SuccessorModelsTheGapOfAKillTakeOver in tests/loop/checkpoint_test.cpp).
+constexpr std::int64_t kMassValidUs = 3000000;
+constexpr int kMassHorizonSteps = 32;
 
 // "mass<n>" ids, the first kMassPlants of which share the shard of "mass0".
 std::vector<std::string> MassPlantIds() {
@@ -261,6 +275,9 @@ struct ShardKey {
 class ServerCluster : public ::testing::Test {
  protected:
   void SetUp() override {
+    // etcd grants a lease at least ceil(1.5 x its election timeout) s: 2 s with its default
+    // 1000 ms, so the 1 s TTL needs a shorter one (a single member on loopback).
+    etcd_.SetRaftTiming(50, 500);
     etcd_.Start();
     broker_.Start();
     etcd_client_ = std::make_unique<cluster::EtcdClient>(
@@ -329,20 +346,22 @@ class ServerCluster : public ::testing::Test {
     // config/server.json's validity: a plant left without a newer command for 1 s falls back.
     p.valid_us = 1000000;
     nlohmann::json c = nlohmann::json::parse(load::MakeServerConfig(p));
-    // The mass plants with the plant entry of config/server.json (periodic at 25 Hz, a 10-step
-    // horizon, 1 s validity).
+    // The mass plants with the plant entry of config/server.json (periodic at 25 Hz), its
+    // validity and horizon raised to cover a kill -9 take-over (kMassValidUs).
     const nlohmann::json e2e_plant =
         ReadJson(std::string(AEMC_CONFIG_DIR) + "/server.json").at("plants").at(0);
     for (const std::string& id : mass_ids_) {
       nlohmann::json m = e2e_plant;
       m["id"] = id;
+      m["command"]["valid_us"] = kMassValidUs;
+      m["command"]["horizon_steps"] = kMassHorizonSteps;
       c["plants"].push_back(m);
     }
     c["cluster"] = {{"etcd_endpoints", {etcd_.endpoint()}},
                     {"shards", kShards},
-                    {"lease_ttl_s", 2},
-                    {"publish_margin_s", 0.5},
-                    {"request_timeout_ms", 500},
+                    {"lease_ttl_s", kLeaseTtlS},
+                    {"publish_margin_s", 0.3},
+                    {"request_timeout_ms", 300},
                     {"poll_interval_ms", 100}};
     // Checkpoints at 5 Hz: a new owner warms each plant's session from the last owner's.
     c["checkpoint"] = {{"rate_hz", 5.0}, {"expiry_s", 10.0}, {"wait_s", 2.0}};
@@ -551,13 +570,14 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   }
 
   // etcd restarted: killed (a crash; its data dir stays) and started again on the same ports
-  // after 2 s, so it is away for longer than the 2 s lease TTL (2 s + its start-up). Expected,
+  // after 2 s, so it is away for longer than the 1 s lease TTL (2 s + its start-up). Expected,
   // and checked: each instance stops publishing at its publish deadline (last keep-alive sent +
-  // TTL - 0.5 s margin), since it cannot tell whether its lease will outlive the outage; etcd
+  // TTL - 0.3 s margin), since it cannot tell whether its lease will outlive the outage; etcd
   // keeps the leases on disk and extends each by its TTL when its leader comes back, so the
   // first keep-alive after the restart succeeds, and every instance serves again what it owned,
-  // under the same claims (same owner, same epoch per shard). The plants fall back meanwhile
-  // (1 s validity): an etcd outage longer than TTL - margin - TTL/3 stops the commands.
+  // under the same claims (same owner, same epoch per shard). The 30 plants fall back meanwhile
+  // (1 s validity; the mass plants, 3 s, are not counted here): an etcd outage longer than
+  // TTL - margin - TTL/3 (0.37 s) stops the commands.
   {
     const std::vector<ShardKey> before = Owners();
     std::map<std::string, nlohmann::json> counters_before;
@@ -604,7 +624,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
         std::chrono::duration<double>(serving - up).count(), fell_back, kPlants);
   }
 
-  // s0 stopped past its lease (granted 2 s), then resumed.
+  // s0 stopped past its lease (1 s), then resumed.
   std::set<std::int64_t> s0_epochs;
   const std::vector<ShardKey> at_pause = Owners();
   for (const ShardKey& k : at_pause) {
@@ -678,7 +698,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   const Clock::time_point killed = Clock::now();
   servers_[static_cast<std::size_t>(v)].Kill();
   const double kill_plant_s = MassPlantTime(killed);
-  const std::chrono::milliseconds bound = 2000ms + 1000ms;  // granted TTL (2 s) + 1 s
+  const std::chrono::milliseconds bound = std::chrono::seconds(kLeaseTtlS) + 1000ms;  // TTL + 1 s
   std::this_thread::sleep_for(bound + 500ms);
   const auto log_after = plants_->Log();
   double worst_s = 0.0;
@@ -701,7 +721,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   WaitSettled({wid, tid}, 10000ms);
   CheckExactlyOneOwner();
   // Warm, not cold: each orphan's new session started from v's last retained checkpoint (at
-  // most 0.2 s older than v's death, 2-3 s before the restore: within max_interval_s 5 s).
+  // most 0.2 s older than v's death, 1-2 s before the restore: within max_interval_s 5 s).
   for (std::size_t j = 0; j < orphans.size(); ++j) {
     const int i = orphans[j];
     const auto a = Restores(w, i), b = Restores(t, i);
@@ -717,7 +737,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
 
   // SIGTERM t: it releases its shards and revokes its lease on the way out, so etcd has none
   // of its keys as soon as it has exited (a lease left to expire would keep them for at least
-  // 2 s - 2/3 s after its last keep-alive), and w takes them over at its next poll.
+  // 1 s - 1/3 s after its last keep-alive), and w takes them over at its next poll.
   const std::vector<ShardKey> before_term = Owners();
   std::vector<int> w_restores_before_term;
   for (int i = 0; i < kPlants; ++i) w_restores_before_term.push_back(Restores(w, i).first);
@@ -748,15 +768,18 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   // The mass plants across the kill -9: stopped 7 s after it (SIGTERM: summary and exit 0).
   // Checks: the command of the new claim is in force within TTL + 1 s + the 0.415 s downlink
   // delay (+ 0.2 s for the plant's stop after its SIGTERM, which places the kill in its time) of
-  // the kill; no command was applied
-  // after its validity (aemc-plant's own count, applied_after_validity); the loop stayed stable
-  // (max tracking error < 5 m in the whole tracking window, the simulator's divergence limit, as
-  // in tests/e2e/e2e.py). The rms tracking error around the take-over ([kill - 1 s, kill + 6 s])
-  // and over the whole window (from 15 s after the step to the stop) is reported against the
-  // steady e2e case's bound (SteadyE2eBound), not asserted: with a 1 s validity the plants run
-  // about 1 s on their safe command during a kill -9 take-over (TTL 2 s), coasting at whatever
-  // velocity the noise-driven loop had, and one of the three noise realisations here crossed
-  // the bound in some runs (docs/cluster.md, "Figures").
+  // the kill; no command was applied after its validity (aemc-plant's own count,
+  // applied_after_validity); the loop stayed stable (max tracking error < 5 m in the whole
+  // tracking window, the simulator's divergence limit, as in tests/e2e/e2e.py). The rms
+  // tracking error around the take-over ([kill - 1 s, kill + 6 s]) and over the whole window
+  // (from 15 s after the step to the stop) is reported against the steady e2e case's bound
+  // (SteadyE2eBound), not asserted. With this test's settings (TTL 1 s; the mass plants'
+  // commands valid 3 s with a 32-step horizon) the window rms was 0.18-1.67 m in 21 plant runs,
+  // above the bound in one; without a take-over of the mass plants (another instance killed)
+  // 0.17-0.50 m; with TTL 2 s, 1 s validity and a 10-step horizon 0.22-1.78 m, above in 7 of 36
+  // (docs/cluster.md, "Figures"). The 1.4-1.9 s from the kill to the new owner's command in
+  // force are an open loop on the estimate of the kill (the plan, then the safe command), and
+  // this plant's sensor noise makes that estimate's error large.
   while (MassPlantTime(Clock::now()) < kill_plant_s + 7.0) std::this_thread::sleep_for(100ms);
   const Clock::time_point plants_stopped = Clock::now();
   for (auto& p : mass_plants_) p.Signal(SIGTERM);
@@ -792,7 +815,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
     ASSERT_GT(n, 100) << id;
     const double window_rms = std::sqrt(sum2 / n);
     ASSERT_TRUE(in_force.has_value()) << id << ": no command of a new claim in force";
-    EXPECT_LE(*in_force - kill_s, 3.0 + kDownlinkS + 0.2) << id;
+    EXPECT_LE(*in_force - kill_s, kLeaseTtlS + 1.0 + kDownlinkS + 0.2) << id;
     spdlog::info(
         "{} across the kill -9 (at plant time {:.1f} s): new owner's command in force "
         "{:.2f} s after it; tracking rms {:.3f} m (max {:.3f} m) in [kill - 1, kill + "

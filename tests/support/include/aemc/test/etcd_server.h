@@ -25,6 +25,12 @@ class EtcdServer {
   /// SIGKILL and wait (a crash; the data dir stays for the next Start).
   void Kill();
   bool running();
+  /// Raft timing for the next Start (etcd's defaults 100 ms and 1000 ms when not called). etcd
+  /// grants a lease at least ceil(1.5 x election timeout) seconds, whatever TTL is asked for.
+  void SetRaftTiming(int heartbeat_ms, int election_ms) {
+    heartbeat_ms_ = heartbeat_ms;
+    election_ms_ = election_ms;
+  }
 
   int client_port() const { return client_port_; }
   /// http://127.0.0.1:<client port>
@@ -38,6 +44,8 @@ class EtcdServer {
   int peer_port_;
   Subprocess process_;
   int starts_ = 0;
+  int heartbeat_ms_ = 0;  // 0: etcd's default
+  int election_ms_ = 0;
 };
 
 }  // namespace aemc::test
