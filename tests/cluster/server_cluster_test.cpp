@@ -774,7 +774,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   // tracking error around the take-over ([kill - 1 s, kill + 6 s]) and over the whole window
   // (from 15 s after the step to the stop) is reported against the steady e2e case's bound
   // (SteadyE2eBound), not asserted. With this test's settings (TTL 1 s; the mass plants'
-  // commands valid 3 s with a 32-step horizon) the window rms was 0.18-1.67 m in 21 plant runs,
+  // commands valid 3 s with a 32-step horizon) the window rms was 0.17-1.67 m in 21 plant runs,
   // above the bound in one; without a take-over of the mass plants (another instance killed)
   // 0.17-0.50 m; with TTL 2 s, 1 s validity and a 10-step horizon 0.22-1.78 m, above in 7 of 36
   // (docs/cluster.md, "Figures"). The 1.4-1.9 s from the kill to the new owner's command in
