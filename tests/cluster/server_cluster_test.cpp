@@ -20,9 +20,9 @@
 //    TTL (1 s) + 1 s of the kill, warm from the checkpoint; the mass plants have the new
 //    owner's command in force within TTL + 1 s + their downlink delay, applied no command after
 //    its validity and stayed stable; their tracking rms around the take-over is reported
-//    against the steady e2e case's bound, not asserted (above it in 1 of 21 plant runs: the
-//    1.4-1.9 s from the kill to the new owner's command are an open loop on a noisy estimate,
-//    docs/cluster.md "Figures");
+//    against the steady e2e case's bound, not asserted (above it in about one plant run in
+//    ten: the 1.3-1.9 s from the kill to the new owner's command are an open loop on a noisy
+//    estimate, docs/cluster.md "Figures");
 //  - SIGTERM of one: it exits 0 with its etcd keys gone (released and revoked, not expired) and
 //    the last instance takes every plant;
 //  - over the whole run, no plant ever takes a command of an older claim than one it has
@@ -84,14 +84,6 @@ constexpr int kMassPlants = 3;
 constexpr double kMassTarget = 10.0;    // the e2e case's step [m]
 constexpr double kSettleAfterS = 15.0;  // config/plant-cil.json metrics.settle_after_s
 constexpr double kDownlinkS = 0.415;    // config/plant-cil.json downlink.delay_s
-// The mass plants' commands (config/server.json has 1 s and 10 steps): a 32-step horizon (1.32 s
-// at 40 ms, then the plant's 200 ms ramp to its safe command) and a validity of 3 s, so that a
-// dead owner's last plan stays in force over most of the kill -9 take-over (1.4-1.9 s from the
-// kill to the new owner's command in force, docs/cluster.md "Figures") instead of the safe
-// command, and the new owner's model of the gap depends less on its checkpoint's age
-// (HandOver.SuccessorModelsTheGapOfAKillTakeOver in tests/loop/checkpoint_test.cpp).
-constexpr std::int64_t kMassValidUs = 3000000;
-constexpr int kMassHorizonSteps = 32;
 
 // "mass<n>" ids, the first kMassPlants of which share the shard of "mass0".
 std::vector<std::string> MassPlantIds() {
@@ -346,15 +338,14 @@ class ServerCluster : public ::testing::Test {
     // config/server.json's validity: a plant left without a newer command for 1 s falls back.
     p.valid_us = 1000000;
     nlohmann::json c = nlohmann::json::parse(load::MakeServerConfig(p));
-    // The mass plants with the plant entry of config/server.json (periodic at 25 Hz), its
-    // validity and horizon raised to cover a kill -9 take-over (kMassValidUs).
+    // The mass plants with the plant entry of config/server.json (periodic at 25 Hz, a 10-step
+    // horizon, 1 s validity). A 32-step horizon with 3 s validity, so that the dead owner's plan
+    // covers most of the kill -9 take-over, did not track better here (docs/cluster.md).
     const nlohmann::json e2e_plant =
         ReadJson(std::string(AEMC_CONFIG_DIR) + "/server.json").at("plants").at(0);
     for (const std::string& id : mass_ids_) {
       nlohmann::json m = e2e_plant;
       m["id"] = id;
-      m["command"]["valid_us"] = kMassValidUs;
-      m["command"]["horizon_steps"] = kMassHorizonSteps;
       c["plants"].push_back(m);
     }
     c["cluster"] = {{"etcd_endpoints", {etcd_.endpoint()}},
@@ -576,7 +567,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   // keeps the leases on disk and extends each by its TTL when its leader comes back, so the
   // first keep-alive after the restart succeeds, and every instance serves again what it owned,
   // under the same claims (same owner, same epoch per shard). The 30 plants fall back meanwhile
-  // (1 s validity; the mass plants, 3 s, are not counted here): an etcd outage longer than
+  // (1 s validity; the mass plants are not counted here): an etcd outage longer than
   // TTL - margin - TTL/3 (0.37 s) stops the commands.
   {
     const std::vector<ShardKey> before = Owners();
@@ -773,13 +764,13 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   // tracking window, the simulator's divergence limit, as in tests/e2e/e2e.py). The rms
   // tracking error around the take-over ([kill - 1 s, kill + 6 s]) and over the whole window
   // (from 15 s after the step to the stop) is reported against the steady e2e case's bound
-  // (SteadyE2eBound), not asserted. With this test's settings (TTL 1 s; the mass plants'
-  // commands valid 3 s with a 32-step horizon) the window rms was 0.17-1.67 m in 21 plant runs,
-  // above the bound in one; without a take-over of the mass plants (another instance killed)
-  // 0.17-0.50 m; with TTL 2 s, 1 s validity and a 10-step horizon 0.22-1.78 m, above in 7 of 36
-  // (docs/cluster.md, "Figures"). The 1.4-1.9 s from the kill to the new owner's command in
-  // force are an open loop on the estimate of the kill (the plan, then the safe command), and
-  // this plant's sensor noise makes that estimate's error large.
+  // (SteadyE2eBound), not asserted. With TTL 1 s the window rms was 0.20-1.51 m in 27
+  // plant runs, above the bound in 3 (with TTL 2 s 0.22-1.78 m, above in 7 of 36; with
+  // TTL 1 s and the mass plants' commands valid 3 s with a 32-step horizon 0.17-1.96 m, above
+  // in 3 of 30); without a take-over of the mass plants (another instance killed) 0.17-0.50 m
+  // (docs/cluster.md, "Figures"). The 1.3-1.9 s from the kill to the new owner's command in
+  // force are an open loop on the estimate of the moment of the kill, and this plant's sensor
+  // noise makes that estimate's error large.
   while (MassPlantTime(Clock::now()) < kill_plant_s + 7.0) std::this_thread::sleep_for(100ms);
   const Clock::time_point plants_stopped = Clock::now();
   for (auto& p : mass_plants_) p.Signal(SIGTERM);
