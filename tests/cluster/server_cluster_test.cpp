@@ -764,7 +764,7 @@ TEST_F(ServerCluster, OneOwnerPerPlantFencedAcrossPauseTakenOverAfterKillAndTerm
   // tracking window, the simulator's divergence limit, as in tests/e2e/e2e.py). The rms
   // tracking error around the take-over ([kill - 1 s, kill + 6 s]) and over the whole window
   // (from 15 s after the step to the stop) is reported against the steady e2e case's bound
-  // (SteadyE2eBound), not asserted. With TTL 1 s the window rms was 0.20-1.51 m in 27
+  // (SteadyE2eBound), not asserted. With TTL 1 s the window rms was 0.20-1.51 m in 30
   // plant runs, above the bound in 3 (with TTL 2 s 0.22-1.78 m, above in 7 of 36; with
   // TTL 1 s and the mass plants' commands valid 3 s with a 32-step horizon 0.17-1.96 m, above
   // in 3 of 30); without a take-over of the mass plants (another instance killed) 0.17-0.50 m
