@@ -129,11 +129,14 @@ bool LoopMatrix(const ControllerConfig& config, const Eso& eso, const ControlLaw
     Kx.rightCols(m.nd) =
         K * Eigen::MatrixXd(law.rejection().Q) + Eigen::MatrixXd(law.rejection().M);
   }
-  const Eigen::RowVectorXd c = m.C.row(eso.channel_row(ch));
-  const Eigen::RowVectorXd cc = c.head(nc);
+  // The channel's rows of C (one, or several for a multi-row channel) and their gains.
+  const int rows = eso.channel_rows(ch);
+  const Eigen::MatrixXd c = m.C.middleRows(eso.channel_row(ch), rows);
   const Eigen::MatrixXd Gc = plant.Gamma.topRows(nc);
   const Eigen::MatrixXd Ge = obs.Gamma;
-  const Eigen::VectorXd L = eg.L;
+  Eigen::MatrixXd L(n, rows);
+  L.col(0) = eg.L;
+  if (rows > 1) L.rightCols(rows - 1) = eg.L_more;
   // In (x_c, eps = E x_c - xh, p) coordinates, E = [I; 0] (a similarity of (x_c, xh, p)):
   //   x+   = (Phi_c - G_c K) x + G_c Kx eps
   //   eps+ = [E N_c - N_e E - (E G_c - G_e) K] x + [N_e + I - L c + (E G_c - G_e) Kx] eps
@@ -148,13 +151,23 @@ bool LoopMatrix(const ControllerConfig& config, const Eso& eso, const ControlLaw
   Eigen::MatrixXd Ku_eps = Kx;
   Eigen::VectorXd Ku_p = Eigen::VectorXd::Zero(nu);
   if (config.estimate_for_command == CommandEstimate::kFiltered) {
-    EsoState unit_e, unit_p;
-    unit_e.x = unit_p.x = VecX::Zero(n);
-    unit_e.e = 1.0;
+    // M column q: the filter of a unit innovation in the channel's row q.
+    EsoState unit_p;
+    unit_p.x = VecX::Zero(n);
     unit_p.p = o > n ? 1.0 : 0.0;
-    VecX M, Mp;
-    if (eso.Filter(obs, eg, unit_e, &M) && eso.Filter(obs, eg, unit_p, &Mp)) {
-      Ku_eps = Kx - (Kx * Eigen::VectorXd(M)) * c;
+    Eigen::MatrixXd M(n, rows);
+    bool ok = true;
+    for (int q = 0; q < rows && ok; ++q) {
+      EsoState unit_e;
+      unit_e.x = VecX::Zero(n);
+      (q == 0 ? unit_e.e : unit_e.e_more[q - 1]) = 1.0;
+      VecX Mq;
+      ok = eso.Filter(obs, eg, unit_e, &Mq);
+      if (ok) M.col(q) = Mq;
+    }
+    VecX Mp;
+    if (ok && eso.Filter(obs, eg, unit_p, &Mp)) {
+      Ku_eps = Kx - (Kx * M) * c;
       Ku_p = -(Kx * Eigen::VectorXd(Mp));
     }
   }

@@ -56,6 +56,18 @@ ControllerConfig Validated(const ControllerConfig& c) {
            ": allowed 0.." + std::to_string(c.model.ny - 1));
     }
   }
+  if (!c.channel_sizes.empty() && c.channel_sizes.size() != c.channel_rows.size()) {
+    fail("channel_sizes: " + std::to_string(c.channel_sizes.size()) + " entries for " +
+         std::to_string(c.channel_rows.size()) + " channels");
+  }
+  for (std::size_t i = 0; i < c.channel_sizes.size(); ++i) {
+    const int rows = c.channel_sizes[i];
+    if (rows < 1 || rows > c.model.ny - c.channel_rows[i]) {
+      fail("channel_sizes[" + std::to_string(i) + "] = " + std::to_string(rows) + ": allowed 1.." +
+           std::to_string(c.model.ny - c.channel_rows[i]) + " (rows " +
+           std::to_string(c.channel_rows[i]) + ".. of C)");
+    }
+  }
   if (c.history_capacity < 2 || c.history_capacity > 4096) {
     fail("history_capacity = " + std::to_string(c.history_capacity) + ": allowed 2..4096");
   }
@@ -111,6 +123,7 @@ EsoConfig EsoConfigFor(const ControllerConfig& config) {
   for (std::size_t i = 0; i < config.channel_rows.size(); ++i) {
     EsoChannel ch;
     ch.row = config.channel_rows[i];
+    if (i < config.channel_sizes.size()) ch.rows = config.channel_sizes[i];
     if (i < config.channel_noise_density.size()) ch.noise_density = config.channel_noise_density[i];
     if (i < config.channel_rate_hz.size()) ch.rate_hz = config.channel_rate_hz[i];
     e.channels.push_back(ch);
@@ -141,6 +154,7 @@ void ControllerUnit::Initialize(const MeasurementIn& m) {
   e.t_us = m.t_us;
   e.channel = m.channel;
   e.y = m.y(0);
+  for (Eigen::Index q = 1; q < m.y.size(); ++q) e.y_more[q - 1] = m.y(q);
   e.state.x = VecX::Zero(n);
   // Start the estimate on the measured output (the first row measured by the channel).
   const int row = config_.channel_rows[static_cast<std::size_t>(m.channel)];
@@ -224,6 +238,10 @@ void ControllerUnit::Step(const HistoryEntry& prev, HistoryEntry* next) {
   eso_.Propagate(dm, *g, du, &next->state);
   const int row = config_.channel_rows[static_cast<std::size_t>(next->channel)];
   next->state.e = next->y - config_.model.C.row(row).dot(next->state.x);
+  for (int q = 1; q < ChannelSize(next->channel); ++q) {
+    next->state.e_more[q - 1] =
+        next->y_more[q - 1] - config_.model.C.row(row + q).dot(next->state.x);
+  }
   next->state.e_channel = next->channel;
 }
 
@@ -240,7 +258,9 @@ ControllerUnit::FeedPlan ControllerUnit::CheckFeed(const MeasurementIn& m) const
   if (m.channel < 0 || m.channel >= static_cast<int>(config_.channel_rows.size())) {
     return reject(Status::kUnknownChannel, &Counters::rejected_unknown_channel);
   }
-  if (m.y.size() != 1) return reject(Status::kWrongSize, &Counters::rejected_wrong_size);
+  if (m.y.size() != ChannelSize(m.channel)) {
+    return reject(Status::kWrongSize, &Counters::rejected_wrong_size);
+  }
   if (!m.y.allFinite()) return reject(Status::kNonFinite, &Counters::rejected_non_finite);
   if (history_.empty()) {
     p.action = FeedPlan::kInitialize;
@@ -342,6 +362,7 @@ FeedResult ControllerUnit::Feed(const MeasurementIn& m, const EchoIn* echo) {
   e.t_us = m.t_us;
   e.channel = m.channel;
   e.y = m.y(0);
+  for (Eigen::Index q = 1; q < m.y.size(); ++q) e.y_more[q - 1] = m.y(q);
   consecutive_time_rejects_ = 0;
   ++counters_.accepted;
   if (plan.action == FeedPlan::kAppend) {
@@ -375,7 +396,9 @@ VecX ControllerUnit::estimate() const {
 bool ControllerUnit::FilteredEstimate(VecX* x) const {
   if (history_.empty()) return false;
   const HistoryEntry& h = history_.back();
-  if (h.state.e == 0.0 && h.state.p == 0.0) {
+  bool pending = h.state.e != 0.0 || h.state.p != 0.0;
+  for (double e : h.state.e_more) pending = pending || e != 0.0;
+  if (!pending) {
     *x = h.state.x;  // nothing pending (e.g. the initialisation)
     return true;
   }

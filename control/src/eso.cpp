@@ -99,9 +99,16 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
       DiscreteModel dm;
       Discretize(model, T, config.discretization, &dm);
       const MatX Nu = d.U.transpose() * dm.N * d.U;
-      const RowVecX cu = model.C.row(d.row) * d.U;
       const VecX S = d.scaling.At(T);
       const MatX Nt = S.cwiseInverse().asDiagonal() * Nu * S.asDiagonal();
+      if (d.rows > 1) {  // its rows together (rule 5)
+        const MatYX cu = model.C.middleRows(d.row, d.rows) * d.U;
+        best_j = std::max(best_j, PlacementPivotRatioMulti(
+                                      Nt.transpose(), MatXU((cu * S.asDiagonal()).transpose())));
+        best_j = std::max(best_j, PlacementPivotRatioMulti(Nu.transpose(), MatXU(cu.transpose())));
+        continue;
+      }
+      const RowVecX cu = model.C.row(d.row) * d.U;
       best_j = std::max(best_j,
                         PlacementPivotRatio(Nt.transpose(), VecX(cu.transpose().cwiseProduct(S))));
       best_j = std::max(best_j, PlacementPivotRatio(Nu.transpose(), VecX(cu.transpose())));
@@ -119,15 +126,17 @@ Eso::Eso(const EmbeddedModel& model, const EsoConfig& config) : model_(model), c
 
 namespace {
 
-// Orthonormal basis of the unobservable subspace of (A, c): the kernel of the observability
-// matrix [c; c A; ...; c A^(n-1)], rows normalised (units), rank decided at 1e-10 relative.
-Eigen::MatrixXd Unobservable(const Eigen::MatrixXd& A, const Eigen::RowVectorXd& c) {
-  const Eigen::Index n = A.rows();
-  Eigen::MatrixXd O(n, n);
-  Eigen::RowVectorXd r = c;
+// Orthonormal basis of the unobservable subspace of (A, C): the kernel of the observability
+// matrix [C; C A; ...; C A^(n-1)], rows normalised (units), rank decided at 1e-10 relative.
+Eigen::MatrixXd Unobservable(const Eigen::MatrixXd& A, const Eigen::MatrixXd& C) {
+  const Eigen::Index n = A.rows(), q = C.rows();
+  Eigen::MatrixXd O(n * q, n);
+  Eigen::MatrixXd r = C;
   for (Eigen::Index i = 0; i < n; ++i) {
-    const double m = r.cwiseAbs().maxCoeff();
-    O.row(i) = m > 0.0 ? Eigen::RowVectorXd(r / m) : r;
+    for (Eigen::Index k = 0; k < q; ++k) {
+      const double m = r.row(k).cwiseAbs().maxCoeff();
+      O.row(i * q + k) = m > 0.0 ? Eigen::RowVectorXd(r.row(k) / m) : Eigen::RowVectorXd(r.row(k));
+    }
     r = r * A;
   }
   Eigen::FullPivLU<Eigen::MatrixXd> lu(O);
@@ -158,6 +167,11 @@ void Eso::DesignChannels() {
       throw std::invalid_argument("eso.channels[0].row = " + std::to_string(d.row) +
                                   ": allowed 0.." + std::to_string(model_.ny - 1));
     }
+    if (config_.channels[0].rows != 1) {
+      throw std::invalid_argument(
+          "eso.channels[0].rows = " + std::to_string(config_.channels[0].rows) +
+          ": the dynamic ESO takes a channel of one row");
+    }
     d.k = order_;
     d.s = s_;
     ch_.push_back(d);
@@ -171,6 +185,11 @@ void Eso::DesignChannels() {
     if (c.row < 0 || c.row >= model_.ny) {
       throw std::invalid_argument(f + ".row = " + std::to_string(c.row) + ": allowed 0.." +
                                   std::to_string(model_.ny - 1));
+    }
+    if (c.rows < 1 || c.rows > model_.ny - c.row) {
+      throw std::invalid_argument(f + ".rows = " + std::to_string(c.rows) + ": allowed 1.." +
+                                  std::to_string(model_.ny - c.row) + " (rows " +
+                                  std::to_string(c.row) + ".. of C)");
     }
     if (!(std::isfinite(c.noise_density) && c.noise_density >= 0.0)) {
       std::ostringstream os;
@@ -190,7 +209,7 @@ void Eso::DesignChannels() {
       throw std::invalid_argument(os.str());
     }
     densities = densities && c.noise_density > 0.0;
-    unseen[j] = Unobservable(A, Eigen::RowVectorXd(model_.C.row(c.row)));
+    unseen[j] = Unobservable(A, Eigen::MatrixXd(model_.C.middleRows(c.row, c.rows)));
   }
   // Each channel's share of the fused steps: rate / sum of rates (equal without rates).
   double rate_sum = 0.0;
@@ -253,6 +272,20 @@ void Eso::DesignChannels() {
     for (std::size_t i = a; i < b; ++i) {
       r_best = std::min(r_best, config_.channels[order[i]].noise_density);
     }
+    // A channel of several rows places its block alone with its rows stacked (rule 5); it
+    // must be alone in its group: beside another channel that sees the same part, their
+    // alternation is not stable in general (each alone is; docs/config.md).
+    for (std::size_t i = a; i < b && b - a > 1; ++i) {
+      if (config_.channels[order[i]].rows > 1) {
+        throw std::invalid_argument(
+            "eso: sensor channel " + std::to_string(order[i]) + " has " +
+            std::to_string(config_.channels[order[i]].rows) +
+            " rows and sees the same part of "
+            "the state as channel(s) " +
+            names +
+            ": a multi-row channel must be the only one that sees its part (not supported yet)");
+      }
+    }
     if (k == n && b - a > 1) {  // several channels see the whole state: rule 4, one design
       DesignFused(std::vector<std::size_t>(order.begin() + static_cast<std::ptrdiff_t>(a),
                                            order.begin() + static_cast<std::ptrdiff_t>(b)),
@@ -274,17 +307,54 @@ void Eso::DesignChannels() {
           densities ? std::pow(r_best / config_.channels[order[i]].noise_density, 0.5 / k) : 1.0;
       d.s.resize(k);
       for (int q = 0; q < k; ++q) d.s(q) = block[static_cast<std::size_t>(q)] * rho;
+      d.rows = config_.channels[order[i]].rows;
+      if (d.rows > kMaxInputs) {  // the placement's bound (the dual of several inputs)
+        throw std::invalid_argument("eso: sensor channel " + std::to_string(order[i]) + " has " +
+                                    std::to_string(d.rows) + " rows: at most " +
+                                    std::to_string(kMaxInputs) + " per channel");
+      }
+      // Its rows (several: stacked, placed together by multi-output placement, rule 5).
+      const MatYX rows_c = model_.C.middleRows(d.row, d.rows);
       if (!d.full) {
         d.U = U;
         const MatX Au = U.transpose() * A * U;
-        const MatYX cu = model_.C.row(d.row) * d.U;
+        const MatYX cu = rows_c * d.U;
         OutputScaling(Au, cu, &d.scaling);
+      } else if (d.rows > 1) {
+        if (own_scaling_) OutputScaling(model_.A, rows_c, &d.scaling);
+        d.rows_eso = NestedRowsDesign(d);
       }
     }
     first += k;
     prev = w;
     a = b;
   }
+}
+
+std::shared_ptr<const Eso> Eso::NestedRowsDesign(const ChannelDesign& d) const {
+  // The rows as one-row channels of their own design over the channel's eigenvalues: usable
+  // when each row is a group of its own (strictly nested parts, rule 2), so that the rows'
+  // gains applied together leave the error dynamics block triangular with every block's
+  // eigenvalues (a row's gain lies in what the rows seeing less do not see).
+  EsoConfig sub = config_;
+  sub.channels.clear();
+  sub.eigenvalues_rad_s.assign(d.s.data(), d.s.data() + d.s.size());
+  for (int q = 0; q < d.rows; ++q) sub.channels.push_back(EsoChannel{d.row + q, 0.0, 0.0});
+  std::shared_ptr<const Eso> e;
+  try {
+    e = std::make_shared<const Eso>(model_, sub);
+  } catch (const std::invalid_argument&) {
+    return nullptr;  // e.g. a conjugate pair split by the rows' blocks: stacked placement
+  }
+  int sum = 0;
+  std::vector<bool> taken(static_cast<std::size_t>(model_.n()), false);
+  for (int q = 0; q < d.rows; ++q) {
+    const auto f = static_cast<std::size_t>(e->channel_first_eigenvalue(q));
+    if (e->channel_block(q) < 1 || f >= taken.size() || taken[f]) return nullptr;  // shared
+    taken[f] = true;
+    sum += e->channel_block(q);
+  }
+  return sum == model_.n() && !e->channels_fused() ? e : nullptr;
 }
 
 void Eso::DesignFused(const std::vector<std::size_t>& members, bool densities, double rate_sum,
@@ -357,20 +427,30 @@ void Eso::DesignFused(const std::vector<std::size_t>& members, bool densities, d
 
 bool Eso::PlaceFused(const DiscreteModel& dm, double T_s, const ChannelDesign& d,
                      const CVecX& gamma, VecX* L) const {
-  // Stacked pair (Phi, C_f) in scaled coordinates x = S x_tilde: eig(N_t - L_t C_t) = gamma is
-  // the state feedback problem (N_t', C_t') (PlaceStateFeedbackMulti, Luenberger's form).
+  // One row of the stacked pair (Phi, C_f): its direction's column, times its weight.
   const VecX S = own_scaling_ ? fused_scaling_.At(T_s) : model_.scaling(T_s);
-  const MatX Nt = S.cwiseInverse().asDiagonal() * dm.N * S.asDiagonal();
-  const MatXU Gt = (fused_C_ * S.asDiagonal()).transpose();
+  MatXY Lf;
+  if (!PlaceStacked(dm.N, S, fused_C_, gamma, own_scaling_, &Lf)) return false;
+  *L = Lf.col(d.fused) * d.weight;
+  return true;
+}
+
+bool Eso::PlaceStacked(const MatX& N, const VecX& S, const MatYX& Cs, const CVecX& gamma,
+                       bool unscaled_fallback, MatXY* L) {
+  // Stacked pair (N, C_s) in scaled coordinates x = S x_tilde: eig(N_t - L_t C_t) = gamma is
+  // the state feedback problem (N_t', C_t') (PlaceStateFeedbackMulti, Luenberger's form);
+  // L = S L_t, one column per row of C_s.
+  const MatX Nt = S.cwiseInverse().asDiagonal() * N * S.asDiagonal();
+  const MatXU Gt = (Cs * S.asDiagonal()).transpose();
   MatUX K;
   if (PlaceStateFeedbackMulti(Nt.transpose(), Gt, gamma, &K)) {
-    *L = S.cwiseProduct(VecX(K.row(d.fused).transpose())) * d.weight;
+    *L = S.asDiagonal() * K.transpose();
     return true;
   }
-  if (!own_scaling_) return false;
-  const MatXU G = fused_C_.transpose();
-  if (!PlaceStateFeedbackMulti(dm.N.transpose(), G, gamma, &K)) return false;
-  *L = VecX(K.row(d.fused).transpose()) * d.weight;
+  if (!unscaled_fallback) return false;
+  const MatXU G = Cs.transpose();
+  if (!PlaceStateFeedbackMulti(N.transpose(), G, gamma, &K)) return false;
+  *L = K.transpose();
   return true;
 }
 
@@ -409,6 +489,7 @@ void Eso::PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) con
   g->T_s = T_s;
   g->clamped = MapEigenvalues(d.s, T_map, config_.mapping, &g->gamma);
   g->Lp.setZero(n);
+  g->L_more.resize(n, 0);
   g->beta = 0.0;
   if (config_.kind == EsoKind::kDynamic) {
     const VecX S = model_.scaling(T_s);
@@ -452,6 +533,40 @@ void Eso::PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) con
     }
     return;
   }
+  if (d.rows > 1) {
+    // A multi-row channel (rule 5): its rows stacked and placed together at T_i, on its block
+    // (the whole state, or span(U) as below), each row taking its column.
+    const MatYX Cs = model_.C.middleRows(c_row, d.rows);
+    MatXY Ls;
+    if (d.rows_eso) {
+      // Nested rows: each row's gain of their rule-2 design, for this interval.
+      g->clamped = 0;
+      g->gamma.resize(d.k);
+      Ls.resize(n, d.rows);
+      g->ok = true;
+      for (int q = 0; q < d.rows && g->ok; ++q) {
+        EsoGains gq;
+        d.rows_eso->PlaceGainsWith(T_s, T_map, q, &gq);
+        g->ok = gq.ok;
+        if (!g->ok) break;
+        Ls.col(q) = gq.L;
+        g->gamma.segment(d.rows_eso->channel_first_eigenvalue(q), gq.gamma.size()) = gq.gamma;
+        g->clamped += gq.clamped;
+      }
+    } else if (d.full) {
+      const VecX S = own_scaling_ ? d.scaling.At(T_s) : model_.scaling(T_s);
+      g->ok = PlaceStacked(dm.N, S, Cs, g->gamma, own_scaling_, &Ls);
+    } else {
+      const MatX Nu = d.U.transpose() * dm.N * d.U;
+      g->ok = PlaceStacked(Nu, d.scaling.At(T_s), MatYX(Cs * d.U), g->gamma, true, &Ls);
+      if (g->ok) Ls = d.U * Ls;
+    }
+    if (g->ok) {
+      g->L = Ls.col(0);
+      g->L_more = Ls.rightCols(d.rows - 1);
+    }
+    return;
+  }
   if (d.fused >= 0) {
     // Placed for T_i / w: over a cycle the channel is measured a fraction w of the steps, so
     // it corrects for 1 / w intervals (to first order in s T the stacked placement's column
@@ -485,6 +600,8 @@ void Eso::Propagate(const DiscreteModel& dm, const EsoGains& g, const VecX& du,
                     EsoState* s) const {
   internal::MulVec(dm.Phi, &s->x);
   s->x += du + g.L * s->e + g.Lp * s->p;
+  // A multi-row channel's further rows (no columns for a one-row channel).
+  for (Eigen::Index q = 0; q < g.L_more.cols(); ++q) s->x += g.L_more.col(q) * s->e_more[q];
   if (config_.kind == EsoKind::kDynamic) s->p = (1.0 - g.beta) * s->p + s->e;
 }
 
@@ -493,6 +610,7 @@ bool Eso::Filter(const DiscreteModel& dm, const EsoGains& g, const EsoState& s,
   const int n = model_.n();
   VecX z = g.L * s.e;
   if (config_.kind == EsoKind::kDynamic) z += g.Lp * s.p;
+  for (Eigen::Index q = 0; q < g.L_more.cols(); ++q) z += g.L_more.col(q) * s.e_more[q];
   VecX w(n);
   bool upper = true;
   for (int j = 0; j < n - 1 && upper; ++j) {
@@ -531,6 +649,9 @@ MatX Eso::ErrorMatrix(const DiscreteModel& dm, const EsoGains& g, int channel) c
   const int c_row = channel_row(channel);
   MatX m = MatX::Zero(order_, order_);
   m.topLeftCorner(n, n) = dm.Phi - g.L * model_.C.row(c_row);
+  for (Eigen::Index q = 0; q < g.L_more.cols(); ++q) {
+    m.topLeftCorner(n, n) -= g.L_more.col(q) * model_.C.row(c_row + 1 + static_cast<int>(q));
+  }
   if (config_.kind == EsoKind::kDynamic) {
     // error eps = x - x_hat, e = c eps: eps+ = (Phi - L c) eps - Lp p; p+ = c eps + (1-beta) p
     m.topRightCorner(n, 1) = -g.Lp;

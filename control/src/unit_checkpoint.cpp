@@ -55,6 +55,16 @@ RestoreResult Check(const UnitCheckpoint& cp, const ControllerConfig& c, std::in
                   "one reference plan for a model of " + std::to_string(nu) +
                       " inputs: checkpoints of multi-input plants are not supported yet");
   }
+  // The checkpoint's wire form (proto/schemas/checkpoint.schema.json) carries one y and one
+  // innovation per entry: a channel of several rows would lose the others.
+  for (std::size_t i = 0; i < c.channel_sizes.size(); ++i) {
+    if (c.channel_sizes[i] > 1) {
+      return Refuse(RestoreError::kWrongSize, "history",
+                    "sensor channel " + std::to_string(i) + " measures " +
+                        std::to_string(c.channel_sizes[i]) +
+                        " rows: checkpoints of multi-row sensor channels are not supported yet");
+    }
+  }
   if (nh < 1 || nh > kCheckpointHistory || nh > c.history_capacity) {
     return Refuse(RestoreError::kWrongSize, "history",
                   std::to_string(nh) + " entries, expected 1.." +

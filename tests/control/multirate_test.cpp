@@ -246,6 +246,139 @@ TEST(MultiRate, BadInputPerChannelLeavesStateUntouched) {
   for (int i = 0; i < 3; ++i) EXPECT_EQ(u.estimate()(i), before(i));
 }
 
+// One channel with two rows (a position + velocity sensor on the mass, y of size 2): its rows
+// are stacked and placed together (rule 4 with one channel, share 1), so its gain has a column
+// per row and the error dynamics Phi - L c_p - L_more c_v have exactly the requested
+// eigenvalues exp(s T) (the defining property of the placement, exact mapping).
+TEST(MultiRate, MultiRowChannelPlacesAllEigenvaluesWithItsRows) {
+  const EmbeddedModel m = PosVelMass();
+  EsoConfig cfg;
+  cfg.eigenvalues_rad_s = {{-8.0, 0.0}, {-6.0, 0.0}, {-1.5, 0.0}};
+  EsoChannel pv{0, 0.05, 0.0};
+  pv.rows = 2;
+  cfg.channels = {pv};
+  const Eso eso(m, cfg);
+  ASSERT_EQ(eso.channels(), 1);
+  EXPECT_EQ(eso.channel_rows(0), 2);
+  EXPECT_TRUE(eso.channels_full());
+  EXPECT_FALSE(eso.channels_fused());  // one channel: its own loop, certified alone
+  for (double T : {0.001, 0.02, 0.2, 1.0}) {
+    DiscreteModel dm;
+    Discretize(m, T, Discretization::kZoh, &dm);
+    EsoGains g;
+    eso.ComputeGains(T, 0, &g);
+    ASSERT_TRUE(g.ok) << T;
+    ASSERT_EQ(g.L_more.cols(), 1);
+    EXPECT_GT(g.L_more.col(0).cwiseAbs().maxCoeff(), 0.0) << T;  // the velocity row corrects
+    CVecX want(3);
+    want << std::exp(-8.0 * T), std::exp(-6.0 * T), std::exp(-1.5 * T);
+    EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, g, 0)), want), 1e-6) << T;
+  }
+  // What the design refuses: rows beyond C, and a multi-row channel beside another channel
+  // that sees the same part of the state (here the whole of it: a position sensor beside the
+  // position + velocity one). Each alone is stable, but their alternation need not be: with
+  // the position sample 10 ms before a (p, v) sample every 200 ms, the error map of that cycle
+  // has a per-step radius of 1.39 at every short interval (computed while writing this).
+  pv.rows = 3;
+  cfg.channels = {pv};
+  EXPECT_NE(ThrowMessage([&] { Eso(m, cfg); }).find("eso.channels[0].rows = 3: allowed 1..2"),
+            std::string::npos);
+  EmbeddedModel m3 = MakeMassModel(50.0);
+  m3.ny = 3;
+  m3.C.setZero(3, 3);
+  m3.C(0, 0) = 1.0;
+  m3.C(1, 0) = 1.0;
+  m3.C(2, 1) = 1.0;
+  EsoChannel p_and_pv{1, 0.01, 0.0};
+  p_and_pv.rows = 2;
+  cfg.channels = {EsoChannel{0, 0.05, 0.0}, p_and_pv};
+  EXPECT_NE(ThrowMessage([&] {
+              Eso(m3, cfg);
+            }).find("sensor channel 1 has 2 rows and sees the same part of the state"),
+            std::string::npos);
+}
+
+// A velocity sensor (ch 0, one row, 50 Hz: odometry) and a position + velocity sensor (ch 1,
+// two rows, y of size 2, 5 Hz: a GNSS fix with its Doppler velocity), C = [v; p; v]. Rule 2:
+// the velocity channel places the first two eigenvalues on (v, d); rule 5: the two-row channel
+// places the third on what it adds (p), its two rows restricted to that block placed together.
+ControllerConfig MultiRowUnitConfig() {
+  ControllerConfig c = FusedUnitConfig();
+  c.model.ny = 3;
+  c.model.C.setZero(3, 3);
+  c.model.C(0, 1) = 1.0;
+  c.model.C(1, 0) = 1.0;
+  c.model.C(2, 1) = 1.0;
+  c.channel_rows = {0, 1};
+  c.channel_sizes = {1, 2};
+  c.channel_noise_density = {0.05 * 0.05 / 50.0, 0.5 * 0.5 / 5.0};
+  c.channel_rate_hz = {50.0, 5.0};
+  return c;
+}
+
+// The unit with a multi-row channel, on exact measurements of the mass coasting at 0.5 m/s
+// (no command: the safe zero force), starting from the (p, v) sample: the estimate converges
+// to the true (p, v, d = 0). The design is certified over its nominal fusion cycle and its
+// error dynamics are block triangular (rule 2): the (v, d) block, corrected at 50 Hz with
+// eigenvalues -8 and -6 rad/s, is exact to 1e-4 after 10 s (exp(-6 * 10) of 0.5 m/s, with room
+// for round-off). The position block is corrected once per 200 ms, at the -1.5 rad/s mapped
+// over the 7 ms to the next velocity sample (factor exp(-1.5 * 0.007) = 0.99 per cycle, a time
+// constant of ~19 s): its error (from the initial velocity error) only has to shrink from 5 s to
+// 10 s and stay within 1 cm. Then a wrong y size on either channel (1 on the two-row ch 1, 2 on
+// the one-row ch 0) is refused as kWrongSize, counted, and changes nothing.
+TEST(MultiRate, MultiRowChannelFusesAndRefusesTheWrongSizePerChannel) {
+  const ControllerConfig cfg = MultiRowUnitConfig();
+  EXPECT_TRUE(CertifyDesign(cfg).certified) << CertifyDesign(cfg).message;
+  ControllerUnit u(cfg);
+  EXPECT_EQ(u.ChannelSize(0), 1);
+  EXPECT_EQ(u.ChannelSize(1), 2);
+  const auto p = [](std::int64_t t) { return 1.0 + 0.5 * static_cast<double>(t) * 1e-6; };
+  std::vector<MeasurementIn> stream;
+  for (std::int64_t t = 0; t <= 10000000; t += 200000) {
+    MeasurementIn m = On(1, t, 0.0);
+    m.y = VecY(2);
+    m.y << p(t), 0.5;
+    stream.push_back(m);
+  }
+  for (std::int64_t t = 7000; t <= 10000000; t += 20000) stream.push_back(On(0, t, 0.5));
+  std::stable_sort(stream.begin(), stream.end(),
+                   [](const MeasurementIn& a, const MeasurementIn& b) { return a.t_us < b.t_us; });
+  double e_p_5s = 0.0;
+  for (const MeasurementIn& m : stream) {
+    ASSERT_EQ(u.Feed(m).status, Status::kOk) << m.t_us;
+    if (m.t_us <= 5000000) e_p_5s = std::abs(u.estimate()(0) - p(m.t_us));
+  }
+  const std::int64_t stamp = u.last_stamp_us();
+  const VecX x = u.estimate();
+  EXPECT_LT(std::abs(x(0) - p(stamp)), e_p_5s);
+  EXPECT_LT(std::abs(x(0) - p(stamp)), 0.01);
+  EXPECT_NEAR(x(1), 0.5, 1e-4);
+  EXPECT_NEAR(x(2), 0.0, 1e-4 * 50.0);                             // a force [N] on 50 kg
+  MeasurementIn short_y = On(1, stamp + 20000, p(stamp + 20000));  // y of size 1 on ch 1
+  EXPECT_EQ(u.Feed(short_y).status, Status::kWrongSize);
+  MeasurementIn long_y = On(0, stamp + 20000, 0.0);  // y of size 2 on ch 0
+  long_y.y = VecY::Constant(2, p(stamp + 20000));
+  EXPECT_EQ(u.Feed(long_y).status, Status::kWrongSize);
+  EXPECT_EQ(u.counters().rejected_wrong_size, 2u);
+  EXPECT_EQ(u.counters().accepted, stream.size());
+  EXPECT_EQ(u.last_stamp_us(), stamp);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(u.estimate()(i), x(i));
+  // A checkpoint's wire form carries one y per entry: a multi-row unit refuses to restore one.
+  ControllerUnit v(cfg);
+  const RestoreResult r = v.Restore(u.Snapshot(), stamp);
+  EXPECT_FALSE(r.ok());
+  EXPECT_NE(r.detail.find("multi-row sensor channels are not supported yet"), std::string::npos)
+      << r.detail;
+  // And the configuration is checked: sizes per channel, within C.
+  ControllerConfig bad = cfg;
+  bad.channel_sizes = {1, 3};
+  EXPECT_NE(ThrowMessage([&] { ControllerUnit w(bad); }).find("channel_sizes[1] = 3: allowed 1..2"),
+            std::string::npos);
+  bad.channel_sizes = {2};
+  EXPECT_NE(ThrowMessage([&] { ControllerUnit w(bad); }).find("channel_sizes: 1 entries for 2"),
+            std::string::npos);
+}
+
 // The fused design cannot be certified channel by channel (the velocity channel alone leaves
 // the position open loop: a mode at 1); the certificate checks the fusion cycle instead.
 TEST(MultiRate, CertificateChecksTheFusionCycle) {

@@ -32,8 +32,13 @@ struct ControllerConfig {
   ControlLawConfig law;
   ReferenceLimits reference;
   IntervalLimits interval;
-  /// Row of C measured by each sensor channel (multi-rate plants have several).
+  /// Row of C measured by each sensor channel (multi-rate plants have several); with
+  /// channel_sizes, the first of the channel's rows.
   std::vector<int> channel_rows = {0};
+  /// Rows of C each channel measures, consecutive from channel_rows[i] (its y has that size;
+  /// a channel of several rows must see the whole state: docs/config.md, Sensor channels).
+  /// Empty: one row each. 1..ny, one per channel.
+  std::vector<int> channel_sizes;
   /// Noise density sigma^2 / f_nominal of each channel [y unit^2 s] for the observer design
   /// (EsoConfig::channels); empty: not given (equal). Finite and > 0, one per channel.
   std::vector<double> channel_noise_density;
@@ -97,7 +102,7 @@ struct Counters {
 struct MeasurementIn {
   std::int64_t t_us = 0;  ///< sample instant, plant clock
   int channel = 0;
-  VecY y;                 ///< size 1 (one row of C per channel)
+  VecY y;  ///< one entry per row of C the channel measures (channel_sizes)
 };
 
 struct FeedResult {
@@ -234,6 +239,11 @@ class ControllerUnit {
   /// The commands the observer and the predictions assume the plant applies.
   const CommandHistory& commands() const { return commands_; }
   const ControllerConfig& config() const { return config_; }
+  /// Rows of C sensor channel `channel` measures: the size of its y (@pre a channel).
+  int ChannelSize(int channel) const {
+    return config_.channel_sizes.empty() ? 1
+                                         : config_.channel_sizes[static_cast<std::size_t>(channel)];
+  }
   /// Reference of axis `axis` (@pre 0 <= axis < nu).
   const ReferenceGenerator& reference(int axis = 0) const {
     return axis == 0 ? reference_ : more_axes_[static_cast<std::size_t>(axis - 1)];

@@ -2,6 +2,7 @@
 // (eqs. 13, 22-27), gains recomputed for every interval T_i.
 #pragma once
 
+#include <memory>
 #include <vector>
 
 #include "aemc/control/discretize.h"
@@ -18,13 +19,17 @@ enum class EsoKind : std::uint8_t {
 /// One sensor channel of the observer design (ControllerUnit fills them from
 /// ControllerConfig::channel_rows and channel_noise_density).
 struct EsoChannel {
-  int row = 0;  ///< row of C the channel measures
+  int row = 0;  ///< row of C the channel measures (its first, with several rows)
   /// Measurement noise density sigma^2 / f_nominal [y unit^2 s], > 0; 0: not given (all
   /// channels then count as equally good).
   double noise_density = 0.0;
   /// Nominal rate [Hz], > 0; 0: not given (all channels then count as equally frequent). Used
   /// only when several channels see the whole state: their share of the fused steps.
   double rate_hz = 0.0;
+  /// Rows of C the channel measures, consecutive from `row` (its y has this size). A channel
+  /// with several rows must see the whole state: its rows are stacked into the fused design
+  /// (rule 4 of docs/config.md), each taking its column.
+  int rows = 1;  // (last: EsoChannel{row, density, rate} stays the aggregate it was)
 };
 
 struct EsoConfig {
@@ -73,6 +78,9 @@ struct EsoConfig {
 struct EsoGains {
   double T_s = 0.0;
   VecX L;           ///< n, injection of the innovation e into x
+  /// n x (rows - 1): injection of the innovations of a multi-row channel's further rows
+  /// (EsoState::e_more); 0 columns for a one-row channel.
+  MatXY L_more;
   VecX Lp;          ///< n, injection of p into x (dynamic only, else zero)
   double beta = 0;  ///< p+ = (1 - beta) p + e (dynamic only)
   CVecX gamma;      ///< complementary discrete eigenvalues used
@@ -87,6 +95,8 @@ struct EsoState {
   double p = 0.0;
   double e = 0.0;
   int e_channel = 0;  ///< sensor channel that produced e (its row: Eso::channel_row)
+  /// Innovations of that channel's further rows (a multi-row channel; zero otherwise).
+  double e_more[kMaxOutputs - 1] = {};
 };
 
 /// The ESO as a pure function of (config, model): state lives in EsoState so the history can
@@ -111,6 +121,8 @@ class Eso {
   /// Number of sensor channels and the row of C of each.
   int channels() const { return static_cast<int>(ch_.size()); }
   int channel_row(int channel) const { return ch_[static_cast<std::size_t>(channel)].row; }
+  /// Rows of C the channel measures (consecutive from channel_row).
+  int channel_rows(int channel) const { return ch_[static_cast<std::size_t>(channel)].rows; }
   /// Size of the block of eigenvalues the channel places (n: the whole state) and the index
   /// of its first eigenvalue in eso.eigenvalues_rad_s.
   int channel_block(int channel) const { return ch_[static_cast<std::size_t>(channel)].k; }
@@ -153,6 +165,10 @@ class Eso {
   void PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) const;
   // The channels of config.channels: their blocks (constructor only).
   void DesignChannels();
+  struct ChannelDesign;
+  // Rule 5: the design of a full multi-row channel's rows if they are strictly nested, else
+  // null (constructor only).
+  std::shared_ptr<const Eso> NestedRowsDesign(const ChannelDesign& d) const;
 
   struct ChannelDesign {
     int row = 0;
@@ -162,6 +178,11 @@ class Eso {
     CVecX s;              // k continuous eigenvalues (noise-scaled)
     MatX U;               // partial: n x k orthonormal basis of the block
     TimeScaling scaling;  // partial: output scaling of the restricted pair (U' A U, c U)
+    int rows = 1;         // rows of C measured, consecutive from `row` (several: rule 5, its
+                          // rows stacked; `scaling` is theirs)
+    // Rule 5, rows with nested parts of the state: the design of the rows as one-row channels
+    // (rule 2 among them), each row's gain from it, applied together (null: stacked placement).
+    std::shared_ptr<const Eso> rows_eso;
     int fused = -1;       // fused full channel: its row in fused_C_ (-1: places alone)
     double weight = 1.0;  // fused: factor on that row's column (information weight / kappa)
     double share = 1.0;   // share of the steps (rate / sum of rates)
@@ -172,6 +193,10 @@ class Eso {
   // The fused full channels' design (rule 4): the column of `d` of the stacked placement.
   bool PlaceFused(const DiscreteModel& dm, double T_s, const ChannelDesign& d, const CVecX& gamma,
                   VecX* L) const;
+  // Multi-output placement of the stacked pair (N, Cs) in the coordinates x = S x_tilde
+  // (falling back on S = I if asked): eig(N - L Cs) = gamma, one column of L per row of Cs.
+  static bool PlaceStacked(const MatX& N, const VecX& S, const MatYX& Cs, const CVecX& gamma,
+                           bool unscaled_fallback, MatXY* L);
 
   EmbeddedModel model_;
   EsoConfig config_;

@@ -14,6 +14,7 @@ struct HistoryEntry {
   std::int64_t t_us = 0;
   int channel = 0;
   double y = 0.0;
+  double y_more[kMaxOutputs - 1] = {};  ///< a multi-row channel's further rows
   EsoState state;  ///< estimate at t_us (a priori) and the innovation of this measurement
   double T_s = 0.0;
 };
