@@ -429,7 +429,10 @@ Err meas_body(const json& root, const Limits& limits, Meas& m) {
     if (auto e = read_uint(*k, "ticks", std::numeric_limits<std::uint32_t>::max(), v)) return e;
     m.ticks = static_cast<std::uint32_t>(v);
   }
-  if (auto e = required(root, "", "y", read_vector, limits.ny, limits.ny, m.y)) return e;
+  if (auto e = required(root, "", "y", read_vector,
+                        limits.ny_min > 0 ? std::min(limits.ny_min, limits.ny) : limits.ny,
+                        limits.ny, m.y))
+    return e;
   if (const json* c = find(root, "ch")) {
     std::uint64_t v = 0;
     if (auto e = read_uint(*c, "ch", 15, v)) return e;

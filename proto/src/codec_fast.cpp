@@ -8,6 +8,7 @@
 // DOM decoder, whose verdict and DecodeError are the reference. So the fast path decides only
 // acceptances, and the rejection rules and texts stay exactly those of codec.cpp; the agreement
 // is tested payload by payload in tests/proto/codec_fast_test.cpp.
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -173,7 +174,7 @@ bool ParseApplied(Cursor& c, Applied* a) {
   return c.Take('}') && seen == 3u;
 }
 
-bool ParseY(Cursor& c, std::size_t ny, std::vector<double>* y) {
+bool ParseY(Cursor& c, std::size_t ny_min, std::size_t ny, std::vector<double>* y) {
   if (!c.Take('[')) return false;
   y->clear();
   if (c.Peek(']')) return false;  // empty: wrong size (ny >= 1)
@@ -182,7 +183,7 @@ bool ParseY(Cursor& c, std::size_t ny, std::vector<double>* y) {
     if (y->size() >= ny || !c.Double(&d)) return false;
     y->push_back(d);
   } while (c.Take(','));
-  return c.Take(']') && y->size() == ny;
+  return c.Take(']') && y->size() >= ny_min && y->size() <= ny;
 }
 
 // True (and *m complete) when the payload is a measurement the DOM decoder accepts.
@@ -218,7 +219,9 @@ bool FastMeas(std::string_view payload, const Limits& limits, Meas* m) {
       m->ticks = static_cast<std::uint32_t>(v);
     } else if (key == "y") {
       bit = kY;
-      if (!ParseY(c, limits.ny, &m->y)) return false;
+      if (!ParseY(c, limits.ny_min > 0 ? std::min(limits.ny_min, limits.ny) : limits.ny, limits.ny,
+                  &m->y))
+        return false;
     } else if (key == "ch") {
       bit = kCh;
       if (!c.Unsigned(15, &v)) return false;

@@ -268,15 +268,20 @@ control::ControllerConfig ParseControllerConfig(const json& j, const std::string
     c.interval.max_interval_s = t.Number("max_interval_s", 5.0, 0.0, 3600.0, true);
     t.RejectUnknown();
   }
-  if (f.Has("channel_rows")) {
-    const json& v = f.Raw("channel_rows");
-    if (!v.is_array() || v.empty()) f.Fail("channel_rows", "must be a non-empty array");
-    c.channel_rows.clear();
+  // channel_rows, and channel_sizes (rows per channel: a multi-row sensor; the unit checks
+  // both against the model).
+  const auto int_list = [&](const char* name, std::vector<int>* out) {
+    if (!f.Has(name)) return;
+    const json& v = f.Raw(name);
+    if (!v.is_array() || v.empty()) f.Fail(name, "must be a non-empty array");
+    out->clear();
     for (const auto& e : v) {
-      if (!e.is_number_integer()) f.Fail("channel_rows", "entries must be integers");
-      c.channel_rows.push_back(e.get<int>());
+      if (!e.is_number_integer()) f.Fail(name, "entries must be integers");
+      out->push_back(e.get<int>());
     }
-  }
+  };
+  int_list("channel_rows", &c.channel_rows);
+  int_list("channel_sizes", &c.channel_sizes);
   c.history_capacity = static_cast<std::size_t>(f.Integer("history_capacity", 64, 2, 4096));
   c.command_capacity = static_cast<std::size_t>(f.Integer("command_capacity", 256, 2, 4096));
   c.predict_to_apply = f.Boolean("predict_to_apply", true);

@@ -137,48 +137,75 @@ CommandConfig ParseCommand(JsonFields c, control::ControllerConfig* controller) 
 }
 
 // "sensors": [{"c": [...], "rate_hz", "noise", "timing": {...}}]: channel i measures row
-// c of sensors[i]; the rows become the model's C. Each field is checked with its path.
+// c of sensors[i] (or its rows, c an array of rows: a multi-row sensor, y of that size); the
+// rows become the model's C, channel after channel. Each field is checked with its path.
 void ParseSensors(JsonFields* f, PlantConfig* p) {
   const json& v = f->Raw("sensors");
   const int n = p->controller.model.n();
-  if (!v.is_array() || v.empty() || v.size() > static_cast<std::size_t>(control::kMaxOutputs)) {
-    f->Fail("sensors", "must be an array of 1 to " + std::to_string(control::kMaxOutputs) +
+  const int max_rows = control::kMaxOutputs;
+  if (!v.is_array() || v.empty() || v.size() > static_cast<std::size_t>(max_rows)) {
+    f->Fail("sensors", "must be an array of 1 to " + std::to_string(max_rows) +
                            " sensor objects (got " + v.dump().substr(0, 60) + ")");
   }
-  control::MatYX C(static_cast<int>(v.size()), n);
+  control::MatYX C(max_rows, n);
+  int ny = 0;  // rows so far
   control::ControllerConfig& ctl = p->controller;
   ctl.channel_rows.clear();
+  ctl.channel_sizes.clear();
   ctl.channel_noise_density.clear();
   ctl.channel_rate_hz.clear();
+  bool multi_row = false;
   for (std::size_t i = 0; i < v.size(); ++i) {
     JsonFields e(v[i], f->Path("sensors") + "[" + std::to_string(i) + "]");
-    const int r = static_cast<int>(i);
+    const int r = ny;
+    int rows = 1;
     if (e.Has("c")) {
       const json& c = e.Raw("c");
-      bool ok = c.is_array() && c.size() == static_cast<std::size_t>(n);
-      for (std::size_t k = 0; ok && k < c.size(); ++k) {
-        ok = c[k].is_number() && std::isfinite(c[k].get<double>());
-      }
-      if (ok && c.size() > 0 && c[0].is_array()) ok = false;
+      // One row (n numbers) or an array of 1.. rows of n numbers each.
+      const bool nested = c.is_array() && !c.empty() && c[0].is_array();
+      const std::size_t nrows = nested ? c.size() : 1;
+      const auto row_ok = [&](const json& row) {
+        bool ok = row.is_array() && row.size() == static_cast<std::size_t>(n);
+        for (std::size_t k = 0; ok && k < row.size(); ++k) {
+          ok = row[k].is_number() && std::isfinite(row[k].get<double>());
+        }
+        return ok;
+      };
+      bool ok = c.is_array() && r + static_cast<int>(nrows) <= max_rows;
+      for (std::size_t q = 0; ok && q < nrows; ++q) ok = row_ok(nested ? c[q] : c);
       if (!ok) {
         std::string got = c.dump();
         if (got.size() > 60) got = got.substr(0, 57) + "...";
-        e.Fail("c", "must be one row of C: " + std::to_string(n) +
-                        " finite numbers over the model's states (got " + got +
-                        "; several rows per channel come with MIMO plants)");
+        e.Fail("c", "must be one row of C (" + std::to_string(n) +
+                        " finite numbers over the model's states) or an array of rows (a "
+                        "multi-row sensor), at most " +
+                        std::to_string(max_rows) + " rows over all sensors (got " + got + ")");
       }
-      for (int k = 0; k < n; ++k) C(r, k) = c[static_cast<std::size_t>(k)].get<double>();
-      if (C.row(r).cwiseAbs().maxCoeff() == 0.0) e.Fail("c", "must not be all zero");
+      rows = static_cast<int>(nrows);
+      for (int q = 0; q < rows; ++q) {
+        const json& row = nested ? c[static_cast<std::size_t>(q)] : c;
+        for (int k = 0; k < n; ++k) C(r + q, k) = row[static_cast<std::size_t>(k)].get<double>();
+        if (C.row(r + q).cwiseAbs().maxCoeff() == 0.0) {
+          e.Fail("c", nested ? "row " + std::to_string(q) + " must not be all zero"
+                             : std::string("must not be all zero"));
+        }
+      }
     } else {
       if (ctl.model.ny != 1) e.Fail("c", "required: the model has more than one output row");
+      if (r + 1 > max_rows) {
+        e.Fail("c", "at most " + std::to_string(max_rows) + " rows over all sensors");
+      }
       C.row(r) = ctl.model.C.row(0);
     }
+    ny += rows;
+    multi_row = multi_row || rows > 1;
     const double rate = e.RequiredNumber("rate_hz", 0.0, 1e6, true);
     const double noise = e.RequiredNumber("noise", 0.0, 1e12, true);
     TimingConfig t = p->timing;
     if (e.Has("timing")) t = ParseTiming(e.Object("timing"));
     e.RejectUnknown();
     ctl.channel_rows.push_back(r);
+    ctl.channel_sizes.push_back(rows);
     ctl.channel_noise_density.push_back(noise * noise / rate);
     ctl.channel_rate_hz.push_back(rate);  // the fusion cycle's nominal shares (docs/config.md)
     p->channel_timing.push_back(t);
@@ -196,8 +223,9 @@ void ParseSensors(JsonFields* f, PlantConfig* p) {
     }
   }
   if (p->channel_timing.size() == 1) p->timing = p->channel_timing[0];
-  ctl.model.C = C;
-  ctl.model.ny = static_cast<int>(v.size());
+  if (!multi_row) ctl.channel_sizes.clear();  // one row each: as before, bit for bit
+  ctl.model.C = C.topRows(ny);
+  ctl.model.ny = ny;
   try {
     const control::ControllerUnit probe(ctl);
     (void)probe;
@@ -220,17 +248,24 @@ PlantConfig ParsePlant(const json& j, const std::string& path) {
   p.controller = proto::ParseControllerConfig(cj, f.Path("controller"));
   p.timing = ParseTiming(f.Object("timing"));
   if (f.Has("sensors")) {
+    if (cj.is_object() && cj.contains("channel_sizes")) {
+      f.Fail("sensors", "and controller.channel_sizes both given: the sensors define the channels");
+    }
     if (cj.is_object() && cj.contains("channel_rows")) {
       f.Fail("sensors", "and controller.channel_rows both given: the sensors define the channels");
     }
     ParseSensors(&f, &p);
   }
-  if (p.controller.model.ny != static_cast<int>(p.controller.channel_rows.size())) {
+  int rows = 0;  // rows of C the channels measure
+  for (std::size_t i = 0; i < p.controller.channel_rows.size(); ++i) {
+    rows += p.controller.channel_sizes.empty() ? 1 : p.controller.channel_sizes[i];
+  }
+  if (p.controller.model.ny != rows) {
     f.Fail("controller",
-           "the server supports one output row per sensor channel for now (got ny = " +
-               std::to_string(p.controller.model.ny) + ", " +
+           "every row of C must be measured by one sensor channel (got ny = " +
+               std::to_string(p.controller.model.ny) + ", " + std::to_string(rows) + " rows in " +
                std::to_string(p.controller.channel_rows.size()) +
-               " channels): declare one sensor per row of C");
+               " channels): declare the sensors (a multi-row one: c an array of rows)");
   }
   p.execution = ParseExecution(f.Object("execution"));
   p.command = ParseCommand(f.Object("command"), &p.controller);

@@ -41,7 +41,14 @@ PlantSession::PlantSession(const PlantConfig& config, const proto::Topics& topic
       loop_(LoopConfigOf(config), first_seq) {
   checkpoint_topic_ = topics.checkpoint(config.id);
   limits_.max_payload_bytes = config_.max_payload_bytes;
+  // y of 1 row, or of each channel's rows (a multi-row sensor): the decoder takes the sizes
+  // of the plant's channels, the controller checks each against its channel (counted per
+  // channel, docs/config.md "Sensor channels").
   limits_.ny = 1;
+  for (const int rows : config_.controller.channel_sizes) {
+    limits_.ny = std::max(limits_.ny, static_cast<std::size_t>(rows));
+  }
+  limits_.ny_min = 1;
   limits_.nu = 1;
   state_period_us_ = PeriodUs(state_rate_hz);
   next_state_us_ = start_us + state_period_us_;
@@ -131,8 +138,15 @@ void PlantSession::RejectLoop(const loop::MeasResult& r, std::int64_t now_us) {
       return;
     case loop::MeasOutcome::kController:
       Reject(CounterFor(r.status), now_us, [&] {
-        return std::string("controller: ") + control::to_string(r.status) + " (seq " + seq() +
-               ", t_us " + std::to_string(r.t_us) + ")";
+        std::string what = std::string("controller: ") + control::to_string(r.status);
+        if (r.status == control::Status::kWrongSize && meas_.channel >= 0 &&
+            meas_.channel < loop_.channels()) {
+          // The field and the channel: y's size against the rows the channel's sensor measures.
+          what += ": channel " + std::to_string(meas_.channel) + " y has " +
+                  std::to_string(meas_.y.size()) + " value(s), its sensor measures " +
+                  std::to_string(loop_.unit().ChannelSize(meas_.channel)) + " row(s)";
+        }
+        return what + " (seq " + seq() + ", t_us " + std::to_string(r.t_us) + ")";
       });
       return;
   }

@@ -304,7 +304,35 @@ const ErrorCase kSensorErrors[] = {
        TwoSensors(j);
        j["plants"][0]["sensors"][1]["c"] = {0.0, 1.0};
      },
-     "plants[0].sensors[1].c: must be one row of C: 3 finite numbers"},
+     "plants[0].sensors[1].c: must be one row of C (3 finite numbers"},
+    {"multi_row_sensor_row_size",  // a two-row sensor with a short second row
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][1]["c"] = {{0.0, 1.0, 0.0}, {0.0, 1.0}};
+     },
+     "plants[0].sensors[1].c: must be one row of C (3 finite numbers over the model's states) or "
+     "an array of rows"},
+    {"multi_row_sensor_zero_row",
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][0]["c"] = {{1.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
+     },
+     "plants[0].sensors[0].c: row 1 must not be all zero"},
+    {"multi_row_sensors_too_many_rows",  // 2 + 3 rows: more than the 4 outputs
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][0]["c"] = {{1.0, 0.0, 0.0}, {0.0, 1.0, 0.0}};
+       j["plants"][0]["sensors"][1]["c"] = {{1.0, 0.0, 0.0}, {0.0, 1.0, 0.0}, {1.0, 1.0, 0.0}};
+     },
+     "plants[0].sensors[1].c: must be one row of C (3 finite numbers over the model's states) or "
+     "an array of rows (a multi-row sensor), at most 4 rows over all sensors"},
+    {"multi_row_sensor_beside_a_full_one",  // (p, v) rows beside a position sensor
+     [](json& j) {
+       TwoSensors(j);
+       j["plants"][0]["sensors"][1]["c"] = {{1.0, 0.0, 0.0}, {0.0, 1.0, 0.0}};
+     },
+     "plants[0].sensors: the observer design refuses them: eso: sensor channel 1 has 2 rows "
+     "and sees the same part of the state as channel(s) 0, 1"},
     {"sensor_unknown_field",
      [](json& j) {
        TwoSensors(j);

@@ -945,5 +945,49 @@ TEST(ServerSession, CountsPerSensorChannelInTheState) {
   EXPECT_TRUE(proto::decode_state(proto::encode(st), proto::Limits{}).ok());
 }
 
+// A multi-row sensor: ch 1 reads position and velocity (c an array of two rows, y of size 2 on
+// the wire, 5 Hz) beside a one-row velocity sensor (ch 0, 50 Hz). A y of the wrong size for its
+// channel (1 on ch 1, 2 on ch 0) passes the decoder (the plant's channels take 1 or 2) and is
+// refused by the controller: counted under that channel and the plant's rejected_wrong_size, the
+// estimate untouched; a y larger than any channel's is the decoder's refusal (no channel).
+TEST(ServerSession, MultiRowSensorChecksTheSizeOfYPerChannel) {
+  nlohmann::json j = testing::ConfigJson();
+  j["plants"][0]["sensors"] = {
+      {{"c", {0.0, 1.0, 0.0}}, {"rate_hz", 50.0}, {"noise", 0.05}},
+      {{"c", {{1.0, 0.0, 0.0}, {0.0, 1.0, 0.0}}}, {"rate_hz", 5.0}, {"noise", 0.5}}};
+  const ServerConfig cfg = Config(j);
+  EXPECT_EQ(cfg.plants[0].controller.channel_sizes, (std::vector<int>{1, 2}));
+  EXPECT_EQ(cfg.plants[0].controller.model.ny, 3);
+  Loop loop(cfg);
+  auto meas = [](std::uint64_t seq, std::uint32_t ch, std::int64_t t_us, std::vector<double> y) {
+    proto::Meas m;
+    m.seq = seq;
+    m.ch = ch;
+    m.t_us = t_us;
+    m.y = std::move(y);
+    return m;
+  };
+  loop.Inject(kMeasTopic, proto::encode(meas(1, 1, 1000000, {0.5, 0.1})), 1000000);
+  loop.Inject(kMeasTopic, proto::encode(meas(2, 0, 1020000, {0.1})), 1020000);
+  const control::VecX before = loop.session().loop().unit().estimate();
+  loop.Inject(kMeasTopic, proto::encode(meas(3, 1, 1040000, {0.5})), 1040000);
+  loop.Inject(kMeasTopic, proto::encode(meas(4, 0, 1060000, {0.5, 0.1})), 1060000);
+  loop.Inject(kMeasTopic, proto::encode(meas(5, 1, 1080000, {0.5, 0.1, 0.0})), 1080000);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(loop.session().loop().unit().estimate()(i), before(i));
+  EXPECT_EQ(loop.session().loop().unit().last_stamp_us(), 1020000);
+  const proto::State st = loop.session().MakeState(2000000);
+  EXPECT_EQ(st.counters.at("ch0_received"), 2u);
+  EXPECT_EQ(st.counters.at("ch0_processed"), 1u);
+  EXPECT_EQ(st.counters.at("ch0_rejected_wrong_size"), 1u);
+  EXPECT_EQ(st.counters.at("ch1_received"), 2u);
+  EXPECT_EQ(st.counters.at("ch1_processed"), 1u);
+  EXPECT_EQ(st.counters.at("ch1_rejected_wrong_size"), 1u);
+  // Two from the controller (per channel) and the decoder's size-3 y.
+  EXPECT_EQ(st.counters.at("rejected_wrong_size"), 3u);
+  // The next good two-row measurement goes on as if nothing had happened.
+  loop.Inject(kMeasTopic, proto::encode(meas(6, 1, 1100000, {0.53, 0.1})), 1100000);
+  EXPECT_EQ(loop.session().loop().unit().last_stamp_us(), 1100000);
+}
+
 }  // namespace
 }  // namespace aemc::server

@@ -13,7 +13,10 @@ namespace aemc::proto {
 /// Per-plant decoding limits. Vector sizes are the plant's; the schema files cannot know them.
 struct Limits {
   std::size_t max_payload_bytes = 4096;  ///< Longer payloads are rejected before parsing.
-  std::size_t ny = 1;                    ///< Size of Meas::y.
+  std::size_t ny = 1;                    ///< Size of Meas::y (the largest, with ny_min).
+  /// Smallest size of Meas::y: a plant whose sensor channels measure different numbers of
+  /// rows accepts ny_min..ny here and checks the size per channel (ControllerUnit); 0: ny.
+  std::size_t ny_min = 0;
   std::size_t nu = 1;                    ///< Size of Cmd::u and of each Horizon::u[k].
   /// Maximum number of Horizon::u entries; at most the loop core's capacity
   /// (control::kMaxHorizon, 32), which loop_messages.h checks at compile time.
