@@ -397,10 +397,11 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
           station.Advance(now);
           const double u = station.input()[0];
           double y = 0.0, p_true = 0.0, v_true = kNaN;
+          std::vector<double> ys;  // one per row of the sensor (a multi-row one: several)
           if (linear) {
             linear_plant->advance_to(now);
             const std::vector<double>& x = linear_plant->state();
-            y = plant::sensor_reading(sp, x, sr.noise);
+            ys = plant::sensor_readings(sp, x, sr.noise);
             p_true = linear_plant->output(s.performance_rows[0]);
             const bool settled =
                 static_cast<double>(now) * 1e-6 >= last_change_s + s.metrics.settle_after_s;
@@ -419,12 +420,15 @@ RunResult Run(const Scenario& s, const std::string& controller_name, const RunOp
           } else {
             mass_plant.advance_to(now);
             const plant::MassState st = mass_plant.true_state();
-            y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
+            ys = plant::sensor_readings(sp, st.p_m, st.v_m_s, sr.noise);
             p_true = st.p_m;
             v_true = st.v_m_s;
           }
-          const MeasPacket m =
-              station.Sample(now, control::VecY::Constant(1, y), static_cast<int>(e.index));
+          y = ys[0];
+          const MeasPacket m = station.Sample(now,
+                                              control::VecY(Eigen::Map<const control::VecY>(
+                                                  ys.data(), static_cast<Eigen::Index>(ys.size()))),
+                                              static_cast<int>(e.index));
           const std::size_t i = meas_store.size();
           meas_store.push_back(m);
           delivered_seen.push_back(false);

@@ -94,6 +94,15 @@ Scenario ParseScenario(const json& j, const std::string& path) {
                             std::to_string(s.controller.channel_rows.size()) +
                             " channels of controller.channel_rows (sensor i is channel i)");
     }
+    for (std::size_t i = 0; i < s.sensors.size(); ++i) {
+      const int rows = 1 + static_cast<int>(s.sensors[i].more_rows.size());
+      const int want = s.controller.channel_sizes.empty() ? 1 : s.controller.channel_sizes[i];
+      if (rows != want) {
+        f.Fail("sensors", "[" + std::to_string(i) + "] has " + std::to_string(rows) +
+                              " row(s), controller channel " + std::to_string(i) + " measures " +
+                              std::to_string(want) + " (controller.channel_sizes)");
+      }
+    }
     s.design.v_max = s.controller.reference.v_max;
     s.design.a_max = s.controller.reference.a_max;
   } else {
@@ -225,19 +234,32 @@ control::ControllerConfig EmcConfig(const Scenario& s) {
     c = DesignConfig(s);
   }
   if (!s.sensors.empty() && s.plant != PlantKind::kMatrices) {
-    // The sensors' rows are the model's C; channel i measures row i. (A "matrices" plant's
-    // rows are over the plant's state, the controller's C over its model's: it keeps its own.)
+    // The sensors' rows are the model's C, sensor after sensor; channel i measures sensor i's
+    // (one row, or several for a multi-row sensor). (A "matrices" plant's rows are over the
+    // plant's state, the controller's C over its model's: it keeps its own.)
     const int n = c.model.n();
-    c.model.ny = static_cast<int>(s.sensors.size());
+    int ny = 0;
+    bool multi_row = false;
+    for (const SensorSpec& sp : s.sensors) {
+      ny += 1 + static_cast<int>(sp.more_rows.size());
+      multi_row = multi_row || !sp.more_rows.empty();
+    }
+    c.model.ny = ny;
     c.model.C.setZero(c.model.ny, n);
     c.channel_rows.clear();
+    c.channel_sizes.clear();
     c.channel_noise_density.clear();
     c.channel_rate_hz.clear();
+    int row = 0;
     for (std::size_t i = 0; i < s.sensors.size(); ++i) {
       const SensorSpec& sp = s.sensors[i];
-      for (int k = 0; k < n && k < static_cast<int>(sp.c.size()); ++k)
-        c.model.C(static_cast<int>(i), k) = sp.c[static_cast<std::size_t>(k)];
-      c.channel_rows.push_back(static_cast<int>(i));
+      c.channel_rows.push_back(row);
+      if (multi_row) c.channel_sizes.push_back(1 + static_cast<int>(sp.more_rows.size()));
+      for (std::size_t q = 0; q <= sp.more_rows.size(); ++q, ++row) {
+        const std::vector<double>& r = q == 0 ? sp.c : sp.more_rows[q - 1];
+        for (int k = 0; k < n && k < static_cast<int>(r.size()); ++k)
+          c.model.C(row, k) = r[static_cast<std::size_t>(k)];
+      }
       const double rate_hz = 1e6 / static_cast<double>(sp.period_us);
       const double sd = sp.design_noise_sd > 0.0 ? sp.design_noise_sd : 1e-9;
       c.channel_noise_density.push_back(sd * sd / rate_hz);

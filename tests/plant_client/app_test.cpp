@@ -79,8 +79,11 @@ void ExpectOnSchedule(const std::vector<double>& dev_ms, double tail = 0.95) {
 std::vector<std::pair<proto::Meas, Clock::time_point>> Measurements(
     const FakeTransport& t, const std::string& topic = kMeasTopic) {
   std::vector<std::pair<proto::Meas, Clock::time_point>> out;
+  proto::Limits limits;  // y of 1 row, or of a multi-row sensor's rows
+  limits.ny = control::kMaxOutputs;
+  limits.ny_min = 1;
   for (const Published& p : t.On(topic)) {
-    auto d = proto::decode_meas(p.message.payload, proto::Limits{});
+    auto d = proto::decode_meas(p.message.payload, limits);
     EXPECT_TRUE(d.ok()) << p.message.payload;
     if (d.ok()) out.emplace_back(d.value(), p.at);
   }
@@ -927,6 +930,39 @@ TEST(PlantAppSensors, EachSensorSamplesAtItsRateReadsItsRowAndUsesItsOwnUplink) 
   const Summary s = h.Join();
   EXPECT_TRUE(s.channels.empty());
   EXPECT_FALSE(s.ToJson().contains("channels"));
+}
+
+// A multi-row sensor (c an array of rows: position and velocity, 10 Hz, noise-free) over
+// 0.25 s: 3 samples (0, 100, 200 ms), each published as one measurement whose y has both rows,
+// read from the true state, with ch 0.
+TEST(PlantAppSensors, MultiRowSensorPublishesOneYPerRow) {
+  json j = BaseJson();
+  j["duration_s"] = 0.25;
+  j["sensors"] = json::array({{{"c", {{1.0, 0.0, 0.0}, {0.0, 1.0, 0.0}}}, {"rate_hz", 10.0}}});
+  const PlantAppConfig c = ParsePlantAppConfig(j);
+  ASSERT_EQ(c.sensors.size(), 1u);
+  EXPECT_EQ(c.sensors[0].more_rows, (std::vector<std::vector<double>>{{0.0, 1.0, 0.0}}));
+  Harness h(c);
+  h.Start();
+  const Summary s = h.Join();
+  EXPECT_EQ(s.samples, 3u);
+  const auto on_wire = Measurements(h.transport);
+  ASSERT_EQ(on_wire.size(), 3u);
+  const std::vector<SampleRecord> rec = h.samples();
+  ASSERT_EQ(rec.size(), 3u);
+  for (std::size_t k = 0; k < 3; ++k) {
+    const proto::Meas& m = on_wire[k].first;
+    EXPECT_EQ(m.ch, 0u);
+    ASSERT_EQ(m.y.size(), 2u);
+    EXPECT_EQ(m.y[0], rec[k].position) << k;
+    EXPECT_EQ(m.y[1], rec[k].velocity) << k;
+  }
+  ExpectParseErrors(
+      [] { return BaseJson(); },
+      {{[](json& b) {
+          b["sensors"] = json::array({{{"c", {{1.0, 0.0, 0.0}, {0.0, 1.0}}}, {"rate_hz", 10.0}}});
+        },
+        "sensors[0].c: row 1 must be 3 finite numbers"}});
 }
 
 // config/plant-2axis.json: the "matrices" kind with aemc-sim's plant of config/sim-2axis.json

@@ -479,5 +479,51 @@ TEST(Sim, SensorsAreSeededAndTheirFieldsChecked) {
   EXPECT_THROW(MakeController("pid", s), std::invalid_argument);
 }
 
+// A multi-row sensor in aemc-sim: case study 3's plant and link with one sensor reading
+// position and velocity (c an array of two rows, y of size 2, one noise sample per row), against
+// the same sensor with its position row alone (same rate, noise, seeds). Both track; the second
+// row is a direct velocity measurement (sigma 0.05 m/s at 25 Hz), so the velocity estimate is
+// better than the one inferred from the positions alone; every sample is processed (no y-size
+// refusal); and a row of the wrong length is refused naming the sensor, the field and the row.
+TEST(Sim, MultiRowSensorRunsAndItsVelocityRowHelps) {
+  nlohmann::json base = proto::ReadJsonFile(kConfigDir + "/cil-fused.json");
+  base["duration_s"] = 30.0;
+  base["sensors"] = nlohmann::json::array({{{"c", {{1.0, 0.0, 0.0}, {0.0, 1.0, 0.0}}},
+                                            {"rate_hz", 25.0},
+                                            {"noise_sd", 0.05},
+                                            {"seed", 21}}});
+  nlohmann::json one_row = base;
+  one_row["sensors"][0]["c"] = {1.0, 0.0, 0.0};
+  const Scenario pv = ParseScenario(base, "scenario");
+  const Scenario p = ParseScenario(one_row, "scenario");
+  ASSERT_EQ(EmcConfig(pv).channel_sizes, (std::vector<int>{2}));
+  EXPECT_EQ(EmcConfig(pv).model.ny, 2);
+  EXPECT_TRUE(EmcConfig(p).channel_sizes.empty());  // one row: the one-sensor plant as before
+  RunOptions opt;
+  opt.seed = 1;
+  const Summary a = sim::Run(pv, "async-emc", opt).summary;
+  const Summary b = sim::Run(p, "async-emc", opt).summary;
+  ASSERT_TRUE(a.stable && b.stable);
+  EXPECT_LT(a.rate_estimation_rms, b.rate_estimation_rms);
+  ASSERT_EQ(a.channel_counters.size(), 1u);
+  std::uint64_t received = 0, processed = 0;
+  for (const auto& [k, n] : a.channel_counters[0]) {
+    if (k == "received") received = n;
+    if (k == "processed") processed = n;
+  }
+  EXPECT_GT(received, 500u);  // 25 Hz for 30 s, less the link's losses
+  EXPECT_EQ(processed, received);
+  nlohmann::json bad = base;
+  bad["sensors"][0]["c"][1] = {0.0, 1.0};
+  try {
+    ParseScenario(bad, "scenario");
+    ADD_FAILURE() << "accepted a short row";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("scenario.sensors[0].c: row 1 must be 3 finite numbers"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace aemc::sim

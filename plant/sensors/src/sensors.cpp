@@ -23,6 +23,7 @@ std::vector<SensorSpec> sensor_specs_from_json(const json& v, const std::string&
                                 (v.is_array() ? std::to_string(v.size()) : v.dump()) + ")");
   }
   std::vector<SensorSpec> out;
+  std::size_t rows_total = 0;  // rows of C over the sensors so far (the outputs' bound)
   for (std::size_t i = 0; i < v.size(); ++i) {
     proto::JsonFields e(v[i], path + "[" + std::to_string(i) + "]");
     SensorSpec sp;
@@ -33,23 +34,44 @@ std::vector<SensorSpec> sensor_specs_from_json(const json& v, const std::string&
     }
     if (e.Has("c")) {
       const json& c = e.Raw("c");
-      bool ok = c.is_array() && c.size() == len;
-      for (std::size_t k = 0; ok && k < len; ++k)
-        ok = c[k].is_number() && std::isfinite(c[k].get<double>());
-      if (!ok) {
-        e.Fail("c", states > 0
-                        ? "must be " + std::to_string(states) +
-                              " finite numbers, one per state of the plant (got " + c.dump() + ")"
-                        : "must be 3 finite numbers over (position, velocity, "
-                          "disturbance) (got " +
-                              c.dump() + ")");
+      // One row, or an array of rows (a multi-row sensor).
+      const bool nested = c.is_array() && !c.empty() && c[0].is_array();
+      const std::size_t nrows = nested ? c.size() : 1;
+      rows_total += nrows;
+      if (rows_total > max_sensors) {
+        e.Fail("c", "at most " + std::to_string(max_sensors) + " rows over all sensors (got " +
+                        std::to_string(rows_total) + " so far)");
       }
-      sp.c = c.get<std::vector<double>>();
-      if (states == 0 && sp.c[2] != 0.0)
-        e.Fail("c", "the simulated sensors measure position and velocity: c[2] must be 0 (got " +
-                        c.dump() + ")");
-      if (std::all_of(sp.c.begin(), sp.c.end(), [](double x) { return x == 0.0; }))
-        e.Fail("c", "must not be all zero (got " + c.dump() + ")");
+      for (std::size_t q = 0; q < nrows; ++q) {
+        const json& row = nested ? c[q] : c;
+        const std::string what = nested ? "row " + std::to_string(q) + " " : std::string();
+        bool ok = row.is_array() && row.size() == len;
+        for (std::size_t k = 0; ok && k < len; ++k)
+          ok = row[k].is_number() && std::isfinite(row[k].get<double>());
+        if (!ok) {
+          e.Fail("c", what + (states > 0 ? "must be " + std::to_string(states) +
+                                               " finite numbers, one per state of the plant (got " +
+                                               row.dump() + ")"
+                                         : "must be 3 finite numbers over (position, velocity, "
+                                           "disturbance) (got " +
+                                               row.dump() + ")"));
+        }
+        std::vector<double> r = row.get<std::vector<double>>();
+        if (states == 0 && r[2] != 0.0)
+          e.Fail("c", what +
+                          "the simulated sensors measure position and velocity: c[2] must be 0 "
+                          "(got " +
+                          row.dump() + ")");
+        if (std::all_of(r.begin(), r.end(), [](double x) { return x == 0.0; }))
+          e.Fail("c", what + "must not be all zero (got " + row.dump() + ")");
+        if (q == 0) {
+          sp.c = std::move(r);
+        } else {
+          sp.more_rows.push_back(std::move(r));
+        }
+      }
+    } else {
+      ++rows_total;
     }
     const double rate = e.RequiredNumber("rate_hz", 0.0, 1e6, true);
     sp.period_us = static_cast<std::int64_t>(std::llround(1e6 / rate));
@@ -89,6 +111,25 @@ double sensor_reading(const SensorSpec& sp, const std::vector<double>& x, Rng& n
   double y = 0.0;
   for (std::size_t k = 0; k < sp.c.size() && k < x.size(); ++k) y += sp.c[k] * x[k];
   return y + sp.noise_sd * noise.normal();
+}
+
+std::vector<double> sensor_readings(const SensorSpec& sp, double p, double v, Rng& noise) {
+  std::vector<double> y{sensor_reading(sp, p, v, noise)};
+  for (const std::vector<double>& r : sp.more_rows) {
+    y.push_back(r[0] * p + r[1] * v + sp.noise_sd * noise.normal());
+  }
+  return y;
+}
+
+std::vector<double> sensor_readings(const SensorSpec& sp, const std::vector<double>& x,
+                                    Rng& noise) {
+  std::vector<double> y{sensor_reading(sp, x, noise)};
+  for (const std::vector<double>& r : sp.more_rows) {
+    double yr = 0.0;
+    for (std::size_t k = 0; k < r.size() && k < x.size(); ++k) yr += r[k] * x[k];
+    y.push_back(yr + sp.noise_sd * noise.normal());
+  }
+  return y;
 }
 
 std::int64_t sensor_interval_us(const SensorSpec& sp, Rng& sampling) {

@@ -114,8 +114,9 @@ struct PlantApp::Impl final : plant_sdk::CoreHooks {
   void AdvancePlantTo(std::int64_t t);
   void CheckChange(std::int64_t t);
   bool CheckValidity(std::uint64_t seq, std::int64_t clock_us, const char* where);
-  void OnSample(std::int64_t t, double y, double p, double v, std::optional<std::uint32_t> ticks,
-                int ch = 0);
+  // y: the sensor's reading, one value per row (a multi-row sensor: several).
+  void OnSample(std::int64_t t, const control::VecY& y, double p, double v,
+                std::optional<std::uint32_t> ticks, int ch = 0);
   // Config `sensors`: the sensor sampling next (the earliest; the lowest index on ties).
   std::size_t NextSensor() const;
   LinkSummary* ChannelUplink(int ch) {
@@ -205,6 +206,11 @@ plant::LinkConfig Seeded(plant::LinkConfig l, std::uint64_t seed, plant::RunComp
   l.seed = plant::run_component_seed(seed, c) ^ l.seed;
   l.trace = true;  // read back and cleared after every submit (drop reasons, trace files)
   return l;
+}
+
+// A sensor's readings (one per row) as the measurement's y.
+control::VecY Readings(const std::vector<double>& y) {
+  return Eigen::Map<const control::VecY>(y.data(), static_cast<Eigen::Index>(y.size()));
 }
 
 plant_sdk::CoreConfig CoreOf(const PlantAppConfig& c) {
@@ -356,7 +362,8 @@ void PlantApp::Impl::AdvancePlantTo(std::int64_t t) {
     if (!ev) return;
     NoteLateness(ev->t_us, "encoder event");
     const plant::RotaryState st = rotary->true_state();
-    OnSample(ev->t_us, ev->y_rad, st.theta_rad, st.omega_rad_s, ev->raw_counter);
+    OnSample(ev->t_us, control::VecY::Constant(1, ev->y_rad), st.theta_rad, st.omega_rad_s,
+             ev->raw_counter);
   }
 }
 
@@ -442,19 +449,19 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
     if (linear) {
       // "matrices": the trace's position and velocity columns are x[0] and x[1].
       const std::vector<double>& x = linear->state();
-      const double y = plant::sensor_reading(sp, x, sr.noise);
-      OnSample(t, y, x[0], x.size() > 1 ? x[1] : 0.0, std::nullopt, static_cast<int>(i));
+      const std::vector<double> y = plant::sensor_readings(sp, x, sr.noise);
+      OnSample(t, Readings(y), x[0], x.size() > 1 ? x[1] : 0.0, std::nullopt, static_cast<int>(i));
     } else {
       const plant::MassState st = mass->true_state();
-      const double y = plant::sensor_reading(sp, st.p_m, st.v_m_s, sr.noise);
-      OnSample(t, y, st.p_m, st.v_m_s, std::nullopt, static_cast<int>(i));
+      const std::vector<double> y = plant::sensor_readings(sp, st.p_m, st.v_m_s, sr.noise);
+      OnSample(t, Readings(y), st.p_m, st.v_m_s, std::nullopt, static_cast<int>(i));
     }
     sr.next_us = t + plant::sensor_interval_us(sp, sr.sampling);
     return;
   }
   const double y = mass->sample(t);
   const plant::MassState st = mass->true_state();
-  OnSample(t, y, st.p_m, st.v_m_s, std::nullopt);
+  OnSample(t, control::VecY::Constant(1, y), st.p_m, st.v_m_s, std::nullopt);
   std::int64_t dt = config.sampling.period_us;
   if (config.sampling.jitter_us > 0) {
     dt += static_cast<std::int64_t>(sampling_rng.uniform01() *
@@ -463,14 +470,14 @@ void PlantApp::Impl::HandleMassSample(std::int64_t t) {
   next_sample_us = t + dt;
 }
 
-void PlantApp::Impl::OnSample(std::int64_t t, double y, double p, double v,
+void PlantApp::Impl::OnSample(std::int64_t t, const control::VecY& yv, double p, double v,
                               std::optional<std::uint32_t> ticks, int ch) {
+  const double y = yv(0);  // the trace and the summary: the sensor's first row
   ++sum.samples;
   if (!sensor_runs.empty()) ++sum.channels[static_cast<std::size_t>(ch)].samples;
   // Stamped, encoded and sent through the (channel's) uplink by the core.
-  const loop::Measurement lm =
-      core->Sample(t, control::VecY::Constant(1, y), ch,
-                   ticks ? std::optional<std::uint64_t>(*ticks) : std::optional<std::uint64_t>());
+  const loop::Measurement lm = core->Sample(
+      t, yv, ch, ticks ? std::optional<std::uint64_t>(*ticks) : std::optional<std::uint64_t>());
   const std::uint64_t seq = lm.seq;
   const plant::AppliedCommand& a = core->station().applied();
   // The echo names the command in force; on the safe command there is none.

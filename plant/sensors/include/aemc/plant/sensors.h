@@ -19,6 +19,9 @@ namespace aemc::plant {
 /// uplink (delay, loss, jitter: its own impairments). Sensor i publishes with ch = i.
 struct SensorSpec {
   std::vector<double> c = {1.0, 0.0, 0.0};  ///< row of C over (position, velocity, disturbance)
+  /// Further rows of a multi-row sensor (JSON "c" an array of rows: c is the first), each as
+  /// c; its reading is one y per row (sensor_readings), each with its own noise sample.
+  std::vector<std::vector<double>> more_rows;
   std::int64_t period_us = 40'000;
   std::int64_t jitter_us = 0;
   std::int64_t phase_us = 0;  ///< first sample at this time
@@ -30,7 +33,8 @@ struct SensorSpec {
   LinkConfig uplink;       ///< default: the config's uplink
 };
 
-/// Reads a "sensors" array (1 to max_sensors objects {c, rate_hz, jitter_us, phase_us,
+/// Reads a "sensors" array (1 to max_sensors objects {c (a row, or an array of rows: a
+/// multi-row sensor, at most max_sensors rows over all sensors), rate_hz, jitter_us, phase_us,
 /// noise_sd, design_noise_sd, seed, uplink}); `path` is the array's field path, every error
 /// names "<path>[i].<field>" and the value. Sensors without an uplink get default_uplink.
 /// states = 0: the mass plant's rows over (position, velocity, disturbance), as above;
@@ -54,6 +58,12 @@ SensorStreams sensor_streams(std::uint64_t run_seed, const SensorSpec& spec, std
 double sensor_reading(const SensorSpec& spec, double p, double v, Rng& noise);
 /// The sensor's reading c . x of a "matrices" plant's state x (draws one noise sample).
 double sensor_reading(const SensorSpec& spec, const std::vector<double>& x, Rng& noise);
+
+/// Every row's reading (c, then more_rows), one noise sample per row in that order: for a
+/// one-row sensor exactly sensor_reading's value and draw.
+std::vector<double> sensor_readings(const SensorSpec& spec, double p, double v, Rng& noise);
+std::vector<double> sensor_readings(const SensorSpec& spec, const std::vector<double>& x,
+                                    Rng& noise);
 
 /// The time to the sensor's next sample: period_us + U[0, jitter_us) (draws one jitter sample
 /// when jitter_us > 0).
