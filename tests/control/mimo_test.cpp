@@ -348,6 +348,33 @@ TEST(TwoAxisLoop, TracksBothReferencesWithinPerInputLimits) {
   EXPECT_NEAR(unit.estimate()(4), 1.0, 0.05);
 }
 
+// One sensor reading both positions (a multi-row channel, rows p1 and p2, y of size 2; rule 5
+// of docs/config.md): both rows see the whole state, so they are stacked and all five
+// eigenvalues are placed by multi-output placement at each T_i. Defining property: the error
+// map Phi - L c_p1 - L_more c_p2 has the requested eigenvalues exp(s T), 0.1 ms to 1 s; and the
+// unit's design is certified (each step is this placed map).
+TEST(TwoAxisFusion, TwoPositionRowsInOneSensorPlaceAllEigenvalues) {
+  ControllerConfig c = TwoAxisConfig();
+  c.model = TwoAxis();
+  c.channel_rows = {0};
+  c.channel_sizes = {2};
+  const CertificateReport rep = CertifyDesign(c);
+  EXPECT_TRUE(rep.certified) << rep.message;
+  const Eso eso(c.model, EsoConfigFor(c));
+  ASSERT_EQ(eso.channel_rows(0), 2);
+  for (double T : {1e-4, 0.01, 0.05, 0.3, 1.0}) {
+    EsoGains g;
+    eso.ComputeGains(T, 0, &g);
+    ASSERT_TRUE(g.ok) << T;
+    ASSERT_EQ(g.L_more.cols(), 1);
+    DiscreteModel dm;
+    Discretize(c.model, T, Discretization::kZoh, &dm);
+    CVecX want(5);
+    for (int i = 0; i < 5; ++i) want(i) = std::exp(c.eso.eigenvalues_rad_s[i] * T);
+    EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, g, 0)), want), 1e-6) << T;
+  }
+}
+
 // Two position channels on the two-axis plant, p1 at 20 Hz and p2 at 8 Hz (sigma 1 mm each):
 // both see the whole state (p2 through the spring), the design fuses them (rule 4 of
 // docs/config.md). Before it, each placed all n eigenvalues alone: each alone stable, their

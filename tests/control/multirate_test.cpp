@@ -270,6 +270,11 @@ TEST(MultiRate, MultiRowChannelPlacesAllEigenvaluesWithItsRows) {
     ASSERT_TRUE(g.ok) << T;
     ASSERT_EQ(g.L_more.cols(), 1);
     EXPECT_GT(g.L_more.col(0).cwiseAbs().maxCoeff(), 0.0) << T;  // the velocity row corrects
+    // Nested rows (rule 5): the velocity row's gain lies in (v, d), the position row's in p
+    // (rule 2's blocks, both rows applied at once), not the stacked placement's large gains.
+    EXPECT_EQ(g.L(1), 0.0) << T;
+    EXPECT_EQ(g.L(2), 0.0) << T;
+    EXPECT_EQ(g.L_more(0, 0), 0.0) << T;
     CVecX want(3);
     want << std::exp(-8.0 * T), std::exp(-6.0 * T), std::exp(-1.5 * T);
     EXPECT_LT(EigenSetDistance(Eigenvalues(eso.ErrorMatrix(dm, g, 0)), want), 1e-6) << T;

@@ -34,9 +34,16 @@ namespace aemc::control {
 namespace {
 
 void RunLoop(EsoKind kind, Discretization disc, EigenMapping map, double gain_cap_s = 0.0,
-             bool fused = false) {
+             bool fused = false, bool multi_row = false) {
   ControllerConfig c;
   c.model = MakeMassModel(50.0);
+  if (multi_row) {  // one position + velocity sensor: y of size 2 (rule 5, nested rows)
+    c.model.ny = 2;
+    c.model.C.setZero(2, 3);
+    c.model.C(0, 0) = 1.0;
+    c.model.C(1, 1) = 1.0;
+    c.channel_sizes = {2};
+  }
   if (fused) {  // two channels that each see the whole state: p and p + v (the fused design)
     c.model.ny = 2;
     c.model.C.setZero(2, 3);
@@ -58,7 +65,7 @@ void RunLoop(EsoKind kind, Discretization disc, EigenMapping map, double gain_ca
   c.law.eigenvalues_rad_s = {-1.0, -1.5};
   ControllerUnit unit(c);
   MeasurementIn m;
-  m.y = VecY::Constant(1, 0.0);
+  m.y = VecY::Constant(multi_row ? 2 : 1, 0.0);
   m.t_us = 0;
   unit.Feed(m);
   unit.SetTarget(0, 1.0, TargetMode::kPosition);
@@ -177,6 +184,10 @@ TEST(NoAlloc, StaticZoh) { RunLoop(EsoKind::kStatic, Discretization::kZoh, Eigen
 // The fused design of channels that each see the whole state (multi-output placement per T_i).
 TEST(NoAlloc, FusedFullChannels) {
   RunLoop(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact, 0.0, true);
+}
+// A multi-row channel (its rows' gains from their own design, applied together).
+TEST(NoAlloc, MultiRowChannel) {
+  RunLoop(EsoKind::kStatic, Discretization::kZoh, EigenMapping::kExact, 0.0, false, true);
 }
 TEST(NoAlloc, DynamicEuler) {
   RunLoop(EsoKind::kDynamic, Discretization::kEuler, EigenMapping::kEulerComplementary);
