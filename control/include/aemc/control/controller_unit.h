@@ -36,7 +36,8 @@ struct ControllerConfig {
   /// channel_sizes, the first of the channel's rows.
   std::vector<int> channel_rows = {0};
   /// Rows of C each channel measures, consecutive from channel_rows[i] (its y has that size;
-  /// a channel of several rows must see the whole state: docs/config.md, Sensor channels).
+  /// a channel of several rows must be the only one that sees its part of the state: rule 5
+  /// of docs/config.md, Sensor channels).
   /// Empty: one row each. 1..ny, one per channel.
   std::vector<int> channel_sizes;
   /// Noise density sigma^2 / f_nominal of each channel [y unit^2 s] for the observer design

@@ -26,9 +26,11 @@ struct EsoChannel {
   /// Nominal rate [Hz], > 0; 0: not given (all channels then count as equally frequent). Used
   /// only when several channels see the whole state: their share of the fused steps.
   double rate_hz = 0.0;
-  /// Rows of C the channel measures, consecutive from `row` (its y has this size). A channel
-  /// with several rows must see the whole state: its rows are stacked into the fused design
-  /// (rule 4 of docs/config.md), each taking its column.
+  /// Rows of C the channel measures, consecutive from `row` (its y has this size), at most 3.
+  /// All of them are corrected at each of its measurements, one gain column per row (rule 5 of
+  /// docs/config.md): rows that see strictly nested parts of the state get the rule-2 design of
+  /// one-row channels, others are stacked and placed together. It must be the only channel that
+  /// sees its part of the state.
   int rows = 1;  // (last: EsoChannel{row, density, rate} stays the aggregate it was)
 };
 
@@ -69,7 +71,7 @@ struct EsoConfig {
   /// multi-output placement (the dual of PlaceStateFeedbackMulti) for the interval T / w with
   /// w the channel's share of the steps (rate / sum of rates), each channel taking its
   /// column, so that the error dynamics averaged over the fusion cycle are the placed ones
-  /// (docs/config.md, rule 4).
+  /// (docs/config.md, rule 4). A channel of several rows (EsoChannel::rows): rule 5.
   /// @see Eso::channel_block
   std::vector<EsoChannel> channels;
 };
