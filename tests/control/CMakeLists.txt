@@ -13,7 +13,7 @@ aemc_add_test(NAME control_test LABEL unit
 if(NOT AEMC_SANITIZE)
   get_target_property(_control_sources aemc_control SOURCES)
   list(TRANSFORM _control_sources PREPEND ${PROJECT_SOURCE_DIR}/control/)
-  aemc_add_test(NAME control_no_alloc_test LABEL unit
+  aemc_add_test(NAME control_no_alloc_test LABEL unit BUILD_TYPE_FLAGS
     SOURCES no_alloc_test.cpp ${_control_sources}
     LIBS Eigen3::Eigen)
   target_include_directories(control_no_alloc_test PRIVATE ${PROJECT_SOURCE_DIR}/control/include)

@@ -35,6 +35,7 @@ foreach(variant t3 small float)
   set(exe mcu_agreement_${variant}_test)
   add_executable(${exe} mcu_agreement_test.cpp)
   aemc_target_settings(${exe})
+  aemc_test_optimisation(${exe})
   target_link_libraries(${exe} PRIVATE aemc_mcu_${variant} aemc::loop aemc::proto_loop aemc::proto
                                        GTest::gtest GTest::gtest_main)
   # command_stream.h and plant_c_driver.h (the stream's event type) from the C API's tests.
