@@ -116,6 +116,8 @@ bool LoopMatrix(const ControllerConfig& config, const Eso& eso, const ControlLaw
   ControlGains kg;
   law.ComputeGains(T, &kg);
   if (!(eg.ok && kg.ok)) return false;
+  // A gain column per row of the channel, or nothing to certify.
+  if (eg.L_more.cols() != eso.channel_rows(ch) - 1) return false;
 
   DiscreteModel plant, obs;
   Discretize(m, T, Discretization::kZoh, &plant);

@@ -513,29 +513,11 @@ void Eso::PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) con
   }
   DiscreteModel dm;
   Discretize(model_, T_s, config_.discretization, &dm);
-  if (!d.full) {
-    // The channel's block: the error dynamics on span(U) (the part of the state this channel
-    // is the first to see, modulo what it does not see) is U' Phi U, block triangular with
-    // the rest because both parts are A-invariant; L = U L_u leaves the blocks of the
-    // channels seeing fewer states untouched.
-    const MatX Nu = d.U.transpose() * dm.N * d.U;
-    const RowVecX cu = model_.C.row(c_row) * d.U;
-    const VecX S = d.scaling.At(T_s);
-    const MatX Nt = S.cwiseInverse().asDiagonal() * Nu * S.asDiagonal();
-    const RowVecX ct = cu.cwiseProduct(S.transpose());
-    VecX Lt;
-    g->ok = PlaceObserver(Nt, ct, g->gamma, &Lt);
-    if (g->ok) {
-      g->L = d.U * S.cwiseProduct(Lt);
-    } else {
-      g->ok = PlaceObserver(Nu, cu, g->gamma, &Lt);
-      if (g->ok) g->L = d.U * Lt;
-    }
-    return;
-  }
   if (d.rows > 1) {
     // A multi-row channel (rule 5): its rows stacked and placed together at T_i, on its block
-    // (the whole state, or span(U) as below), each row taking its column.
+    // (the whole state, or span(U) as below), each row taking its column. Before the one-row
+    // block below: a multi-row channel that sees part of the state went there and kept only its
+    // first row's gain, with no column for the others (an Eigen size assert under ASan).
     const MatYX Cs = model_.C.middleRows(c_row, d.rows);
     MatXY Ls;
     if (d.rows_eso) {
@@ -564,6 +546,26 @@ void Eso::PlaceGainsWith(double T_s, double T_map, int channel, EsoGains* g) con
     if (g->ok) {
       g->L = Ls.col(0);
       g->L_more = Ls.rightCols(d.rows - 1);
+    }
+    return;
+  }
+  if (!d.full) {
+    // The channel's block: the error dynamics on span(U) (the part of the state this channel
+    // is the first to see, modulo what it does not see) is U' Phi U, block triangular with
+    // the rest because both parts are A-invariant; L = U L_u leaves the blocks of the
+    // channels seeing fewer states untouched.
+    const MatX Nu = d.U.transpose() * dm.N * d.U;
+    const RowVecX cu = model_.C.row(c_row) * d.U;
+    const VecX S = d.scaling.At(T_s);
+    const MatX Nt = S.cwiseInverse().asDiagonal() * Nu * S.asDiagonal();
+    const RowVecX ct = cu.cwiseProduct(S.transpose());
+    VecX Lt;
+    g->ok = PlaceObserver(Nt, ct, g->gamma, &Lt);
+    if (g->ok) {
+      g->L = d.U * S.cwiseProduct(Lt);
+    } else {
+      g->ok = PlaceObserver(Nu, cu, g->gamma, &Lt);
+      if (g->ok) g->L = d.U * Lt;
     }
     return;
   }

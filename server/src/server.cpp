@@ -675,14 +675,19 @@ Server::ReloadResult Server::Reload(ServerConfig next) {
   r.message = "added " + join(r.added) + ", removed " + join(r.removed) + ", changed " +
               join(r.changed) + ", unchanged " + std::to_string(r.unchanged);
   spdlog::info("config reloaded: {}", r.message);
+  // The retained online status lists the plants: published again with the new list. Not under
+  // run_mu_: Paho's callback thread holds Paho's own lock when it enters OnSubscribed, which
+  // takes run_mu_, so publishing with run_mu_ held here deadlocked the two (seen in the cluster
+  // reload test under ASan). A status OnSubscribed publishes meanwhile has the new list too.
+  bool republish = false;
   {
-    // The retained online status lists the plants: published again with the new list.
     std::lock_guard<std::mutex> lock(run_mu_);
-    if (online_published_ && !stopping_.load()) {
-      workers_[0]->transport().Publish(mqtt::Message{
-          status_topic_, StatusPayload(PlantIds(), proto::Status::State::kOnline, SteadyNowUs()), 1,
-          true, 0});
-    }
+    republish = online_published_ && !stopping_.load();
+  }
+  if (republish) {
+    workers_[0]->transport().Publish(mqtt::Message{
+        status_topic_, StatusPayload(PlantIds(), proto::Status::State::kOnline, SteadyNowUs()), 1,
+        true, 0});
   }
   return r;
 }
