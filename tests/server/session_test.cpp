@@ -905,6 +905,17 @@ TEST(ServerSession, PublishFailuresAreCounted) {
 namespace aemc::server {
 namespace {
 
+// A measurement of sensor channel `ch` stamped t_us.
+proto::Meas ChannelMeas(std::uint64_t seq, std::uint32_t ch, std::int64_t t_us,
+                        std::vector<double> y) {
+  proto::Meas m;
+  m.seq = seq;
+  m.ch = ch;
+  m.t_us = t_us;
+  m.y = std::move(y);
+  return m;
+}
+
 // Two sensors (position ch 0, velocity ch 1): the state's counters carry every channel's
 // (ch<i>_*) and a bad measurement of a channel counts under it, the plant's reason counter
 // too, with the estimate untouched; an undeclared ch has no channel and counts in the plant's.
@@ -913,13 +924,8 @@ TEST(ServerSession, CountsPerSensorChannelInTheState) {
   j["plants"][0]["sensors"] = {{{"c", {1.0, 0.0, 0.0}}, {"rate_hz", 5.0}, {"noise", 0.5}},
                                {{"c", {0.0, 1.0, 0.0}}, {"rate_hz", 50.0}, {"noise", 0.05}}};
   Loop loop(Config(j));
-  auto meas = [](std::uint64_t seq, std::uint32_t ch, std::int64_t t_us, double y) {
-    proto::Meas m;
-    m.seq = seq;
-    m.ch = ch;
-    m.t_us = t_us;
-    m.y = {y};
-    return m;
+  const auto meas = [](std::uint64_t seq, std::uint32_t ch, std::int64_t t_us, double y) {
+    return ChannelMeas(seq, ch, t_us, {y});
   };
   loop.Inject(kMeasTopic, proto::encode(meas(1, 0, 1000000, 0.5)), 1000000);
   loop.Inject(kMeasTopic, proto::encode(meas(2, 1, 1020000, 0.1)), 1020000);
@@ -959,20 +965,12 @@ TEST(ServerSession, MultiRowSensorChecksTheSizeOfYPerChannel) {
   EXPECT_EQ(cfg.plants[0].controller.channel_sizes, (std::vector<int>{1, 2}));
   EXPECT_EQ(cfg.plants[0].controller.model.ny, 3);
   Loop loop(cfg);
-  auto meas = [](std::uint64_t seq, std::uint32_t ch, std::int64_t t_us, std::vector<double> y) {
-    proto::Meas m;
-    m.seq = seq;
-    m.ch = ch;
-    m.t_us = t_us;
-    m.y = std::move(y);
-    return m;
-  };
-  loop.Inject(kMeasTopic, proto::encode(meas(1, 1, 1000000, {0.5, 0.1})), 1000000);
-  loop.Inject(kMeasTopic, proto::encode(meas(2, 0, 1020000, {0.1})), 1020000);
+  loop.Inject(kMeasTopic, proto::encode(ChannelMeas(1, 1, 1000000, {0.5, 0.1})), 1000000);
+  loop.Inject(kMeasTopic, proto::encode(ChannelMeas(2, 0, 1020000, {0.1})), 1020000);
   const control::VecX before = loop.session().loop().unit().estimate();
-  loop.Inject(kMeasTopic, proto::encode(meas(3, 1, 1040000, {0.5})), 1040000);
-  loop.Inject(kMeasTopic, proto::encode(meas(4, 0, 1060000, {0.5, 0.1})), 1060000);
-  loop.Inject(kMeasTopic, proto::encode(meas(5, 1, 1080000, {0.5, 0.1, 0.0})), 1080000);
+  loop.Inject(kMeasTopic, proto::encode(ChannelMeas(3, 1, 1040000, {0.5})), 1040000);
+  loop.Inject(kMeasTopic, proto::encode(ChannelMeas(4, 0, 1060000, {0.5, 0.1})), 1060000);
+  loop.Inject(kMeasTopic, proto::encode(ChannelMeas(5, 1, 1080000, {0.5, 0.1, 0.0})), 1080000);
   for (int i = 0; i < 3; ++i) EXPECT_EQ(loop.session().loop().unit().estimate()(i), before(i));
   EXPECT_EQ(loop.session().loop().unit().last_stamp_us(), 1020000);
   const proto::State st = loop.session().MakeState(2000000);
@@ -985,7 +983,7 @@ TEST(ServerSession, MultiRowSensorChecksTheSizeOfYPerChannel) {
   // Two from the controller (per channel) and the decoder's size-3 y.
   EXPECT_EQ(st.counters.at("rejected_wrong_size"), 3u);
   // The next good two-row measurement goes on as if nothing had happened.
-  loop.Inject(kMeasTopic, proto::encode(meas(6, 1, 1100000, {0.53, 0.1})), 1100000);
+  loop.Inject(kMeasTopic, proto::encode(ChannelMeas(6, 1, 1100000, {0.53, 0.1})), 1100000);
   EXPECT_EQ(loop.session().loop().unit().last_stamp_us(), 1100000);
 }
 
